@@ -1,0 +1,13 @@
+"""The Drake LeafSystems of qfb_drake, one per module."""
+
+from qfb_drake.systems.desired_trajectory import DesiredTrajectory, constant_angular_velocity
+from qfb_drake.systems.hand_kinematics import HandKinematics
+from qfb_drake.systems.joint_velocity_servo import JointVelocityServo
+from qfb_drake.systems.quaternion_error import QuaternionError, SignPolicy
+from qfb_drake.systems.resolved_acceleration import ResolvedAccelerationController
+from qfb_drake.systems.resolved_rate import ResolvedRateController
+
+__all__ = [
+    "DesiredTrajectory", "constant_angular_velocity", "HandKinematics", "JointVelocityServo",
+    "QuaternionError", "SignPolicy", "ResolvedAccelerationController", "ResolvedRateController",
+]
