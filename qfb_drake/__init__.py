@@ -1,0 +1,18 @@
+"""qfb_drake: J. S.-C. Yuan's quaternion-feedback resolved-motion control (1988) as Drake systems.
+
+Entry points: :func:`simulate` (run a :class:`SimulationConfig`), :func:`build_diagram`
+(the Diagram alone), the LeafSystems in :mod:`qfb_drake.systems`, the quaternion mathematics in
+:mod:`qfb_drake.quaternion`, and the ``qfb`` command (:mod:`qfb_drake.cli`).
+"""
+
+from qfb_drake.config import CircleConfig, JointLevel, Law, SimulationConfig, load_yaml
+from qfb_drake.control_terms import FeedbackForm
+from qfb_drake.diagram import build_diagram
+from qfb_drake.simulate import SimulationResult, simulate
+from qfb_drake.systems import SignPolicy
+
+__all__ = [
+    "CircleConfig", "FeedbackForm", "JointLevel", "Law", "SignPolicy", "SimulationConfig",
+    "SimulationResult", "build_diagram", "load_yaml", "simulate",
+]
+__version__ = "0.1.0"

@@ -1,0 +1,7 @@
+"""``python -m qfb_drake``: the ``qfb`` command."""
+
+import sys
+
+from qfb_drake.cli import main
+
+sys.exit(main())

@@ -1,0 +1,287 @@
+"""build_diagram: plant + scene graph + trajectory + error + law + joint level + logger (+ meshcat).
+
+Subsystems are named (``desired_trajectory``, ``hand_kinematics``, ``quaternion_error``,
+``resolved_rate`` or ``resolved_acceleration``, ``ideal_rate_servo`` / ``ideal_acceleration_servo``
+or ``inverse_dynamics`` (+ ``joint_velocity_servo``), ``control_zoh``, ``telemetry_logger``)
+so that ``diagram.GetSubsystemByName`` finds them.
+
+Joint levels:
+
+* kinematic, rate law: ideal rate servos θ̇ = θ̇_C, an Integrator (the paper's experiment). The
+  MultibodyPlant is only the kinematic model; it is not a subsystem (no dynamics run).
+* kinematic, acceleration law: ideal acceleration servos θ̈ = θ̈_C, a double integrator.
+* computed torque: the MultibodyPlant's dynamics, torques from Drake's InverseDynamics
+  (Newton–Euler) on the measured state; the acceleration law feeds it θ̈_C, the rate law feeds it
+  through :class:`JointVelocityServo`.
+
+With ``control_period > 0`` the joint-level command (θ̇_C, θ̈_C or the torque) is sampled and held
+(ZeroOrderHold), as a digital controller does; with 0 the control is continuous in time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.geometry import SceneGraph
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
+from pydrake.multibody.tree import FrameIndex
+from pydrake.systems.controllers import InverseDynamics
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import (
+    Integrator, LinearSystem, Multiplexer, ZeroOrderHold,
+)
+from pydrake.systems.rendering import MultibodyPositionToGeometryPose
+
+from qfb_drake import paths
+from qfb_drake import quaternion as quat
+from qfb_drake.arms import ArmSpec, load_arm, resolve_arm
+from qfb_drake.config import JointLevel, Law, SimulationConfig, validate
+from qfb_drake.systems import (
+    DesiredTrajectory, HandKinematics, JointVelocityServo, QuaternionError,
+    ResolvedAccelerationController, ResolvedRateController, constant_angular_velocity,
+)
+from qfb_drake.telemetry import WXYZ, XYZ, add_logger, named, signal
+
+
+@dataclass
+class BuiltDiagram:
+    """The diagram and the handles a caller needs to initialise, run and read it."""
+
+    config: SimulationConfig
+    diagram: object
+    plant: MultibodyPlant
+    scene_graph: SceneGraph
+    arm: ArmSpec
+    q0: np.ndarray
+    q_WD0: np.ndarray
+    logger: object
+    columns: tuple[str, ...]
+    joint_names: tuple[str, ...]
+    systems: dict = field(default_factory=dict)
+
+
+def _resolve_q0(plant: MultibodyPlant, config: SimulationConfig, arm: ArmSpec) -> np.ndarray:
+    nq = plant.num_positions()
+    q0 = config.q0 if config.q0 is not None else list(arm.q0)
+    if isinstance(q0, dict):
+        q = plant.GetPositions(plant.CreateDefaultContext()).copy()
+        for name, value in q0.items():
+            if not plant.HasJointNamed(name):
+                known = [plant.get_joint(j).name() for j in plant.GetJointIndices()]
+                raise ValueError(f"config field 'q0': no joint named '{name}' in {arm.url}; joints: {known}")
+            joint = plant.GetJointByName(name)
+            if joint.num_positions() != 1:
+                raise ValueError(f"config field 'q0': joint '{name}' is not a 1-DOF joint")
+            q[joint.position_start()] = float(value)
+        return q
+    if len(q0) != nq:
+        raise ValueError(
+            f"config field 'q0' has {len(q0)} entries but the arm {arm.url} has {nq} positions"
+        )
+    return np.asarray(q0, dtype=float)
+
+
+def _hand_frame(plant: MultibodyPlant, name: str, url: str):
+    if not plant.HasFrameNamed(name):
+        frames = sorted({plant.get_frame(FrameIndex(i)).name() for i in range(plant.num_frames())})
+        raise ValueError(f"config field 'ee_frame': no frame named '{name}' in {url}; frames: {frames}")
+    return plant.GetFrameByName(name)
+
+
+def _desired_start(plant, frame_E, q0: np.ndarray, config: SimulationConfig):
+    """Initial desired quaternion and the position path, both anchored at the hand's start.
+
+    The hand starts rotated by ``offset_angle_deg`` about ``offset_axis`` (in W) from the desired
+    orientation, ``q_WE(0) = rot ⊗ q_WD(0)``, and displaced by ``position_offset`` from p_d(0).
+    """
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, q0)
+    X_WE0 = plant.CalcRelativeTransform(context, plant.world_frame(), frame_E)
+    q_WE0 = quat.from_rotation_matrix(X_WE0.rotation().matrix())
+    offset = quat.from_axis_angle(config.offset_axis, np.radians(config.offset_angle_deg))
+    q_WD0 = quat.multiply(quat.conjugate(offset), q_WE0)
+    c = config.circle
+    phase = np.radians(c.start_phase_deg)
+    template = paths.Circle(np.zeros(3), c.radius, np.asarray(c.normal, float), c.speed, phase,
+                            tuple(c.first_direction))
+    if c.centre is None:
+        p_d0 = X_WE0.translation() - np.asarray(config.position_offset, float)
+        centre = p_d0 - template.point_at_phase(phase)
+    else:
+        centre = np.asarray(c.centre, float)
+    circle = paths.Circle(centre, c.radius, template.normal, c.speed, phase, tuple(c.first_direction))
+    return q_WD0, circle
+
+
+def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_velocity=None) -> BuiltDiagram:
+    """Assemble the closed loop described by ``config`` (validated first).
+
+    ``path`` (a :mod:`qfb_drake.paths` callable) and ``angular_velocity`` (``t -> (w, ẇ)``)
+    override the configuration's circle and constant ω_d, for users with their own trajectories.
+    ``meshcat``: a ``pydrake.geometry.Meshcat`` to draw into, or None.
+    """
+    validate(config)
+    arm = resolve_arm(config.arm)
+    builder = DiagramBuilder()
+    dynamic = config.joint_level is JointLevel.COMPUTED_TORQUE
+    if dynamic:
+        plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+    else:
+        scene_graph = builder.AddSystem(SceneGraph())
+        plant = MultibodyPlant(time_step=0.0)
+        plant.RegisterAsSourceForSceneGraph(scene_graph)
+    load_arm(plant, arm.url)
+    plant.Finalize()
+    plant.set_name("plant")
+    nq, nv = plant.num_positions(), plant.num_velocities()
+    if nq != nv:
+        raise ValueError(f"arm {arm.url}: only revolute/prismatic chains are supported (nq == nv); got nq={nq}, nv={nv}")
+    frame_E = _hand_frame(plant, config.ee_frame or arm.ee_frame, arm.url)
+    q0 = _resolve_q0(plant, config, arm)
+    q_WD0, circle = _desired_start(plant, frame_E, q0, config)
+
+    period = config.control_period
+    w_d = np.asarray(config.desired_angular_velocity, float)
+    if angular_velocity is None and np.any(w_d != 0.0):
+        angular_velocity = constant_angular_velocity(w_d)
+    trajectory = builder.AddSystem(
+        DesiredTrajectory(path or circle, q_WD0, angular_velocity, period=period or 1e-3)
+    )
+    trajectory.set_name("desired_trajectory")
+    needs_velocity = dynamic or config.law is Law.ACCELERATION
+    kinematics = builder.AddSystem(HandKinematics(plant, frame_E, with_velocity=needs_velocity))
+    kinematics.set_name("hand_kinematics")
+    error = builder.AddSystem(QuaternionError(config.feedback, config.sign_policy))
+    error.set_name("quaternion_error")
+    K0 = config.K0 if config.K0 is not None else config.k0_default()
+    if config.law is Law.RATE:
+        law = ResolvedRateController(nv, config.Kp, K0, config.feedback, config.singular_tolerance)
+        law.set_name("resolved_rate")
+    else:
+        law = ResolvedAccelerationController(
+            nv, config.Kp, config.Kv, config.Kw, float(np.ravel(K0)[0]), config.feedback,
+            config.deta_min, config.singular_tolerance,
+        )
+        law.set_name("resolved_acceleration")
+    builder.AddSystem(law)
+
+    connect = builder.Connect
+    connect(kinematics.GetOutputPort("X_WE"), error.GetInputPort("X_WE"))
+    connect(trajectory.GetOutputPort("quaternion_desired"), error.GetInputPort("quaternion_desired"))
+    for name in ("X_WE", "Jv_V_WE_W") + (("V_WE_W", "AsBias_WE_W") if needs_velocity else ()):
+        connect(kinematics.GetOutputPort(name), law.GetInputPort(name))
+    for name in ("X_WE_desired", "V_WE_desired", "A_WE_desired"):
+        if name != "A_WE_desired" or needs_velocity:
+            connect(trajectory.GetOutputPort(name), law.GetInputPort(name))
+    for name in ("e0_W", "deta", "dq_W"):
+        connect(error.GetOutputPort(name), law.GetInputPort(name))
+
+    def held(port, name="control_zoh"):
+        """The port sampled every control period and held (or the port itself if continuous)."""
+        if period == 0.0:
+            return port
+        zoh = builder.AddSystem(ZeroOrderHold(period, port.size()))
+        zoh.set_name(name)
+        connect(port, zoh.get_input_port())
+        return zoh.get_output_port()
+
+    systems = {}
+    if dynamic:
+        inverse_dynamics = builder.AddSystem(
+            InverseDynamics(plant, InverseDynamics.InverseDynamicsMode.kInverseDynamics)
+        )
+        inverse_dynamics.set_name("inverse_dynamics")
+        servo = inverse_dynamics
+        state_port = plant.get_state_output_port()
+        connect(state_port, kinematics.GetInputPort("estimated_state"))
+        connect(state_port, inverse_dynamics.get_input_port_estimated_state())
+        if config.law is Law.RATE:
+            velocity_servo = builder.AddSystem(JointVelocityServo(nq, nv, config.Kv_joint))
+            velocity_servo.set_name("joint_velocity_servo")
+            connect(state_port, velocity_servo.GetInputPort("estimated_state"))
+            for name in ("velocity_command", "acceleration_feedforward"):
+                connect(law.GetOutputPort(name), velocity_servo.GetInputPort(name))
+            acceleration = velocity_servo.GetOutputPort("desired_acceleration")
+        else:
+            acceleration = law.GetOutputPort("desired_acceleration")
+        connect(acceleration, inverse_dynamics.get_input_port_desired_acceleration())
+        B = plant.MakeActuationMatrix()
+        if B.shape != (nv, nv) or not np.array_equal(B, np.eye(nv)):
+            raise ValueError(
+                f"arm {arm.url}: computed torque needs one actuator per joint, declared in joint "
+                f"order (actuation matrix = identity); got a {B.shape} actuation matrix"
+            )
+        connect(held(inverse_dynamics.get_output_port_generalized_force()),
+                plant.get_actuation_input_port())
+        position_port = None
+    elif config.law is Law.RATE:
+        servo = builder.AddSystem(Integrator(nv))
+        servo.set_name("ideal_rate_servo")
+        rate = held(law.GetOutputPort("velocity_command"))
+        connect(rate, servo.get_input_port())
+        position_port = servo.get_output_port()
+        connect(position_port, kinematics.GetInputPort("position"))
+        mux = builder.AddSystem(Multiplexer([nq, nv]))
+        mux.set_name("ideal_servo_state")
+        connect(position_port, mux.get_input_port(0))
+        connect(rate, mux.get_input_port(1))
+        state_port = mux.get_output_port()
+    else:
+        zero, eye = np.zeros((nv, nv)), np.eye(nv)
+        servo = builder.AddSystem(
+            LinearSystem(np.block([[zero, eye], [zero, zero]]), np.vstack([zero, eye]),
+                         np.eye(2 * nv), np.zeros((2 * nv, nv)))
+        )
+        servo.set_name("ideal_acceleration_servo")
+        connect(held(law.GetOutputPort("desired_acceleration")), servo.get_input_port())
+        state_port = servo.get_output_port()
+        connect(state_port, kinematics.GetInputPort("estimated_state"))
+        position_port = None
+    systems["servo"] = servo
+
+    if not dynamic:  # draw the kinematic model's configuration
+        to_pose = builder.AddSystem(
+            MultibodyPositionToGeometryPose(plant, input_multibody_state=position_port is None)
+        )
+        to_pose.set_name("position_to_geometry_pose")
+        connect(position_port if position_port is not None else state_port, to_pose.get_input_port())
+        connect(to_pose.get_output_port(), scene_graph.get_source_pose_port(plant.get_source_id()))
+
+    joint_names = tuple(
+        plant.get_joint(j).name() for j in plant.GetJointIndices() if plant.get_joint(j).num_positions() == 1
+    )
+    twist = lambda frame: named(f"w_W{frame}_W", XYZ) + named(f"v_W{frame}_W", XYZ)  # noqa: E731
+    signals = [
+        signal(error.GetOutputPort("deta"), "deta"),
+        signal(error.GetOutputPort("dq_D"), named("dq_D", XYZ)),
+        signal(error.GetOutputPort("dq_W"), named("dq_W", XYZ)),
+        signal(error.GetOutputPort("e0_W"), named("e0_W", XYZ)),
+        signal(error.GetOutputPort("phi"), "phi"),
+        signal(error.GetOutputPort("V"), "V"),
+        signal(error.GetOutputPort("quaternion_measured"), named("q_WE", WXYZ)),
+        signal(trajectory.GetOutputPort("quaternion_desired"), named("q_WD", WXYZ)),
+        signal(law.GetOutputPort("e_p_W"), named("e_p", XYZ)),
+        signal(law.GetOutputPort("K0_used"), named("K0", range(9))),
+        signal(kinematics.GetOutputPort("p_WE_W"), named("p_WE", XYZ)),
+        signal(trajectory.GetOutputPort("V_WE_desired"), twist("D")),
+        signal(state_port, named("q", joint_names) + named("v", joint_names)),
+    ]
+    if needs_velocity:
+        signals.append(signal(kinematics.GetOutputPort("V_WE_W"), twist("E")))
+    logger, columns = add_logger(builder, signals, config.log_period)
+
+    if meshcat is not None:
+        from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
+
+        params = MeshcatVisualizerParams()
+        params.publish_period = max(config.log_period, 1.0 / 32.0)
+        systems["visualizer"] = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
+
+    diagram = builder.Build()
+    diagram.set_name("qfb_closed_loop")
+    systems.update(trajectory=trajectory, kinematics=kinematics, error=error, law=law)
+    return BuiltDiagram(
+        config=config, diagram=diagram, plant=plant, scene_graph=scene_graph, arm=arm, q0=q0,
+        q_WD0=q_WD0, logger=logger, columns=columns, joint_names=joint_names, systems=systems,
+    )

@@ -1,0 +1,59 @@
+"""Writing a run's results: logs as .npz and .csv, the configuration as YAML."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from qfb_drake.config import to_dict
+from qfb_drake.simulate import SimulationResult
+
+
+def save_logs(result: SimulationResult, folder, stem: str) -> dict[str, Path]:
+    """Write ``stem.npz``, ``stem.csv`` and ``stem.yaml`` (the config) into ``folder``.
+
+    The CSV has one row per logged sample; its columns start with
+    ``t, dq_norm, deta, dq_W_x, dq_W_y, dq_W_z, phi, V, e_p_x, e_p_y, e_p_z, roll_err,
+    pitch_err, yaw_err, K0_used`` and the joint positions ``q_<joint>``; angles in rad, lengths
+    in m. The npz holds the same columns as arrays plus ``completed`` and ``message``.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    names = result.ordered_names()
+    files = {
+        "npz": folder / f"{stem}.npz",
+        "csv": folder / f"{stem}.csv",
+        "yaml": folder / f"{stem}.yaml",
+    }
+    np.savez_compressed(
+        files["npz"], **{n: result.columns[n] for n in names},
+        completed=result.completed, message=result.message,
+        config_json=json.dumps(to_dict(result.config)),
+    )
+    table = np.stack([result.columns[n] for n in names], axis=1) if len(result.t) else np.zeros((0, len(names)))
+    with open(files["csv"], "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(names)
+        writer.writerows([[f"{x:.10g}" for x in row] for row in table])
+    status = {"completed": result.completed, "message": result.message,
+              "wall_time_s": result.wall_time, "simulated_time_s": result.simulated_time}
+    files["yaml"].write_text(yaml.safe_dump({"config": to_dict(result.config), "run": status}, sort_keys=False))
+    return files
+
+
+def load_csv(path) -> dict[str, np.ndarray]:
+    """Read a log written by :func:`save_logs` back into columns (rejects NaN entries)."""
+    path = Path(path)
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows:
+        raise ValueError(f"{path}: empty log file")
+    header, body = rows[0], np.array(rows[1:], dtype=float) if len(rows) > 1 else np.zeros((0, len(rows[0])))
+    if body.size and not np.all(np.isfinite(body)):
+        bad = np.argwhere(~np.isfinite(body))[0]
+        raise ValueError(f"{path}: non-finite value in column '{header[bad[1]]}' at data row {bad[0] + 1}")
+    return {name: body[:, i] for i, name in enumerate(header)}

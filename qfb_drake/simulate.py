@@ -1,0 +1,182 @@
+"""simulate: run one configuration and return the logged signals as arrays.
+
+A run that goes wrong (a singular Jacobian, a NaN in the state) stops with a message in
+``SimulationResult.message`` and keeps everything logged up to that point.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import EventStatus
+
+from qfb_drake.config import JointLevel, Law, SimulationConfig
+from qfb_drake.control_terms import ControlFailure, solve_resolved
+from qfb_drake.diagram import BuiltDiagram, build_diagram
+from qfb_drake.telemetry import derived_columns
+
+#: Columns every log file starts with, in this order (then the joint positions, then the rest).
+LEADING_COLUMNS = (
+    "t", "dq_norm", "deta", "dq_W_x", "dq_W_y", "dq_W_z", "phi", "V", "e_p_x", "e_p_y", "e_p_z",
+    "roll_err", "pitch_err", "yaw_err", "K0_used",
+)
+
+
+@dataclass
+class SimulationResult:
+    """What a run logged. ``columns[name]`` is a 1-D array over the samples ``columns['t']``."""
+
+    config: SimulationConfig
+    columns: dict[str, np.ndarray]
+    joint_names: tuple[str, ...]
+    completed: bool
+    message: str
+    wall_time: float
+    simulated_time: float
+    q_WD0: np.ndarray
+    extras: dict = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.columns["t"]
+
+    def ordered_names(self) -> list[str]:
+        """Column names: the required leading ones, the joint positions, then the others."""
+        joints = [f"q_{n}" for n in self.joint_names]
+        first = list(LEADING_COLUMNS) + joints
+        return first + sorted(set(self.columns) - set(first))
+
+    def vectors(self, prefix: str, suffixes=("x", "y", "z")) -> np.ndarray:
+        """Stack ``prefix_<suffix>`` columns into an (N, len(suffixes)) array."""
+        return np.stack([self.columns[f"{prefix}_{s}"] for s in suffixes], axis=1)
+
+    def joint_positions(self) -> np.ndarray:
+        return np.stack([self.columns[f"q_{n}"] for n in self.joint_names], axis=1)
+
+
+class _Monitor:
+    """Stops the run on a non-finite state and prints progress to stderr."""
+
+    def __init__(self, duration: float, progress: bool):
+        self.duration = duration
+        self.progress = progress
+        self.message = ""
+        self._next_report = 0.0
+        self._start = time.perf_counter()
+
+    def __call__(self, context) -> EventStatus:
+        x = context.get_continuous_state_vector().CopyToVector()
+        if not np.all(np.isfinite(x)):
+            self.message = f"stopped at t = {context.get_time():.6g} s: the state has a NaN or infinity"
+            return EventStatus.ReachedTermination(None, self.message)
+        if self.progress and context.get_time() >= self._next_report:
+            self.report(context.get_time())
+            self._next_report += self.duration / (20.0 if sys.stderr.isatty() else 5.0)
+        return EventStatus.Succeeded()
+
+    def report(self, t: float, end: str = "\r") -> None:
+        fraction = min(t / self.duration, 1.0) if self.duration > 0 else 1.0
+        bar = "#" * int(30 * fraction)
+        elapsed = time.perf_counter() - self._start
+        if not sys.stderr.isatty():
+            end = "\n"  # one line per report in log files and CI
+        sys.stderr.write(f"[{bar:<30}] {100 * fraction:5.1f}%  t = {t:7.2f} s  wall {elapsed:6.1f} s{end}")
+        sys.stderr.flush()
+
+
+def initialize(built: BuiltDiagram, context) -> None:
+    """Set q(0), v(0) and the held commands in ``context`` (a root context of ``built.diagram``)."""
+    config, plant, diagram = built.config, built.plant, built.diagram
+    servo = built.systems["servo"]
+    law = built.systems["law"]
+    dynamic = config.joint_level is JointLevel.COMPUTED_TORQUE
+    nv = plant.num_velocities()
+
+    def set_state(q, v):
+        if dynamic:
+            plant_context = plant.GetMyMutableContextFromRoot(context)
+            plant.SetPositions(plant_context, q)
+            plant.SetVelocities(plant_context, v)
+        elif config.law is Law.RATE:
+            servo.set_integral_value(servo.GetMyMutableContextFromRoot(context), q)
+        else:
+            servo.GetMyMutableContextFromRoot(context).SetContinuousState(np.concatenate((q, v)))
+
+    set_state(built.q0, np.zeros(nv))
+    if not config.start_at_rest and (dynamic or config.law is Law.ACCELERATION):
+        law_context = law.GetMyContextFromRoot(context)
+        if config.law is Law.RATE:
+            v0 = law.GetOutputPort("velocity_command").Eval(law_context)
+        else:  # move with the desired twist: J⁺ V_d(0)
+            J = law.GetInputPort("Jv_V_WE_W").Eval(law_context)
+            V_d = law.GetInputPort("V_WE_desired").Eval(law_context)
+            v0 = solve_resolved(J, V_d, config.singular_tolerance)
+        set_state(built.q0, v0)
+    zoh = _find_subsystem(diagram, "control_zoh")
+    if zoh is not None:
+        zoh_context = zoh.GetMyMutableContextFromRoot(context)
+        zoh.SetVectorState(zoh_context, zoh.get_input_port().Eval(zoh_context))
+
+
+def _find_subsystem(diagram, name: str):
+    return diagram.GetSubsystemByName(name) if diagram.HasSubsystemNamed(name) else None
+
+
+def simulate(
+    config: SimulationConfig,
+    meshcat=None,
+    record: bool = False,
+    progress: bool = False,
+    realtime_rate: float = 0.0,
+    path=None,
+    angular_velocity=None,
+) -> SimulationResult:
+    """Build and run ``config``; return the logs (also when the run stops early).
+
+    ``meshcat``: draw into this ``pydrake.geometry.Meshcat``; ``record``: keep a replay of the
+    run in it (``meshcat.StaticHtml()`` then holds the animation). ``path``/``angular_velocity``
+    override the configured trajectory (see :func:`qfb_drake.diagram.build_diagram`).
+    """
+    built = build_diagram(config, meshcat=meshcat, path=path, angular_velocity=angular_velocity)
+    simulator = Simulator(built.diagram)
+    simulator.set_target_realtime_rate(realtime_rate)
+    integrator = simulator.get_mutable_integrator()
+    integrator.set_target_accuracy(config.integrator_accuracy)
+    context = simulator.get_mutable_context()
+    monitor = _Monitor(config.duration, progress)
+    simulator.set_monitor(monitor)
+    visualizer = built.systems.get("visualizer")
+    completed, message = True, "completed"
+    start = time.perf_counter()
+    try:
+        initialize(built, context)
+        if record and visualizer is not None:
+            visualizer.StartRecording()
+        simulator.Initialize()
+        simulator.AdvanceTo(config.duration)
+        if monitor.message:
+            completed, message = False, monitor.message
+    except ControlFailure as e:
+        completed, message = False, f"stopped at t = {context.get_time():.6g} s: {e}"
+    wall_time = time.perf_counter() - start
+    if progress and sys.stderr.isatty():
+        monitor.report(context.get_time(), end="\n")
+    if record and visualizer is not None:
+        visualizer.StopRecording()
+        visualizer.PublishRecording()
+    log = built.logger.FindLog(context)
+    raw = dict(zip(built.columns, log.data()))
+    raw["t"] = log.sample_times().copy()
+    columns = {**raw, **derived_columns(raw)} if len(raw["t"]) else raw
+    return SimulationResult(
+        config=config, columns=columns, joint_names=built.joint_names, completed=completed,
+        message=message, wall_time=wall_time, simulated_time=context.get_time(),
+        q_WD0=built.q_WD0, extras={"arm_url": built.arm.url},
+    )

@@ -1,0 +1,131 @@
+"""Bad input is rejected before any simulation step, with a message naming the problem; a run
+that goes wrong stops with a message and keeps what was logged."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qfb_drake import SimulationConfig, simulate
+from qfb_drake.config import from_dict, load_yaml
+from qfb_drake.diagram import build_diagram
+from qfb_drake.output import load_csv
+from qfb_drake.paths import Circle
+
+
+@pytest.mark.parametrize(
+    "fields,message",
+    [
+        ({"Kp": -1.0}, "'Kp' must be positive definite"),
+        ({"K0": [[1, 0, 0], [0, 1, 0]]}, "gain 'K0' must be a scalar, 3 diagonal entries or a 3x3"),
+        ({"Kv": [[1, 2, 0], [0, 1, 0], [0, 0, 1]], "law": "acceleration"}, "'Kv' must be symmetric"),
+        ({"Kw": [1.0, float("nan"), 1.0]}, "'Kw' has a non-finite entry"),
+        ({"K0": [0.2, 0.2, 0.2], "law": "acceleration"}, "acceleration law takes a scalar k0"),
+        ({"arm": "no_such_arm"}, "config field 'arm'"),
+        ({"law": "torque"}, "config field 'law' must be one of rate, acceleration"),
+        ({"feedback": "euler_angles"}, "config field 'feedback'"),
+        ({"joint_level": "magic"}, "config field 'joint_level'"),
+        ({"offset_axis": [0, 0, 0]}, "'offset_axis' must not be the zero vector"),
+        ({"offset_axis": [1, 0]}, "'offset_axis' must have 3 entries"),
+        ({"offset_angle_deg": float("nan")}, "'offset_angle_deg' must be finite"),
+        ({"duration": -1.0}, "'duration' must be a finite number > 0"),
+        ({"control_period": -1e-3}, "'control_period' must be a finite number >= 0"),
+        ({"q0": [0.1, float("nan"), 0, 0, 0, 0]}, "'q0' must hold finite numbers"),
+        ({"circle": {"radius": 0.0}}, "'circle.radius'"),
+        ({"circle": {"centre": [1.0, "a", 0.0]}}, "circle.centre"),
+        ({"Kp_typo": 1.0}, "unknown config field(s) Kp_typo"),
+        ({"circle": {"radius": 0.2, "colour": "red"}}, "unknown config field(s) circle.colour"),
+        ({"start_at_rest": "yes"}, "'start_at_rest' must be true or false"),
+    ],
+)
+def test_bad_configuration_is_rejected_naming_the_field(fields, message):
+    with pytest.raises(ValueError) as info:
+        from_dict(fields)
+    assert message in str(info.value)
+
+
+@pytest.mark.parametrize(
+    "fields,message",
+    [
+        ({"ee_frame": "gripper"}, "config field 'ee_frame': no frame named 'gripper'"),
+        ({"q0": {"joint9": 0.1}}, "config field 'q0': no joint named 'joint9'"),
+        ({"q0": [0.1, 0.2]}, "config field 'q0' has 2 entries but the arm"),
+    ],
+)
+def test_model_dependent_fields_are_rejected_at_build_time(fields, message):
+    with pytest.raises(ValueError) as info:
+        build_diagram(from_dict(fields))
+    assert message in str(info.value)
+
+
+def test_q0_by_joint_name_sets_only_those_joints():
+    from qfb_drake.arms import resolve_arm
+
+    q0 = list(resolve_arm("t3_776").q0)
+    built = build_diagram(from_dict({"q0": {f"joint{i + 1}": v for i, v in enumerate(q0)}}))
+    np.testing.assert_array_equal(built.q0, q0)
+
+
+def test_a_model_that_does_not_parse_is_rejected(tmp_path):
+    bad = tmp_path / "broken.urdf"
+    bad.write_text("<robot name='broken'><link name='base'></robot>")
+    with pytest.raises(ValueError) as info:
+        build_diagram(from_dict({"arm": str(bad), "q0": [0.0] * 6}))
+    assert "broken.urdf" in str(info.value)
+
+
+def test_yaml_file_errors(tmp_path):
+    missing = tmp_path / "missing.yaml"
+    with pytest.raises(ValueError, match="does not exist"):
+        load_yaml(missing)
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("law: [rate\n")
+    with pytest.raises(ValueError, match="not valid YAML"):
+        load_yaml(broken)
+    listing = tmp_path / "list.yaml"
+    listing.write_text("- 1\n- 2\n")
+    with pytest.raises(ValueError, match="must be a mapping"):
+        load_yaml(listing)
+    good = tmp_path / "good.yaml"
+    good.write_text("law: acceleration\nKp: [1, 2, 3]\nK0: 1.0\ncircle: {radius: 0.1}\n")
+    config = load_yaml(good)
+    assert config.law.value == "acceleration" and config.Kp == [1, 2, 3] and config.circle.radius == 0.1
+
+
+def test_log_file_with_nan_is_rejected(tmp_path):
+    path = tmp_path / "log.csv"
+    path.write_text("t,dq_norm\n0,0.7\n0.01,nan\n")
+    with pytest.raises(ValueError, match="non-finite value in column 'dq_norm' at data row 2"):
+        load_csv(path)
+
+
+def test_singular_jacobian_stops_the_run_and_keeps_the_log():
+    """A desired point 2 m beyond the hand's start is out of reach: the arm stretches until the
+    elbow is singular; the run stops with a message and the samples before it are kept."""
+    config = SimulationConfig(position_offset=[-2.0, 0.0, 0.0], duration=20.0, Kp=1.0,
+                              singular_tolerance=1e-3, log_period=0.01)
+    result = simulate(config)
+    assert not result.completed
+    assert "hand Jacobian is singular" in result.message
+    assert 0.1 < result.t[-1] < 20.0 and len(result.t) > 10
+    assert np.all(np.isfinite(result["dq_norm"]))
+
+
+def test_nan_in_the_trajectory_stops_the_run_and_keeps_the_log():
+    circle = Circle(np.array([1.4, 0.3, 0.4]), 0.2, np.array([0.0, 1.0, 0.0]), 0.1)
+
+    def path(t):
+        p, v, a = circle(t)
+        return (p, v * np.nan, a) if t > 0.5 else (p, v, a)
+
+    result = simulate(SimulationConfig(duration=2.0, log_period=0.01), path=path)
+    assert not result.completed
+    assert "non-finite value" in result.message
+    assert 0.4 < result.t[-1] <= 0.51
+
+
+def test_non_unit_quaternion_is_rejected():
+    from qfb_drake.systems import DesiredTrajectory
+
+    with pytest.raises(ValueError, match="unit quaternion"):
+        DesiredTrajectory(lambda t: (np.zeros(3),) * 3, [1.0, 0.1, 0.0, 0.0])
