@@ -490,6 +490,15 @@ def _constant_rate_trajectory(q0, w):
     return q_of_t
 
 
+def _two_rotating_frames(rng):
+    """Hand and desired frames turning at constant random rates: (w_E, w_D, q_WE(t), q_WD(t))."""
+    w_E = rng.normal(size=3)
+    w_D = rng.normal(size=3)
+    q_WE_t = _constant_rate_trajectory(random_unit_quaternion(rng), w_E)
+    q_WD_t = _constant_rate_trajectory(random_unit_quaternion(rng), w_D)
+    return w_E, w_D, q_WE_t, q_WD_t
+
+
 def _world_error_drake(q_WD, q_WE):
     """(δη, δq_W) from Drake: q_WE ⊗ q_WD*."""
     e = drake_mul(q_WE, drake_inv(q_WD))
@@ -499,10 +508,7 @@ def _world_error_drake(q_WD, q_WE):
 @pytest.mark.parametrize("seed", [19, 20, 21])
 def test_error_rate_matches_finite_differences(seed):
     rng = np.random.default_rng(seed)
-    w_E = rng.normal(size=3)
-    w_D = rng.normal(size=3)
-    q_WE_t = _constant_rate_trajectory(random_unit_quaternion(rng), w_E)
-    q_WD_t = _constant_rate_trajectory(random_unit_quaternion(rng), w_D)
+    w_E, w_D, q_WE_t, q_WD_t = _two_rotating_frames(rng)
     h = 1e-5
     # ε(t) = a(t) ε0 b(t)* with a, b rotating at |ω|/2, |ω_d|/2, so ‖ε'''‖ ≤ ((|ω|+|ω_d|)/2)³;
     # truncation (h²/6)·that ≲ 1e-10·that; samples have ~5 eps rounding -> ~6e-11 after /2h.
@@ -526,10 +532,7 @@ def test_error_rate_matches_finite_differences(seed):
 @pytest.mark.parametrize("seed", [22, 23, 24])
 def test_eq26_lyapunov_rate(seed):
     rng = np.random.default_rng(seed)
-    w_E = rng.normal(size=3)
-    w_D = rng.normal(size=3)
-    q_WE_t = _constant_rate_trajectory(random_unit_quaternion(rng), w_E)
-    q_WD_t = _constant_rate_trajectory(random_unit_quaternion(rng), w_D)
+    w_E, w_D, q_WE_t, q_WD_t = _two_rotating_frames(rng)
     h = 1e-5
 
     def V(t):  # eq. 25 directly from the two quaternions
