@@ -64,7 +64,12 @@ def gain_matrix(value, name: str) -> np.ndarray:
 
 def positive_scalar(value, name: str) -> float:
     """A finite scalar > 0, or ValueError naming ``name``."""
-    x = float(value)
+    if np.ndim(value) != 0:
+        raise ValueError(f"{name} must be a scalar; got shape {np.shape(value)}")
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number; got {value!r}") from None
     if not np.isfinite(x) or x <= 0.0:
         raise ValueError(f"{name} must be a finite number > 0; got {value!r}")
     return x
