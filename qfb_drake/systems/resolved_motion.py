@@ -66,7 +66,7 @@ class ResolvedMotionLaw(LeafSystem):
         )
 
     def jacobian(self, context) -> np.ndarray:
-        J = self._J.Eval(context)
+        J = np.asarray(self._J.Eval(context))
         if J.shape != (6, self._nv):
             raise ValueError(f"input Jv_V_WE_W must be 6x{self._nv}; got {J.shape}")
         return J
