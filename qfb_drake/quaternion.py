@@ -46,6 +46,11 @@ def skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` for 3-vectors (written out: np.cross costs ~40 µs a call on 3-vectors)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product ``a ⊗ b``; ``q_AC = multiply(q_AB, q_BC)``."""
     aw, ax, ay, az = a
@@ -139,7 +144,7 @@ def relative(q_W1: np.ndarray, q_W2: np.ndarray) -> np.ndarray:
     eta1, v1 = q_W1[0], np.asarray(q_W1[1:])
     eta2, v2 = q_W2[0], np.asarray(q_W2[1:])
     deta = eta1 * eta2 + v1 @ v2
-    dq = eta1 * v2 - eta2 * v1 - np.cross(v1, v2)
+    dq = eta1 * v2 - eta2 * v1 - cross(v1, v2)
     return np.concatenate(([deta], dq))
 
 
@@ -198,7 +203,7 @@ def error_rate(
     """
     dw = np.asarray(w_WE_W) - np.asarray(w_WD_W)
     deta_dot = -0.5 * float(dq_W @ dw)
-    dq_W_dot = 0.5 * (deta * dw + np.cross(np.asarray(w_WE_W) + np.asarray(w_WD_W), dq_W))
+    dq_W_dot = 0.5 * (deta * dw + cross(np.asarray(w_WE_W) + np.asarray(w_WD_W), dq_W))
     return deta_dot, dq_W_dot
 
 

@@ -35,7 +35,9 @@ the rotations (q ≡ −q), so what the law sees depends on a sign policy:
   in δη cannot switch h back and forth. h(0) = +1 if δη(0) ≥ 0 else −1.
 
 For the EULER_ROTATION form e0 = 2 δη δq = sin φ r is invariant under (δη, δq) → −(δη, δq),
-so the three policies give the same feedback (their δη, V and h outputs still differ).
+so in the resolved-rate law the three policies give the same feedback (their δη, V and h
+outputs still differ). The resolved-acceleration law's eq. 44 gain (2 δη)⁻¹ carries the sign
+of δη, so there K0 e0 = δq and the policies matter again (``continuous`` unwinds).
 
 The memory (last measured quaternion, h and the switch count) is updated every
 ``update_period`` seconds, or at every simulator step when ``update_period`` is 0.
@@ -64,7 +66,7 @@ class SignPolicy(str, Enum):
 
 # Layout of the discrete state: [q_WE at the last update (4), h, switch count].
 _Q, _H, _SWITCHES = slice(0, 4), 4, 5
-# Layout of the cache entry: [q_WE(4), δη, δq_D(3), δq_W(3), e0_W(3), φ, V].
+# Layout of the cache entry: [q_WE(4), δη, δq_D(3), δq_W(3), e0_W(3), φ, V, sign applied].
 _OUTPUTS = (
     ("quaternion_measured", 0, 4), ("deta", 4, 1), ("dq_D", 5, 3), ("dq_W", 8, 3),
     ("e0_W", 11, 3), ("phi", 14, 1), ("V", 15, 1),
@@ -99,7 +101,7 @@ class QuaternionError(LeafSystem):
             self.DeclarePerStepDiscreteUpdateEvent(self._update)
         self._error = self.DeclareCacheEntry(
             "quaternion error",
-            ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(16)), calc=self._calc),
+            ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(17)), calc=self._calc),
             prerequisites_of_calc={
                 self._X_WE.ticket(), self._q_WD.ticket(), self.discrete_state_ticket(self._memory)
             },
@@ -163,7 +165,7 @@ class QuaternionError(LeafSystem):
         abstract_value.set_value(
             np.concatenate(
                 (q_WE, [deta], dq_D, dq_W, feedback_vector(self._feedback, deta, dq_W),
-                 [quat.error_angle(deta, dq_D), quat.lyapunov_rate_law(deta)])
+                 [quat.error_angle(deta, dq_D), quat.lyapunov_rate_law(deta), sign])
             )
         )
 
@@ -176,8 +178,8 @@ class QuaternionError(LeafSystem):
 
     def _update(self, context, discrete_state) -> EventStatus:
         state = self._state(context).copy()
-        q_WE = self._measured(context, state[_Q])
-        _, deta, _ = self._raw_error(context, q_WE)
+        error = self._error.Eval(context)  # of the state before this update: reuse it
+        q_WE, deta = error[0:4], error[4] * error[16]  # δη before the policy's sign
         h = state[_H]
         if self._sign_policy is SignPolicy.HYBRID:
             new_h = -h if h * deta < -self._delta else h  # the jump set h δη ≤ −δ

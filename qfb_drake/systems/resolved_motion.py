@@ -56,6 +56,10 @@ class ResolvedMotionLaw(LeafSystem):
         )
 
     @property
+    def num_velocities(self) -> int:
+        return self._nv
+
+    @property
     def feedback(self) -> FeedbackForm:
         return self._feedback
 
