@@ -22,7 +22,7 @@ Method
      smallest worst-case cond(J) that keeps every joint inside its limits (near-ties go to the
      smaller |q0|).  The script says whether qfb_drake.arms.ARMS still matches.
 
-    python models/find_start_pose.py            # both arms
+    python models/find_start_pose.py            # every arm
     python models/find_start_pose.py srs7       # one arm
 """
 
@@ -79,6 +79,8 @@ def srs7_postures() -> tuple[tuple[float, ...], ...]:
 SRS7_CENTRE = (0.0, 0.5, 0.3)
 TASKS = {
     "t3_776": Task("t3_776", (1.6, 0.3, 0.4), random_seeds=64),
+    # Same arm, offset continuous-roll wrist: the same centre and seeds as the t3_776.
+    "t3_776_offset": Task("t3_776_offset", (1.6, 0.3, 0.4), random_seeds=64),
     "srs7": Task("srs7", SRS7_CENTRE, posture_seeds=srs7_postures()),
 }
 
@@ -207,7 +209,8 @@ def candidates(kin: Kinematics, task: Task) -> list[np.ndarray]:
         if q is None:
             continue
         q = wrap(q, kin)
-        if kin.within_limits(q) and all(np.linalg.norm(q - f) > 1e-3 for f in found):
+        # Continuous joints: +pi and -pi (any 2 pi apart) are the same solution.
+        if kin.within_limits(q) and all(np.linalg.norm(wrap(q - f, kin)) > 1e-3 for f in found):
             found.append(q)
     return found
 

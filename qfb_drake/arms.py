@@ -1,13 +1,16 @@
 """The arm models shipped with qfb_drake and one helper to load them into a MultibodyPlant.
 
-Two models live in ``models/`` (installed as ``qfb_drake.models``), loaded through the ROS
+Three models live in ``models/`` (installed as ``qfb_drake.models``), loaded through the ROS
 package ``qfb_drake`` (``models/package.xml``):
 
 * ``t3_776`` -- Cincinnati Milacron T3-776-like 6R arm with the 61/61 deg three-roll wrist
-  (Yuan 1988 section V robot), base frame at the shoulder;
+  (Yuan 1988 section V robot), base frame at the shoulder: a nonorthogonal spherical
+  continuous-roll wrist;
+* ``t3_776_offset`` -- the same arm with a nonspherical orthogonal continuous-roll wrist (axes
+  4 and 5 meet at W, axes 5 and 6 at W + (0, 0.10, 0); the offset is an estimate);
 * ``srs7`` -- 7-DOF spherical-roll-spherical arm with KUKA LBR iiwa 14-like proportions.
 
-Both have a massless ``hand`` frame whose z axis is the approach vector a (y = slide s,
+All have a massless ``hand`` frame whose z axis is the approach vector a (y = slide s,
 x = normal n, i.e. R_WH = [n s a] in Yuan's notation).
 
 Start poses (``ArmSpec.q0``) are for the section-V task: the hand follows a circle of radius
@@ -77,6 +80,25 @@ ARMS: dict[str, ArmSpec] = {
             "shoulder (Yuan 1988 section V); section-V start: max cond(J) 5.54."
         ),
     ),
+    "t3_776_offset": ArmSpec(
+        name="t3_776_offset",
+        url="package://qfb_drake/t3_776_offset.urdf",
+        ee_frame="hand",
+        # models/find_start_pose.py; max cond(J) 4.552 over the yaw path and the circle.
+        q0=(
+            0.11032155059018524,
+            0.4626178610015335,
+            -0.13637004285497384,
+            1.283861905676531e-12,
+            1.244548508645175,
+            -1.4604747762059782,
+        ),
+        circle_centre=(1.6, 0.3, 0.4),
+        description=(
+            "T3-776-like 6R arm with a nonspherical orthogonal continuous-roll wrist (offset "
+            "s = 0.10 m along axis 5, an estimate); section-V start: max cond(J) 4.55."
+        ),
+    ),
     "srs7": ArmSpec(
         name="srs7",
         url="package://qfb_drake/srs7.urdf",
@@ -140,13 +162,23 @@ def _looks_like_model(name_or_url: str) -> bool:
     )
 
 
+#: Not a model: an ideal hand with J = I (``qfb_drake.systems.FreeHand``), for studies of the
+#: orientation error dynamics alone (the diagram builds no plant for it).
+FREE_HAND = ArmSpec(
+    name="free_hand", url="", ee_frame="hand", q0=(), circle_centre=(0.0, 0.0, 0.0),
+    description="ideal hand moving exactly as commanded (eqs. 21-24), no arm",
+)
+
+
 def resolve_arm(name_or_url: str) -> ArmSpec:
     """A registered arm by name or URL, or a bare ``ArmSpec`` for any other model URL/path.
 
     An unregistered URL or file path gives ``ArmSpec(name=url, url=url, ee_frame="hand",
-    q0=(), circle_centre=(0, 0, 0), description="user model")``.  An unknown plain name
-    raises ValueError listing the known arms.
+    q0=(), circle_centre=(0, 0, 0), description="user model")``.  ``"free_hand"`` gives
+    :data:`FREE_HAND`. An unknown plain name raises ValueError listing the known arms.
     """
+    if name_or_url == FREE_HAND.name:
+        return FREE_HAND
     if name_or_url in ARMS:
         return ARMS[name_or_url]
     for spec in ARMS.values():
@@ -162,7 +194,7 @@ def resolve_arm(name_or_url: str) -> ArmSpec:
             description="user model",
         )
     raise ValueError(
-        f"unknown arm {name_or_url!r}; known arms: {', '.join(sorted(ARMS))} "
+        f"unknown arm {name_or_url!r}; known arms: {', '.join(sorted(ARMS))}, free_hand "
         "(or give a package:// URL or a model file path)"
     )
 

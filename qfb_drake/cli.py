@@ -33,6 +33,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--feedback", choices=[m.value for m in cfg.FeedbackForm])
     p.add_argument("--sign-policy", choices=[m.value for m in cfg.SignPolicy])
     p.add_argument("--joint-level", choices=[m.value for m in cfg.JointLevel])
+    p.add_argument("--kinematics", choices=[m.value for m in cfg.KinematicsBackend],
+                   help="hand kinematics from the plant (default) or the zero-reference model")
     p.add_argument("--arm", help="registered arm name or a package:// URL / file path")
     p.add_argument("--ee-frame", help="end-effector frame name")
     p.add_argument("--q0", type=float, nargs="+", help="initial joint positions, rad")
@@ -58,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 FLAG_FIELDS = {
     "law": "law", "feedback": "feedback", "sign_policy": "sign_policy",
-    "joint_level": "joint_level", "arm": "arm", "ee_frame": "ee_frame", "q0": "q0",
+    "joint_level": "joint_level", "kinematics": "kinematics", "arm": "arm", "ee_frame": "ee_frame", "q0": "q0",
     "offset_axis": "offset_axis", "offset_angle": "offset_angle_deg",
     "position_offset": "position_offset", "desired_angular_velocity": "desired_angular_velocity",
     "Kv_joint": "Kv_joint", "duration": "duration", "control_period": "control_period",

@@ -37,6 +37,13 @@ class JointLevel(str, Enum):
     COMPUTED_TORQUE = "computed_torque"  # MultibodyPlant dynamics + Drake's InverseDynamics
 
 
+class KinematicsBackend(str, Enum):
+    """Where the laws' X_WE, J, V_WE and J̇θ̇ come from (both give the same numbers to ~1e-15)."""
+
+    PLANT = "plant"  # HandKinematics: the MultibodyPlant's kinematics
+    ZERO_REFERENCE = "zero_reference"  # ZeroReferenceKinematics: axes at q = 0 (Gupta 1986)
+
+
 @dataclass
 class CircleConfig:
     """The section-V path: a circle of ``radius`` at ``speed`` in the plane with ``normal``."""
@@ -60,7 +67,14 @@ class SimulationConfig:
     law: Law = Law.RATE
     feedback: FeedbackForm = FeedbackForm.QUATERNION
     sign_policy: SignPolicy = SignPolicy.SHORTEST
+    hysteresis: float = 0.2  # δ of the hybrid sign policy, 0 < δ < 1
+    flip_desired_quaternion: bool = False  # start q_WD in the other hemisphere (same rotation)
+    orientation_noise_deg: float = 0.0  # rms measurement noise on the hand orientation
+    noise_seed: int = 0
     joint_level: JointLevel = JointLevel.KINEMATIC
+    # plant: the MultibodyPlant's kinematics; zero_reference: the same from the joint axes at
+    # q = 0, read off the plant (qfb_drake.zero_reference)
+    kinematics: KinematicsBackend = KinematicsBackend.PLANT
     Kp: Gain = 1.0
     K0: Optional[Gain] = None  # None: 0.2 for the rate law (section V), 1 for eq. 40/44
     Kv: Gain = 2.0  # acceleration law, eq. 34
@@ -112,6 +126,10 @@ def _coerce(value, annotation, name: str):
     if annotation is bool:
         if not isinstance(value, bool):
             raise ValueError(f"config field '{name}' must be true or false; got {value!r}")
+        return value
+    if annotation is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"config field '{name}' must be an integer; got {value!r}")
         return value
     if annotation is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -210,7 +228,7 @@ def _positive(value: float, name: str, allow_zero: bool = False) -> None:
 
 def validate(config: SimulationConfig) -> None:
     """Check every field that can be checked without the arm model; raise ValueError."""
-    for name in ("law", "feedback", "sign_policy", "joint_level"):
+    for name in ("law", "feedback", "sign_policy", "joint_level", "kinematics"):
         annotation = typing.get_type_hints(SimulationConfig)[name]
         setattr(config, name, _coerce(getattr(config, name), annotation, name))
     for name in ("Kp", "Kv", "Kw"):
@@ -222,6 +240,9 @@ def validate(config: SimulationConfig) -> None:
                 f"or k0 (2 δη)^-1 I, eq. 44); got {config.K0!r}"
             )
         gain_matrix(config.K0, "'K0'")
+    if not 0.0 < config.hysteresis < 1.0:
+        raise ValueError(f"config field 'hysteresis' must be in (0, 1); got {config.hysteresis}")
+    _positive(config.orientation_noise_deg, "orientation_noise_deg", allow_zero=True)
     _positive(config.Kv_joint, "Kv_joint")
     _positive(config.deta_min, "deta_min")
     if config.deta_min >= 1.0:

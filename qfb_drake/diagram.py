@@ -3,7 +3,9 @@
 Subsystems are named (``desired_trajectory``, ``hand_kinematics``, ``quaternion_error``,
 ``resolved_rate`` or ``resolved_acceleration``, ``ideal_rate_servo`` / ``ideal_acceleration_servo``
 or ``inverse_dynamics`` (+ ``joint_velocity_servo``), ``control_zoh``, ``telemetry_logger``)
-so that ``diagram.GetSubsystemByName`` finds them.
+so that ``diagram.GetSubsystemByName`` finds them. ``hand_kinematics`` is a HandKinematics
+(``kinematics: plant``) or a ZeroReferenceKinematics built from the plant at q = 0
+(``kinematics: zero_reference``); the two have the same ports.
 
 Joint levels:
 
@@ -13,6 +15,9 @@ Joint levels:
 * computed torque: the MultibodyPlant's dynamics, torques from Drake's InverseDynamics
   (Newton–Euler) on the measured state; the acceleration law feeds it θ̈_C, the rate law feeds it
   through :class:`JointVelocityServo`.
+
+With ``arm: free_hand`` there is no arm: a :class:`FreeHand` moves exactly as commanded (J = I),
+which is eqs. 21–24 (rate) or 35–36 (acceleration) themselves.
 
 With ``control_period > 0`` the joint-level command (θ̇_C, θ̈_C or the torque) is sampled and held
 (ZeroOrderHold), as a digital controller does; with 0 the control is continuous in time.
@@ -26,6 +31,7 @@ import numpy as np
 from pydrake.geometry import SceneGraph
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.multibody.tree import FrameIndex
+from pydrake.math import RigidTransform
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import (
@@ -35,11 +41,13 @@ from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 
 from qfb_drake import paths
 from qfb_drake import quaternion as quat
-from qfb_drake.arms import ArmSpec, load_arm, resolve_arm
-from qfb_drake.config import JointLevel, Law, SimulationConfig, validate
+from qfb_drake.arms import FREE_HAND, ArmSpec, load_arm, resolve_arm
+from qfb_drake import zero_reference
+from qfb_drake.config import JointLevel, KinematicsBackend, Law, SimulationConfig, validate
 from qfb_drake.systems import (
-    DesiredTrajectory, HandKinematics, JointVelocityServo, QuaternionError,
-    ResolvedAccelerationController, ResolvedRateController, constant_angular_velocity,
+    DesiredTrajectory, FreeHand, HandKinematics, JointVelocityServo, OrientationNoise, QuaternionError,
+    ResolvedAccelerationController, ResolvedRateController, ZeroReferenceKinematics,
+    constant_angular_velocity,
 )
 from qfb_drake.telemetry import WXYZ, XYZ, add_logger, named, signal
 
@@ -50,8 +58,8 @@ class BuiltDiagram:
 
     config: SimulationConfig
     diagram: object
-    plant: MultibodyPlant
-    scene_graph: SceneGraph
+    plant: MultibodyPlant | None  # None for the free hand
+    scene_graph: SceneGraph | None
     arm: ArmSpec
     q0: np.ndarray
     q_WD0: np.ndarray
@@ -89,18 +97,23 @@ def _hand_frame(plant: MultibodyPlant, name: str, url: str):
     return plant.GetFrameByName(name)
 
 
-def _desired_start(plant, frame_E, q0: np.ndarray, config: SimulationConfig):
+def _hand_pose(plant, frame_E, q0: np.ndarray):
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, q0)
+    return plant.CalcRelativeTransform(context, plant.world_frame(), frame_E)
+
+
+def _desired_start(X_WE0: RigidTransform, config: SimulationConfig):
     """Initial desired quaternion and the position path, both anchored at the hand's start.
 
     The hand starts rotated by ``offset_angle_deg`` about ``offset_axis`` (in W) from the desired
     orientation, ``q_WE(0) = rot ⊗ q_WD(0)``, and displaced by ``position_offset`` from p_d(0).
     """
-    context = plant.CreateDefaultContext()
-    plant.SetPositions(context, q0)
-    X_WE0 = plant.CalcRelativeTransform(context, plant.world_frame(), frame_E)
     q_WE0 = quat.from_rotation_matrix(X_WE0.rotation().matrix())
     offset = quat.from_axis_angle(config.offset_axis, np.radians(config.offset_angle_deg))
     q_WD0 = quat.multiply(quat.conjugate(offset), q_WE0)
+    if config.flip_desired_quaternion:
+        q_WD0 = -q_WD0
     c = config.circle
     phase = np.radians(c.start_phase_deg)
     template = paths.Circle(np.zeros(3), c.radius, np.asarray(c.normal, float), c.speed, phase,
@@ -114,18 +127,22 @@ def _desired_start(plant, frame_E, q0: np.ndarray, config: SimulationConfig):
     return q_WD0, circle
 
 
-def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_velocity=None) -> BuiltDiagram:
-    """Assemble the closed loop described by ``config`` (validated first).
+@dataclass
+class _Hand:
+    """The moving side of the loop: an arm model with its kinematics system, or a FreeHand."""
 
-    ``path`` (a :mod:`qfb_drake.paths` callable) and ``angular_velocity`` (``t -> (w, ẇ)``)
-    override the configuration's circle and constant ω_d, for users with their own trajectories.
-    ``meshcat``: a ``pydrake.geometry.Meshcat`` to draw into, or None.
-    """
-    validate(config)
-    arm = resolve_arm(config.arm)
-    builder = DiagramBuilder()
-    dynamic = config.joint_level is JointLevel.COMPUTED_TORQUE
-    if dynamic:
+    kinematics: object
+    nv: int
+    X_WE0: RigidTransform
+    plant: object = None
+    scene_graph: object = None
+    q0: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    joint_names: tuple[str, ...] = ()
+
+
+def _add_arm(builder, config: SimulationConfig, arm: ArmSpec, needs_velocity: bool) -> _Hand:
+    """Plant (a subsystem only under computed torque), scene graph and the kinematics backend."""
+    if config.joint_level is JointLevel.COMPUTED_TORQUE:
         plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
     else:
         scene_graph = builder.AddSystem(SceneGraph())
@@ -139,8 +156,33 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         raise ValueError(f"arm {arm.url}: only revolute/prismatic chains are supported (nq == nv); got nq={nq}, nv={nv}")
     frame_E = _hand_frame(plant, config.ee_frame or arm.ee_frame, arm.url)
     q0 = _resolve_q0(plant, config, arm)
-    q_WD0, circle = _desired_start(plant, frame_E, q0, config)
+    if config.kinematics is KinematicsBackend.ZERO_REFERENCE:  # same ports, from the axes at q = 0
+        try:
+            description = zero_reference.from_plant(plant, frame_E, arm.name)
+        except ValueError as e:
+            raise ValueError(f"config field 'kinematics': {e}") from None
+        kinematics = builder.AddSystem(ZeroReferenceKinematics(description, with_velocity=needs_velocity))
+    else:
+        kinematics = builder.AddSystem(HandKinematics(plant, frame_E, with_velocity=needs_velocity))
+    kinematics.set_name("hand_kinematics")
+    joint_names = tuple(
+        plant.get_joint(j).name() for j in plant.GetJointIndices() if plant.get_joint(j).num_positions() == 1
+    )
+    return _Hand(kinematics, nv, _hand_pose(plant, frame_E, q0), plant, scene_graph, q0, joint_names)
 
+
+def _add_free_hand(builder, config: SimulationConfig) -> _Hand:
+    """A FreeHand starting at the world origin, aligned with W."""
+    if config.joint_level is JointLevel.COMPUTED_TORQUE:
+        raise ValueError("config field 'joint_level': the free hand has no dynamics; use kinematic")
+    hand = builder.AddSystem(FreeHand(RigidTransform(), second_order=config.law is Law.ACCELERATION))
+    hand.set_name("free_hand")
+    return _Hand(hand, 6, RigidTransform())
+
+
+def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_velocity: bool):
+    """Trajectory (eq. 23), quaternion error (eqs. 13/27/30) and the law (eq. 20 or 34), wired."""
+    q_WD0, circle = _desired_start(hand.X_WE0, config)
     period = config.control_period
     w_d = np.asarray(config.desired_angular_velocity, float)
     if angular_velocity is None and np.any(w_d != 0.0):
@@ -149,25 +191,32 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         DesiredTrajectory(path or circle, q_WD0, angular_velocity, period=period or 1e-3)
     )
     trajectory.set_name("desired_trajectory")
-    needs_velocity = dynamic or config.law is Law.ACCELERATION
-    kinematics = builder.AddSystem(HandKinematics(plant, frame_E, with_velocity=needs_velocity))
-    kinematics.set_name("hand_kinematics")
-    error = builder.AddSystem(QuaternionError(config.feedback, config.sign_policy))
+    error = builder.AddSystem(
+        QuaternionError(config.feedback, config.sign_policy, config.hysteresis, update_period=period)
+    )
     error.set_name("quaternion_error")
     K0 = config.K0 if config.K0 is not None else config.k0_default()
     if config.law is Law.RATE:
-        law = ResolvedRateController(nv, config.Kp, K0, config.feedback, config.singular_tolerance)
+        law = ResolvedRateController(hand.nv, config.Kp, K0, config.feedback, config.singular_tolerance)
         law.set_name("resolved_rate")
     else:
         law = ResolvedAccelerationController(
-            nv, config.Kp, config.Kv, config.Kw, float(np.ravel(K0)[0]), config.feedback,
+            hand.nv, config.Kp, config.Kv, config.Kw, float(np.ravel(K0)[0]), config.feedback,
             config.deta_min, config.singular_tolerance,
         )
         law.set_name("resolved_acceleration")
     builder.AddSystem(law)
 
     connect = builder.Connect
-    connect(kinematics.GetOutputPort("X_WE"), error.GetInputPort("X_WE"))
+    kinematics = hand.kinematics
+    if config.orientation_noise_deg > 0.0:
+        noise = builder.AddSystem(OrientationNoise(
+            np.radians(config.orientation_noise_deg), period or 1e-3, config.noise_seed))
+        noise.set_name("orientation_noise")
+        connect(kinematics.GetOutputPort("X_WE"), noise.get_input_port())
+        connect(noise.get_output_port(), error.GetInputPort("X_WE"))
+    else:
+        connect(kinematics.GetOutputPort("X_WE"), error.GetInputPort("X_WE"))
     connect(trajectory.GetOutputPort("quaternion_desired"), error.GetInputPort("quaternion_desired"))
     for name in ("X_WE", "Jv_V_WE_W") + (("V_WE_W", "AsBias_WE_W") if needs_velocity else ()):
         connect(kinematics.GetOutputPort(name), law.GetInputPort(name))
@@ -176,28 +225,34 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
             connect(trajectory.GetOutputPort(name), law.GetInputPort(name))
     for name in ("e0_W", "deta", "dq_W"):
         connect(error.GetOutputPort(name), law.GetInputPort(name))
+    return q_WD0, trajectory, error, law
 
-    def held(port, name="control_zoh"):
-        """The port sampled every control period and held (or the port itself if continuous)."""
-        if period == 0.0:
-            return port
-        zoh = builder.AddSystem(ZeroOrderHold(period, port.size()))
-        zoh.set_name(name)
-        connect(port, zoh.get_input_port())
-        return zoh.get_output_port()
 
-    systems = {}
-    if dynamic:
+def _held(builder, port, period: float):
+    """The port sampled every control period and held (or the port itself if continuous)."""
+    if period == 0.0:
+        return port
+    zoh = builder.AddSystem(ZeroOrderHold(period, port.size()))
+    zoh.set_name("control_zoh")
+    builder.Connect(port, zoh.get_input_port())
+    return zoh.get_output_port()
+
+
+def _add_joint_level(builder, config, hand: _Hand, law):
+    """Ideal servos or computed torque for an arm; returns (servo, state port)."""
+    connect = builder.Connect
+    plant, kinematics, nv = hand.plant, hand.kinematics, hand.nv
+    period = config.control_period
+    if config.joint_level is JointLevel.COMPUTED_TORQUE:
         inverse_dynamics = builder.AddSystem(
             InverseDynamics(plant, InverseDynamics.InverseDynamicsMode.kInverseDynamics)
         )
         inverse_dynamics.set_name("inverse_dynamics")
-        servo = inverse_dynamics
         state_port = plant.get_state_output_port()
         connect(state_port, kinematics.GetInputPort("estimated_state"))
         connect(state_port, inverse_dynamics.get_input_port_estimated_state())
         if config.law is Law.RATE:
-            velocity_servo = builder.AddSystem(JointVelocityServo(nq, nv, config.Kv_joint))
+            velocity_servo = builder.AddSystem(JointVelocityServo(nv, nv, config.Kv_joint))
             velocity_servo.set_name("joint_velocity_servo")
             connect(state_port, velocity_servo.GetInputPort("estimated_state"))
             for name in ("velocity_command", "acceleration_feedforward"):
@@ -209,20 +264,20 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         B = plant.MakeActuationMatrix()
         if B.shape != (nv, nv) or not np.array_equal(B, np.eye(nv)):
             raise ValueError(
-                f"arm {arm.url}: computed torque needs one actuator per joint, declared in joint "
+                f"arm model: computed torque needs one actuator per joint, declared in joint "
                 f"order (actuation matrix = identity); got a {B.shape} actuation matrix"
             )
-        connect(held(inverse_dynamics.get_output_port_generalized_force()),
+        connect(_held(builder, inverse_dynamics.get_output_port_generalized_force(), period),
                 plant.get_actuation_input_port())
-        position_port = None
-    elif config.law is Law.RATE:
+        return inverse_dynamics, state_port
+    if config.law is Law.RATE:
         servo = builder.AddSystem(Integrator(nv))
         servo.set_name("ideal_rate_servo")
-        rate = held(law.GetOutputPort("velocity_command"))
+        rate = _held(builder, law.GetOutputPort("velocity_command"), period)
         connect(rate, servo.get_input_port())
         position_port = servo.get_output_port()
         connect(position_port, kinematics.GetInputPort("position"))
-        mux = builder.AddSystem(Multiplexer([nq, nv]))
+        mux = builder.AddSystem(Multiplexer([nv, nv]))
         mux.set_name("ideal_servo_state")
         connect(position_port, mux.get_input_port(0))
         connect(rate, mux.get_input_port(1))
@@ -234,23 +289,47 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
                          np.eye(2 * nv), np.zeros((2 * nv, nv)))
         )
         servo.set_name("ideal_acceleration_servo")
-        connect(held(law.GetOutputPort("desired_acceleration")), servo.get_input_port())
+        connect(_held(builder, law.GetOutputPort("desired_acceleration"), period), servo.get_input_port())
         state_port = servo.get_output_port()
         connect(state_port, kinematics.GetInputPort("estimated_state"))
         position_port = None
-    systems["servo"] = servo
-
-    if not dynamic:  # draw the kinematic model's configuration
-        to_pose = builder.AddSystem(
-            MultibodyPositionToGeometryPose(plant, input_multibody_state=position_port is None)
-        )
-        to_pose.set_name("position_to_geometry_pose")
-        connect(position_port if position_port is not None else state_port, to_pose.get_input_port())
-        connect(to_pose.get_output_port(), scene_graph.get_source_pose_port(plant.get_source_id()))
-
-    joint_names = tuple(
-        plant.get_joint(j).name() for j in plant.GetJointIndices() if plant.get_joint(j).num_positions() == 1
+    # Draw the kinematic model's configuration (the plant is not a subsystem here).
+    to_pose = builder.AddSystem(
+        MultibodyPositionToGeometryPose(plant, input_multibody_state=position_port is None)
     )
+    to_pose.set_name("position_to_geometry_pose")
+    connect(position_port if position_port is not None else state_port, to_pose.get_input_port())
+    connect(to_pose.get_output_port(), hand.scene_graph.get_source_pose_port(plant.get_source_id()))
+    return servo, state_port
+
+
+def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_velocity=None) -> BuiltDiagram:
+    """Assemble the closed loop described by ``config`` (validated first).
+
+    ``path`` (a :mod:`qfb_drake.paths` callable) and ``angular_velocity`` (``t -> (w, ẇ)``)
+    override the configuration's circle and constant ω_d, for users with their own trajectories.
+    ``meshcat``: a ``pydrake.geometry.Meshcat`` to draw into, or None.
+    """
+    validate(config)
+    arm = resolve_arm(config.arm)
+    builder = DiagramBuilder()
+    needs_velocity = config.joint_level is JointLevel.COMPUTED_TORQUE or config.law is Law.ACCELERATION
+    free = arm is FREE_HAND
+    hand = _add_free_hand(builder, config) if free else _add_arm(builder, config, arm, needs_velocity)
+    q_WD0, trajectory, error, law = _add_controller(
+        builder, config, hand, path, angular_velocity, needs_velocity)
+    if free:
+        command = "desired_acceleration" if config.law is Law.ACCELERATION else "velocity_command"
+        builder.Connect(_held(builder, law.GetOutputPort(command), config.control_period),
+                        hand.kinematics.get_input_port())
+        servo, state_port = hand.kinematics, hand.kinematics.GetOutputPort("state")
+        state_columns = named("hand_p", XYZ) + named("hand_q", WXYZ) + (
+            named("hand_w", XYZ) + named("hand_v", XYZ) if needs_velocity else ())
+    else:
+        servo, state_port = _add_joint_level(builder, config, hand, law)
+        state_columns = named("q", hand.joint_names) + named("v", hand.joint_names)
+
+    kinematics = hand.kinematics
     twist = lambda frame: named(f"w_W{frame}_W", XYZ) + named(f"v_W{frame}_W", XYZ)  # noqa: E731
     signals = [
         signal(error.GetOutputPort("deta"), "deta"),
@@ -259,29 +338,35 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         signal(error.GetOutputPort("e0_W"), named("e0_W", XYZ)),
         signal(error.GetOutputPort("phi"), "phi"),
         signal(error.GetOutputPort("V"), "V"),
+        signal(error.GetOutputPort("h"), "h"),
+        signal(error.GetOutputPort("switch_count"), "switch_count"),
         signal(error.GetOutputPort("quaternion_measured"), named("q_WE", WXYZ)),
         signal(trajectory.GetOutputPort("quaternion_desired"), named("q_WD", WXYZ)),
         signal(law.GetOutputPort("e_p_W"), named("e_p", XYZ)),
         signal(law.GetOutputPort("K0_used"), named("K0", range(9))),
         signal(kinematics.GetOutputPort("p_WE_W"), named("p_WE", XYZ)),
         signal(trajectory.GetOutputPort("V_WE_desired"), twist("D")),
-        signal(state_port, named("q", joint_names) + named("v", joint_names)),
+        signal(state_port, state_columns),
     ]
     if needs_velocity:
         signals.append(signal(kinematics.GetOutputPort("V_WE_W"), twist("E")))
     logger, columns = add_logger(builder, signals, config.log_period)
 
+    systems = {"servo": servo}
     if meshcat is not None:
+        if free:
+            raise ValueError("the free hand has no geometry to show in meshcat")
         from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
 
         params = MeshcatVisualizerParams()
         params.publish_period = max(config.log_period, 1.0 / 32.0)
-        systems["visualizer"] = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
+        systems["visualizer"] = MeshcatVisualizer.AddToBuilder(builder, hand.scene_graph, meshcat, params)
 
     diagram = builder.Build()
     diagram.set_name("qfb_closed_loop")
     systems.update(trajectory=trajectory, kinematics=kinematics, error=error, law=law)
     return BuiltDiagram(
-        config=config, diagram=diagram, plant=plant, scene_graph=scene_graph, arm=arm, q0=q0,
-        q_WD0=q_WD0, logger=logger, columns=columns, joint_names=joint_names, systems=systems,
+        config=config, diagram=diagram, plant=hand.plant, scene_graph=hand.scene_graph, arm=arm,
+        q0=hand.q0, q_WD0=q_WD0, logger=logger, columns=columns, joint_names=hand.joint_names,
+        systems=systems,
     )

@@ -17,6 +17,7 @@ from pydrake.systems.framework import EventStatus
 from qfb_drake.config import JointLevel, Law, SimulationConfig
 from qfb_drake.control_terms import ControlFailure, solve_resolved
 from qfb_drake.diagram import BuiltDiagram, build_diagram
+from qfb_drake.systems import FreeHand
 from qfb_drake.telemetry import derived_columns
 
 #: Columns every log file starts with, in this order (then the joint positions, then the rest).
@@ -97,10 +98,14 @@ def initialize(built: BuiltDiagram, context) -> None:
     servo = built.systems["servo"]
     law = built.systems["law"]
     dynamic = config.joint_level is JointLevel.COMPUTED_TORQUE
-    nv = plant.num_velocities()
 
     def set_state(q, v):
-        if dynamic:
+        if isinstance(servo, FreeHand):
+            servo_context = servo.GetMyMutableContextFromRoot(context)
+            servo.set_default_state(servo_context)
+            if config.law is Law.ACCELERATION:
+                servo.set_twist(servo_context, v)
+        elif dynamic:
             plant_context = plant.GetMyMutableContextFromRoot(context)
             plant.SetPositions(plant_context, q)
             plant.SetVelocities(plant_context, v)
@@ -109,6 +114,7 @@ def initialize(built: BuiltDiagram, context) -> None:
         else:
             servo.GetMyMutableContextFromRoot(context).SetContinuousState(np.concatenate((q, v)))
 
+    nv = law.num_velocities
     set_state(built.q0, np.zeros(nv))
     if not config.start_at_rest and (dynamic or config.law is Law.ACCELERATION):
         law_context = law.GetMyContextFromRoot(context)
