@@ -28,15 +28,34 @@ from qfb_drake.control_terms import FeedbackForm
 
 
 def error_angle(t, phi0: float, k: float, form: FeedbackForm) -> np.ndarray:
-    """φ(t) for the fixed-axis solution of eq. 22 (module docstring)."""
+    """φ(t) for the fixed-axis solution of eq. 22 (module docstring).
+
+    The δq form holds for 0 ≤ φ0 < 2π (φ0 > π is a start with δη < 0 under the continuous
+    sign policy: the unwinding run); the Euler form for 0 ≤ φ0 ≤ π, φ0 = π staying at π.
+    """
     t = np.asarray(t, dtype=float)
-    if not 0.0 <= phi0 <= np.pi:
-        raise ValueError(f"phi0 must be in [0, pi]; got {phi0}")
     if FeedbackForm(form) is FeedbackForm.QUATERNION:
+        if not 0.0 <= phi0 < 2.0 * np.pi:
+            raise ValueError(f"phi0 must be in [0, 2 pi) for the quaternion form; got {phi0}")
         return 4.0 * np.arctan(np.tan(phi0 / 4.0) * np.exp(-0.5 * k * t))
+    if not 0.0 <= phi0 <= np.pi:
+        raise ValueError(f"phi0 must be in [0, pi] for the Euler form; got {phi0}")
     if phi0 == np.pi:
         return np.full_like(t, np.pi)
     return 2.0 * np.arctan(np.tan(phi0 / 2.0) * np.exp(-k * t))
+
+
+def travel_time(phi1: float, phi2: float, k: float, form: FeedbackForm) -> float:
+    """Time for the fixed-axis solution to take the error from φ1 down to φ2.
+
+    δq form, from ``φ̇ = −k sin(φ/2)``: ``t = (2/k) ln(tan(φ1/4) / tan(φ2/4))``. Euler form, from
+    ``φ̇ = −k sin φ``: ``t = (1/k) ln(tan(φ1/2) / tan(φ2/2))`` (infinite from φ1 = π).
+    """
+    if FeedbackForm(form) is FeedbackForm.QUATERNION:
+        return float(2.0 / k * np.log(np.tan(phi1 / 4.0) / np.tan(phi2 / 4.0)))
+    if phi1 >= np.pi:
+        return float("inf")
+    return float(1.0 / k * np.log(np.tan(phi1 / 2.0) / np.tan(phi2 / 2.0)))
 
 
 def dq_norm(t, phi0: float, k: float, form: FeedbackForm) -> np.ndarray:

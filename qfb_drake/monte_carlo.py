@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from qfb_drake.analysis import quaternion_columns, total_rotation
 from qfb_drake.config import FeedbackForm, Law, SimulationConfig
 from qfb_drake.systems.quaternion_error import SignPolicy
 
@@ -62,12 +63,6 @@ def initial_error(seed: int, index: int) -> tuple[np.ndarray, float, bool]:
     return axis / np.linalg.norm(axis), float(np.degrees(angle)), opposite
 
 
-def total_rotation(q_WE: np.ndarray) -> float:
-    """Rotation travelled (rad) along sampled unit quaternions (N, 4): Σ 2 acos|q_k · q_k+1|."""
-    dots = np.abs(np.sum(q_WE[1:] * q_WE[:-1], axis=1))
-    return float(np.sum(2.0 * np.arccos(np.clip(dots, 0.0, 1.0))))
-
-
 def run_one(task: tuple[Study, str, str, str, int]) -> dict:
     """Simulate one (case, draw) and measure it; never raises for a failed run."""
     from qfb_drake.simulate import simulate  # imported in the worker process
@@ -89,7 +84,7 @@ def run_one(task: tuple[Study, str, str, str, int]) -> dict:
     above = np.nonzero(phi >= tolerance)[0]
     converged = bool(result.completed and phi[-1] < tolerance)
     t_converge = (float(t[above[-1] + 1]) if len(above) else 0.0) if converged else float("nan")
-    q_WE = np.stack([result[f"q_WE_{c}"] for c in "wxyz"], axis=1)
+    q_WE = quaternion_columns(result)
     return {
         "law": law, "feedback": feedback, "sign_policy": policy, "index": index, "seed": study.seed,
         "axis_x": axis[0], "axis_y": axis[1], "axis_z": axis[2], "angle_deg": angle,
