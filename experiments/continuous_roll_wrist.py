@@ -51,7 +51,7 @@ from pydrake.solvers import IpoptSolver, SnoptSolver
 from qfb_drake import quaternion as quat
 from qfb_drake.arms import ARMS, load_arm
 from qfb_drake.config import FeedbackForm, SimulationConfig
-from qfb_drake.plots import plt
+from qfb_drake.plots import plt, save_figure
 from qfb_drake.runner import run_to_folder
 from qfb_drake.simulate import SimulationResult
 from qfb_drake.visualization import start_meshcat
@@ -239,9 +239,7 @@ def plot_wrist_turns(result: SimulationResult, t_ik, sol: IKSolution, path: Path
     ax.set_title("Spin task: the continuous-roll wrist keeps rolling (ω_d = 1 rad/s about z)")
     ax.grid(True, alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def plot_ik_vs_closed_loop(tasks: dict, path: Path) -> None:
@@ -262,9 +260,7 @@ def plot_ik_vs_closed_loop(tasks: dict, path: Path) -> None:
                 ax.set_title(task)
                 ax.legend(loc="upper right")
         axes[1, col].set_xlabel("time (s)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 # ----------------------------------------------------------------------------- main

@@ -48,6 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
+from qfb_drake.plots import save_figure
 from qfb_drake import SimulationConfig, simulate
 from qfb_drake import analysis as an
 from qfb_drake.control_terms import FeedbackForm
@@ -164,10 +165,7 @@ def plot(runs: dict, path: Path) -> Path:
             ax.legend(fontsize=7)
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def main(argv=None) -> int:

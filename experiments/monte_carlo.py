@@ -23,6 +23,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from qfb_drake.plots import save_figure  # noqa: E402
 from qfb_drake.monte_carlo import Study, run_study, summarize  # noqa: E402
 
 
@@ -45,9 +46,7 @@ def plot_histograms(rows: list[dict], out: Path, study: Study) -> None:
         for ax in axes[-1]:
             ax.set_xlabel(xlabel)
         fig.suptitle(f"{len(rows)} runs, N = {study.n} per case, seed {study.seed}, T = {study.duration:g} s")
-        fig.tight_layout()
-        fig.savefig(out / name, dpi=100)
-        plt.close(fig)
+        save_figure(fig, out / name, dpi=100)
 
 
 def write_summary(summary: list[dict], out: Path) -> str:

@@ -50,6 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
+from qfb_drake.plots import save_figure
 from qfb_drake import SimulationConfig, simulate
 from qfb_drake import analysis as an
 from qfb_drake import closed_form
@@ -230,10 +231,7 @@ def plot(runs: dict, path: Path, sweep, sweep_axis: str) -> Path:
     ax.set_title("feedback actually applied (= ‖δq‖ where the bound is inactive)")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def main(argv=None) -> int:

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from qfb_drake.plots import save_figure
 from qfb_drake import SimulationConfig, simulate
 from qfb_drake import analysis as an
 from qfb_drake import closed_form
@@ -158,10 +159,7 @@ def plot(runs: dict, path: Path) -> Path:
         ax.legend(fontsize=8)
     axes[0].set_title(f"start at 180°, {sigma}° rms orientation noise redrawn every 1 ms (seed 0)")
     axes[0].set_xlim(0.0, 0.6)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def main(argv=None) -> int:

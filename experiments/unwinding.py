@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from qfb_drake.plots import save_figure
 from qfb_drake import SimulationConfig, simulate
 from qfb_drake import analysis as an
 from qfb_drake import closed_form
@@ -122,10 +123,7 @@ def plot(runs: dict, path: Path) -> Path:
             ax.grid(True, alpha=0.3)
             ax.legend()
             ax.set_title(f"resolved {law}, e0 = δq, 30° error with δη(0) = −0.966")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def main(argv=None) -> int:

@@ -13,6 +13,16 @@ import numpy as np  # noqa: E402
 from qfb_drake.simulate import SimulationResult  # noqa: E402
 
 
+def save_figure(fig, path, dpi: int = 110) -> Path:
+    """Lay out ``fig``, write it as PNG to ``path`` (folders made as needed), close it."""
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def plot_orientation_response(result: SimulationResult, path, title: str, closed_form=None) -> Path:
     """‖δq‖, roll/pitch/yaw errors and ‖e_p‖ against time, as in Figs. 4/5.
 
@@ -40,12 +50,7 @@ def plot_orientation_response(result: SimulationResult, path, title: str, closed
     ax.set_xlabel("time (s)")
     ax.grid(True, alpha=0.3)
     fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def plot_comparison(results: dict[str, SimulationResult], path, title: str) -> Path:
@@ -58,8 +63,4 @@ def plot_comparison(results: dict[str, SimulationResult], path, title: str) -> P
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     ax.set_title(title)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

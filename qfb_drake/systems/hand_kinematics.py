@@ -33,6 +33,36 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 
+def declare_hand_outputs(system: LeafSystem, sample, num_velocities: int, with_velocity: bool,
+                         pose, position) -> None:
+    """Declare the output ports listed in the module docstring on ``system``, all computed from
+    the cache entry ``sample`` (whose value has ``Jv_V_WE_W``, ``V_WE_W``, ``AsBias_WE_W``);
+    ``pose(value)`` gives X_WE and ``position(value)`` p_WE_W. Shared by every kinematics
+    backend, so they keep the same ports."""
+    needs = {sample.ticket()}
+    system.DeclareAbstractOutputPort(
+        "X_WE", lambda: AbstractValue.Make(RigidTransform()),
+        lambda c, out: out.set_value(pose(sample.Eval(c))), prerequisites_of_calc=needs,
+    )
+    system.DeclareVectorOutputPort(
+        "p_WE_W", 3, lambda c, out: out.SetFromVector(position(sample.Eval(c))),
+        prerequisites_of_calc=needs,
+    )
+    system.DeclareAbstractOutputPort(
+        "Jv_V_WE_W", lambda: AbstractValue.Make(np.zeros((6, num_velocities))),
+        lambda c, out: out.set_value(sample.Eval(c).Jv_V_WE_W), prerequisites_of_calc=needs,
+    )
+    if with_velocity:
+        system.DeclareVectorOutputPort(
+            "V_WE_W", 6, lambda c, out: out.SetFromVector(sample.Eval(c).V_WE_W),
+            prerequisites_of_calc=needs,
+        )
+        system.DeclareVectorOutputPort(
+            "AsBias_WE_W", 6, lambda c, out: out.SetFromVector(sample.Eval(c).AsBias_WE_W),
+            prerequisites_of_calc=needs,
+        )
+
+
 @dataclass
 class _KinematicsSample:
     """What one evaluation of the plant's kinematics yields (the cache entry's value)."""
@@ -73,31 +103,9 @@ class HandKinematics(LeafSystem):
             ValueProducer(allocate=allocate, calc=self._calc_sample),
             prerequisites_of_calc={self._input.ticket()},
         )
-        needs = {self._sample.ticket()}
-        self.DeclareAbstractOutputPort(
-            "X_WE", lambda: AbstractValue.Make(RigidTransform()),
-            lambda c, out: out.set_value(self._eval(c).X_WE), prerequisites_of_calc=needs,
-        )
-        self.DeclareVectorOutputPort(
-            "p_WE_W", 3, lambda c, out: out.SetFromVector(self._eval(c).X_WE.translation()),
-            prerequisites_of_calc=needs,
-        )
-        self.DeclareAbstractOutputPort(
-            "Jv_V_WE_W", lambda: AbstractValue.Make(np.zeros((6, nv))),
-            lambda c, out: out.set_value(self._eval(c).Jv_V_WE_W), prerequisites_of_calc=needs,
-        )
-        if with_velocity:
-            self.DeclareVectorOutputPort(
-                "V_WE_W", 6, lambda c, out: out.SetFromVector(self._eval(c).V_WE_W),
-                prerequisites_of_calc=needs,
-            )
-            self.DeclareVectorOutputPort(
-                "AsBias_WE_W", 6, lambda c, out: out.SetFromVector(self._eval(c).AsBias_WE_W),
-                prerequisites_of_calc=needs,
-            )
-
-    def _eval(self, context) -> _KinematicsSample:
-        return self._sample.Eval(context)
+        declare_hand_outputs(self, self._sample, nv, with_velocity,
+                             pose=lambda sample: sample.X_WE,
+                             position=lambda sample: sample.X_WE.translation())
 
     def _calc_sample(self, context, abstract_value) -> None:
         sample: _KinematicsSample = abstract_value.get_mutable_value()

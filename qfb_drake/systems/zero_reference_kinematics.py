@@ -29,6 +29,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from qfb_drake import zero_reference as zr
+from qfb_drake.systems.hand_kinematics import declare_hand_outputs
 
 
 class ZeroReferenceKinematics(LeafSystem):
@@ -56,44 +57,19 @@ class ZeroReferenceKinematics(LeafSystem):
             ValueProducer(allocate=allocate, calc=self._calc_sample),
             prerequisites_of_calc={self._input.ticket()},
         )
-        needs = {self._sample.ticket()}
-        self.DeclareAbstractOutputPort(
-            "X_WE", lambda: AbstractValue.Make(RigidTransform()), self._calc_X_WE,
-            prerequisites_of_calc=needs,
+        declare_hand_outputs(
+            self, self._sample, n, with_velocity,
+            # The product of exact rotations is orthonormal to rounding (≈ 1e-15), well inside
+            # RotationMatrix's validity check; skip it as HandKinematics's plant routine does.
+            pose=lambda sample: RigidTransform(RotationMatrix.MakeUnchecked(sample.R_WE), sample.p_WE_W),
+            position=lambda sample: sample.p_WE_W,
         )
-        self.DeclareVectorOutputPort(
-            "p_WE_W", 3, lambda c, out: out.SetFromVector(self._eval(c).p_WE_W),
-            prerequisites_of_calc=needs,
-        )
-        self.DeclareAbstractOutputPort(
-            "Jv_V_WE_W", lambda: AbstractValue.Make(np.zeros((6, n))),
-            lambda c, out: out.set_value(self._eval(c).Jv_V_WE_W), prerequisites_of_calc=needs,
-        )
-        if with_velocity:
-            self.DeclareVectorOutputPort(
-                "V_WE_W", 6, lambda c, out: out.SetFromVector(self._eval(c).V_WE_W),
-                prerequisites_of_calc=needs,
-            )
-            self.DeclareVectorOutputPort(
-                "AsBias_WE_W", 6, lambda c, out: out.SetFromVector(self._eval(c).AsBias_WE_W),
-                prerequisites_of_calc=needs,
-            )
 
     @property
     def description(self) -> zr.ZeroReferenceDescription:
         return self._description
 
-    def _eval(self, context) -> zr.Evaluation:
-        return self._sample.Eval(context)
-
     def _calc_sample(self, context, abstract_value) -> None:
         x = self._input.Eval(context)
         v = x[self._n :] if self._with_velocity else None
         abstract_value.set_value(zr.evaluate(self._description, x[: self._n], v))
-
-    def _calc_X_WE(self, context, out) -> None:
-        sample = self._eval(context)
-        # The product of exact rotations is orthonormal to rounding (≈ 1e-15), well inside
-        # RotationMatrix's validity check; skip it as HandKinematics's plant routine does.
-        R = RotationMatrix.MakeUnchecked(sample.R_WE)
-        out.set_value(RigidTransform(R, sample.p_WE_W))
