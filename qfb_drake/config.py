@@ -44,6 +44,13 @@ class KinematicsBackend(str, Enum):
     ZERO_REFERENCE = "zero_reference"  # ZeroReferenceKinematics: axes at q = 0 (Gupta 1986)
 
 
+class Implementation(str, Enum):
+    """How the controller is built (both give the same logs to 1e-9, tests/test_fused_equivalence.py)."""
+
+    MODULAR = "modular"  # HandKinematics → QuaternionError → law: one system per equation
+    FUSED = "fused"  # FusedResolvedRate / FusedResolvedAcceleration: one evaluation per tick
+
+
 @dataclass
 class CircleConfig:
     """The section-V path: a circle of ``radius`` at ``speed`` in the plane with ``normal``."""
@@ -75,6 +82,9 @@ class SimulationConfig:
     # plant: the MultibodyPlant's kinematics; zero_reference: the same from the joint axes at
     # q = 0, read off the plant (qfb_drake.zero_reference)
     kinematics: KinematicsBackend = KinematicsBackend.PLANT
+    # modular: one system per equation (the reference); fused: kinematics + error + law in one
+    # system, several times faster per control tick (bench/README.md); plant kinematics only
+    implementation: Implementation = Implementation.MODULAR
     Kp: Gain = 1.0
     K0: Optional[Gain] = None  # None: 0.2 for the rate law (section V), 1 for eq. 40/44
     Kv: Gain = 2.0  # acceleration law, eq. 34
@@ -228,9 +238,22 @@ def _positive(value: float, name: str, allow_zero: bool = False) -> None:
 
 def validate(config: SimulationConfig) -> None:
     """Check every field that can be checked without the arm model; raise ValueError."""
-    for name in ("law", "feedback", "sign_policy", "joint_level", "kinematics"):
+    for name in ("law", "feedback", "sign_policy", "joint_level", "kinematics", "implementation"):
         annotation = typing.get_type_hints(SimulationConfig)[name]
         setattr(config, name, _coerce(getattr(config, name), annotation, name))
+    if config.implementation is Implementation.FUSED:
+        unsupported = [
+            reason for reason, present in (
+                ("kinematics: zero_reference", config.kinematics is not KinematicsBackend.PLANT),
+                ("orientation_noise_deg > 0", config.orientation_noise_deg != 0.0),
+                ("arm: free_hand", config.arm == "free_hand"),
+            ) if present
+        ]
+        if unsupported:
+            raise ValueError(
+                "config field 'implementation': fused computes the plant's kinematics, error and "
+                f"law in one system and does not support {', '.join(unsupported)}; use modular"
+            )
     for name in ("Kp", "Kv", "Kw"):
         gain_matrix(getattr(config, name), f"'{name}'")
     if config.K0 is not None:

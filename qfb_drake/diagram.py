@@ -19,6 +19,13 @@ Joint levels:
 With ``arm: free_hand`` there is no arm: a :class:`FreeHand` moves exactly as commanded (J = I),
 which is eqs. 21–24 (rate) or 35–36 (acceleration) themselves.
 
+With ``implementation: fused`` one system, ``fused_resolved_rate`` or
+``fused_resolved_acceleration`` (:mod:`qfb_drake.systems.fused_resolved_motion`), replaces
+``hand_kinematics``, ``quaternion_error`` and the law (and, under computed torque, the joint
+velocity servo) with the same output ports, so the same columns are logged; at the kinematic
+level it holds its command itself (no ``control_zoh``). With a constant desired orientation it
+evaluates the same path itself; ``desired_trajectory`` stays for the logs.
+
 With ``control_period > 0`` the joint-level command (θ̇_C, θ̈_C or the torque) is sampled and held
 (ZeroOrderHold), as a digital controller does; with 0 the control is continuous in time.
 """
@@ -43,9 +50,11 @@ from qfb_drake import paths
 from qfb_drake import quaternion as quat
 from qfb_drake.arms import FREE_HAND, ArmSpec, load_arm, resolve_arm
 from qfb_drake import zero_reference
-from qfb_drake.config import JointLevel, KinematicsBackend, Law, SimulationConfig, validate
+from qfb_drake.config import (
+    Implementation, JointLevel, KinematicsBackend, Law, SimulationConfig, validate,
+)
 from qfb_drake.systems import (
-    DesiredTrajectory, FreeHand, HandKinematics, JointVelocityServo, OrientationNoise, QuaternionError,
+    DesiredTrajectory, FreeHand, FusedResolvedAcceleration, FusedResolvedRate, HandKinematics, JointVelocityServo, OrientationNoise, QuaternionError,
     ResolvedAccelerationController, ResolvedRateController, ZeroReferenceKinematics,
     constant_angular_velocity,
 )
@@ -138,6 +147,7 @@ class _Hand:
     scene_graph: object = None
     q0: np.ndarray = field(default_factory=lambda: np.zeros(0))
     joint_names: tuple[str, ...] = ()
+    frame_E: object = None
 
 
 def _add_arm(builder, config: SimulationConfig, arm: ArmSpec, needs_velocity: bool) -> _Hand:
@@ -162,13 +172,17 @@ def _add_arm(builder, config: SimulationConfig, arm: ArmSpec, needs_velocity: bo
         except ValueError as e:
             raise ValueError(f"config field 'kinematics': {e}") from None
         kinematics = builder.AddSystem(ZeroReferenceKinematics(description, with_velocity=needs_velocity))
+    elif config.implementation is Implementation.FUSED:
+        kinematics = None  # computed inside the fused law (_add_fused_law)
     else:
         kinematics = builder.AddSystem(HandKinematics(plant, frame_E, with_velocity=needs_velocity))
-    kinematics.set_name("hand_kinematics")
+    if kinematics is not None:
+        kinematics.set_name("hand_kinematics")
     joint_names = tuple(
         plant.get_joint(j).name() for j in plant.GetJointIndices() if plant.get_joint(j).num_positions() == 1
     )
-    return _Hand(kinematics, nv, _hand_pose(plant, frame_E, q0), plant, scene_graph, q0, joint_names)
+    return _Hand(kinematics, nv, _hand_pose(plant, frame_E, q0), plant, scene_graph, q0, joint_names,
+                 frame_E)
 
 
 def _add_free_hand(builder, config: SimulationConfig) -> _Hand:
@@ -191,6 +205,16 @@ def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_
         DesiredTrajectory(path or circle, q_WD0, angular_velocity, period=period or 1e-3)
     )
     trajectory.set_name("desired_trajectory")
+    if config.implementation is Implementation.FUSED:
+        # A constant desired orientation: the law calls the same path itself (the trajectory
+        # system stays for the logs); a rotating one comes through the ports.
+        inline = (path or circle, q_WD0) if angular_velocity is None else (None, None)
+        law = _add_fused_law(builder, config, hand, needs_velocity, *inline)
+        if angular_velocity is not None:
+            for name in ("X_WE_desired", "quaternion_desired", "V_WE_desired") + (
+                    ("A_WE_desired",) if needs_velocity else ()):
+                builder.Connect(trajectory.GetOutputPort(name), law.GetInputPort(name))
+        return q_WD0, trajectory, law, law
     error = builder.AddSystem(
         QuaternionError(config.feedback, config.sign_policy, config.hysteresis, update_period=period)
     )
@@ -228,10 +252,41 @@ def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_
     return q_WD0, trajectory, error, law
 
 
+def _add_fused_law(builder, config, hand: _Hand, needs_velocity: bool, path, q_WD):
+    """One system for kinematics + error + law; it also stands in as ``hand.kinematics``.
+
+    Its ports carry the modular systems' names, so the joint level and the logger connect to it
+    as to HandKinematics, QuaternionError and the law. Under computed torque the rate law also
+    computes the joint velocity servo (its ``desired_acceleration``); at the kinematic level it
+    holds its own command (``<command>_held``, no ZeroOrderHold) when the control is sampled.
+    """
+    K0 = config.K0 if config.K0 is not None else config.k0_default()
+    dynamic = config.joint_level is JointLevel.COMPUTED_TORQUE
+    common = dict(feedback=config.feedback, sign_policy=config.sign_policy,
+                  hysteresis=config.hysteresis, update_period=config.control_period,
+                  singular_tolerance=config.singular_tolerance, path=path, q_WD=q_WD,
+                  hold_command=not dynamic and config.control_period > 0.0)
+    if config.law is Law.RATE:
+        law = FusedResolvedRate(hand.plant, hand.frame_E, needs_velocity, config.Kp, K0,
+                                Kv_joint=config.Kv_joint if dynamic else None, **common)
+        law.set_name("fused_resolved_rate")
+    else:
+        law = FusedResolvedAcceleration(
+            hand.plant, hand.frame_E, config.Kp, config.Kv, config.Kw, float(np.ravel(K0)[0]),
+            deta_min=config.deta_min, **common)
+        law.set_name("fused_resolved_acceleration")
+    builder.AddSystem(law)
+    hand.kinematics = law
+    return law
+
+
 def _held(builder, port, period: float):
     """The port sampled every control period and held (or the port itself if continuous)."""
     if period == 0.0:
         return port
+    system = port.get_system()
+    if system.HasOutputPort(port.get_name() + "_held"):  # a fused law holds its own command
+        return system.GetOutputPort(port.get_name() + "_held")
     zoh = builder.AddSystem(ZeroOrderHold(period, port.size()))
     zoh.set_name("control_zoh")
     builder.Connect(port, zoh.get_input_port())
@@ -251,7 +306,7 @@ def _add_joint_level(builder, config, hand: _Hand, law):
         state_port = plant.get_state_output_port()
         connect(state_port, kinematics.GetInputPort("estimated_state"))
         connect(state_port, inverse_dynamics.get_input_port_estimated_state())
-        if config.law is Law.RATE:
+        if config.law is Law.RATE and not law.HasOutputPort("desired_acceleration"):
             velocity_servo = builder.AddSystem(JointVelocityServo(nv, nv, config.Kv_joint))
             velocity_servo.set_name("joint_velocity_servo")
             connect(state_port, velocity_servo.GetInputPort("estimated_state"))
@@ -331,7 +386,7 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
 
     kinematics = hand.kinematics
     twist = lambda frame: named(f"w_W{frame}_W", XYZ) + named(f"v_W{frame}_W", XYZ)  # noqa: E731
-    signals = [
+    error_signals = [
         signal(error.GetOutputPort("deta"), "deta"),
         signal(error.GetOutputPort("dq_D"), named("dq_D", XYZ)),
         signal(error.GetOutputPort("dq_W"), named("dq_W", XYZ)),
@@ -341,6 +396,11 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         signal(error.GetOutputPort("h"), "h"),
         signal(error.GetOutputPort("switch_count"), "switch_count"),
         signal(error.GetOutputPort("quaternion_measured"), named("q_WE", WXYZ)),
+    ]
+    if error.HasOutputPort("error_telemetry"):  # a fused law: the same columns from one port
+        error_signals = [signal(error.GetOutputPort("error_telemetry"),
+                                [c for s in error_signals for c in s.columns])]
+    signals = error_signals + [
         signal(trajectory.GetOutputPort("quaternion_desired"), named("q_WD", WXYZ)),
         signal(law.GetOutputPort("e_p_W"), named("e_p", XYZ)),
         signal(law.GetOutputPort("K0_used"), named("K0", range(9))),

@@ -7,6 +7,7 @@ instance a ``PiecewisePolynomial``) and :class:`Stationary` holds a point.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable
 
@@ -58,6 +59,8 @@ class Circle:
         object.__setattr__(self, "normal", n)
         object.__setattr__(self, "_e1", e1)
         object.__setattr__(self, "_e2", np.cross(n, e1))
+        # the same, as floats for __call__ (per-tick cost: 3 arrays built instead of ~12 numpy ops)
+        object.__setattr__(self, "_floats", (*centre.tolist(), *e1.tolist(), *self._e2.tolist()))
 
     def point_at_phase(self, phase: float) -> np.ndarray:
         """The circle's point at angle ``phase`` from e1."""
@@ -66,13 +69,15 @@ class Circle:
     def __call__(self, t: float):
         rate = self.speed / self.radius
         theta = self.start_phase + rate * t
-        c, s = np.cos(theta), np.sin(theta)
-        radial = c * self._e1 + s * self._e2
-        tangential = -s * self._e1 + c * self._e2
+        c, s = math.cos(theta), math.sin(theta)
+        cx, cy, cz, ax, ay, az, bx, by, bz = self._floats  # centre, e1, e2
+        rx, ry, rz = c * ax + s * bx, c * ay + s * by, c * az + s * bz  # radial
+        tx, ty, tz = -s * ax + c * bx, -s * ay + c * by, -s * az + c * bz  # tangential
+        r, v, a = self.radius, self.radius * rate, -self.radius * rate * rate
         return (
-            self.centre + self.radius * radial,
-            self.radius * rate * tangential,
-            -self.radius * rate * rate * radial,
+            np.array((cx + r * rx, cy + r * ry, cz + r * rz)),
+            np.array((v * tx, v * ty, v * tz)),
+            np.array((a * rx, a * ry, a * rz)),
         )
 
 

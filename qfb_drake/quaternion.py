@@ -36,6 +36,8 @@ The error angle is ``φ = 2 atan2(‖δq‖, δη)`` in [0, 2π]; with ``δη �
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
@@ -44,11 +46,6 @@ IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 def skew(v: np.ndarray) -> np.ndarray:
     """The cross-product matrix ``v^×`` of eq. 8: ``skew(a) @ b == a × b``."""
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a × b`` for 3-vectors (written out: np.cross costs ~40 µs a call on 3-vectors)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -113,39 +110,19 @@ def from_rotation_matrix(R: np.ndarray) -> np.ndarray:
 
     Picks the largest of 4w², 4x², 4y², 4z² as the pivot, so no division by a small number at any
     angle, 180° included. The result has ``w ≥ 0`` (unique but at w = 0, where either sign is
-    returned) and unit norm to rounding.
+    returned) and unit norm to rounding. (Computed by :func:`from_rotation_matrix_floats`.)
     """
-    R = np.asarray(R, dtype=float)
-    trace = R[0, 0] + R[1, 1] + R[2, 2]
-    pivots = (trace, R[0, 0], R[1, 1], R[2, 2])
-    k = int(np.argmax(pivots))
-    if k == 0:
-        s = 2.0 * np.sqrt(1.0 + trace)  # s = 4w
-        q = np.array([0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s])
-    elif k == 1:
-        s = 2.0 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])  # s = 4x
-        q = np.array([(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s])
-    elif k == 2:
-        s = 2.0 * np.sqrt(1.0 - R[0, 0] + R[1, 1] - R[2, 2])  # s = 4y
-        q = np.array([(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s])
-    else:
-        s = 2.0 * np.sqrt(1.0 - R[0, 0] - R[1, 1] + R[2, 2])  # s = 4z
-        q = np.array([(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s])
-    if q[0] < 0.0:
-        q = -q
-    return q / np.linalg.norm(q)
+    return np.array(from_rotation_matrix_floats(np.asarray(R, dtype=float).tolist()))
 
 
 def relative(q_W1: np.ndarray, q_W2: np.ndarray) -> np.ndarray:
     """Eq. 13, ``{δη, δq} = q_W1* ⊗ q_W2 = q_12``: F2 relative to F1, δq in F1 (= F2) coordinates.
 
-    Written out as in the paper: ``δη = η1 η2 + q1·q2``, ``δq = η1 q2 − η2 q1 − q1 × q2``.
+    Written out as in the paper: ``δη = η1 η2 + q1·q2``, ``δq = η1 q2 − η2 q1 − q1 × q2``
+    (computed by :func:`relative_floats`).
     """
-    eta1, v1 = q_W1[0], np.asarray(q_W1[1:])
-    eta2, v2 = q_W2[0], np.asarray(q_W2[1:])
-    deta = eta1 * eta2 + v1 @ v2
-    dq = eta1 * v2 - eta2 * v1 - cross(v1, v2)
-    return np.concatenate(([deta], dq))
+    return np.array(relative_floats(np.asarray(q_W1, dtype=float).tolist(),
+                                    np.asarray(q_W2, dtype=float).tolist()))
 
 
 def error(q_WD: np.ndarray, q_WE: np.ndarray) -> tuple[float, np.ndarray]:
@@ -160,7 +137,8 @@ def error(q_WD: np.ndarray, q_WE: np.ndarray) -> tuple[float, np.ndarray]:
 
 def error_in_world(q_WD: np.ndarray, dq_D: np.ndarray) -> np.ndarray:
     """``δq_W = R_WD δq_D``: the quaternion error vector expressed in W (for a world-frame law)."""
-    return to_rotation_matrix(q_WD) @ dq_D
+    return np.array(rotate_floats(np.asarray(q_WD, dtype=float).tolist(),
+                                  np.asarray(dq_D, dtype=float).tolist()))
 
 
 def error_angle(deta: float, dq: np.ndarray) -> float:
@@ -199,12 +177,11 @@ def error_rate(
 
     From ``ε = q_WE ⊗ q_WD*`` and eqs. 23/24 in W form:
     ``dδη/dt = −1/2 δq_W · (w − w_d)``,
-    ``dδq_W/dt = 1/2 [δη (w − w_d) + (w + w_d) × δq_W]``.
+    ``dδq_W/dt = 1/2 [δη (w − w_d) + (w + w_d) × δq_W]`` (computed by :func:`error_rate_floats`).
     """
-    dw = np.asarray(w_WE_W) - np.asarray(w_WD_W)
-    deta_dot = -0.5 * float(dq_W @ dw)
-    dq_W_dot = 0.5 * (deta * dw + cross(np.asarray(w_WE_W) + np.asarray(w_WD_W), dq_W))
-    return deta_dot, dq_W_dot
+    deta_dot, dq_W_dot = error_rate_floats(
+        float(deta), *(np.asarray(x, dtype=float).tolist() for x in (dq_W, w_WE_W, w_WD_W)))
+    return deta_dot, np.array(dq_W_dot)
 
 
 def roll_pitch_yaw(R: np.ndarray) -> np.ndarray:
@@ -234,3 +211,79 @@ def require_unit(q: np.ndarray, name: str, tolerance: float = 1e-9) -> np.ndarra
             f"{name} must be a unit quaternion (w, x, y, z); got {q.tolist()} with norm {norm}"
         )
     return q
+
+
+# --------------------------------------------------------------------------------------------
+# The same formulas on plain Python floats: the numpy functions above call these, and the fused
+# laws (qfb_drake.systems.fused_resolved_motion) call them directly on their per-tick path. A
+# numpy call on a 3- or 4-vector costs ~1 µs of overhead, a float operation ~30 ns.
+# --------------------------------------------------------------------------------------------
+
+
+def relative_floats(q_W1, q_W2) -> tuple[float, float, float, float]:
+    """Eq. 13 (:func:`relative`) on sequences of 4 floats: ``(δη, δq_x, δq_y, δq_z)``."""
+    w1, x1, y1, z1 = q_W1
+    w2, x2, y2, z2 = q_W2
+    return (
+        w1 * w2 + (x1 * x2 + y1 * y2 + z1 * z2),
+        w1 * x2 - w2 * x1 - (y1 * z2 - z1 * y2),
+        w1 * y2 - w2 * y1 - (z1 * x2 - x1 * z2),
+        w1 * z2 - w2 * z1 - (x1 * y2 - y1 * x2),
+    )
+
+
+def rotate_floats(q, v) -> tuple[float, float, float]:
+    """``to_rotation_matrix(q) @ v`` on floats: ``(w² − u·u) v + 2 u (u·v) + 2 w (u × v)``."""
+    w, x, y, z = q
+    a, b, c = v
+    scale = w * w - (x * x + y * y + z * z)
+    dot2 = 2.0 * (x * a + y * b + z * c)
+    w2 = 2.0 * w
+    return (
+        scale * a + dot2 * x + w2 * (y * c - z * b),
+        scale * b + dot2 * y + w2 * (z * a - x * c),
+        scale * c + dot2 * z + w2 * (x * b - y * a),
+    )
+
+
+def error_rate_floats(deta: float, dq_W, w_WE_W, w_WD_W) -> tuple[float, tuple[float, float, float]]:
+    """:func:`error_rate` on floats: ``(dδη/dt, dδq_W/dt)``."""
+    qx, qy, qz = dq_W
+    wx, wy, wz = w_WE_W
+    dx, dy, dz = w_WD_W
+    ex, ey, ez = wx - dx, wy - dy, wz - dz
+    sx, sy, sz = wx + dx, wy + dy, wz + dz
+    deta_dot = -0.5 * (qx * ex + qy * ey + qz * ez)
+    return deta_dot, (
+        0.5 * (deta * ex + (sy * qz - sz * qy)),
+        0.5 * (deta * ey + (sz * qx - sx * qz)),
+        0.5 * (deta * ez + (sx * qy - sy * qx)),
+    )
+
+
+def from_rotation_matrix_floats(rows) -> tuple[float, float, float, float]:
+    """:func:`from_rotation_matrix` on floats: ``rows`` are R's three rows (extra columns, such
+    as the translation of ``RigidTransform.GetAsMatrix34().tolist()``, are ignored).
+
+    The same pivots and operations, so exact values (w = 0 at an exact half-turn) stay exact.
+    """
+    (r00, r01, r02, *_), (r10, r11, r12, *_), (r20, r21, r22, *_) = rows
+    trace = r00 + r11 + r22
+    pivots = (trace, r00, r11, r22)
+    k = pivots.index(max(pivots))  # the first largest, as np.argmax
+    if k == 0:
+        s = 2.0 * math.sqrt(1.0 + trace)
+        w, x, y, z = 0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
+    elif k == 1:
+        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+        w, x, y, z = (r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s
+    elif k == 2:
+        s = 2.0 * math.sqrt(1.0 - r00 + r11 - r22)
+        w, x, y, z = (r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 - r00 - r11 + r22)
+        w, x, y, z = (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return w / n, x / n, y / n, z / n

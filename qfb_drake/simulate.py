@@ -121,10 +121,14 @@ def initialize(built: BuiltDiagram, context) -> None:
         if config.law is Law.RATE:
             v0 = law.GetOutputPort("velocity_command").Eval(law_context)
         else:  # move with the desired twist: J⁺ V_d(0)
-            J = law.GetInputPort("Jv_V_WE_W").Eval(law_context)
-            V_d = law.GetInputPort("V_WE_desired").Eval(law_context)
+            kinematics = built.systems["kinematics"]  # HandKinematics, or the fused law itself
+            J = kinematics.GetOutputPort("Jv_V_WE_W").Eval(kinematics.GetMyContextFromRoot(context))
+            trajectory = built.systems["trajectory"]
+            V_d = trajectory.GetOutputPort("V_WE_desired").Eval(trajectory.GetMyContextFromRoot(context))
             v0 = solve_resolved(J, V_d, config.singular_tolerance)
         set_state(built.q0, v0)
+    if hasattr(law, "hold_current_command"):  # a fused law that holds its own command
+        law.hold_current_command(law.GetMyMutableContextFromRoot(context))
     zoh = _find_subsystem(diagram, "control_zoh")
     if zoh is not None:
         zoh_context = zoh.GetMyMutableContextFromRoot(context)

@@ -16,6 +16,9 @@ Orientation is either constant (``angular_velocity=None``) or integrated on line
 ``[t_k, q_WD(t_k)]``, advanced every ``period`` by the exact rotation step with ω at the step's
 midpoint (exact for constant ω; second order otherwise; ‖q‖ stays 1 to rounding). Between
 updates the output is the same step taken from t_k to t, so it is continuous in t.
+
+The path and ω are evaluated once per time, in a cache entry that all outputs read (a path call
+costs a few µs of numpy; the control tick reads three outputs).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ import numpy as np
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem, ValueProducer
 
 from qfb_drake import quaternion as quat
 from qfb_drake.paths import PositionPath
@@ -68,6 +71,16 @@ class DesiredTrajectory(LeafSystem):
             orientation_ticket = {self.nothing_ticket()}
             pose_ticket = {self.time_ticket()}
         time_only = {self.time_ticket()}
+        # [p_d, V_d = (ω_d, ṗ_d), A_d = (ω̇_d, p̈_d)] at the context's time
+        self._sample = self.DeclareCacheEntry(
+            "path sample",
+            ValueProducer(allocate=lambda: AbstractValue.Make((np.zeros(3), np.zeros(6), np.zeros(6))),
+                          calc=self._calc_sample),
+            prerequisites_of_calc=time_only,
+        )
+        self._R_constant = (
+            RotationMatrix(Quaternion(self._q0)) if angular_velocity is None else None)
+        sample_only = {self._sample.ticket()}
         self.DeclareAbstractOutputPort(
             "X_WE_desired", lambda: AbstractValue.Make(RigidTransform()), self._calc_pose,
             prerequisites_of_calc=pose_ticket,
@@ -78,10 +91,10 @@ class DesiredTrajectory(LeafSystem):
             prerequisites_of_calc=orientation_ticket,
         )
         self.DeclareVectorOutputPort(
-            "V_WE_desired", 6, self._calc_twist, prerequisites_of_calc=time_only
+            "V_WE_desired", 6, self._calc_twist, prerequisites_of_calc=sample_only
         )
         self.DeclareVectorOutputPort(
-            "A_WE_desired", 6, self._calc_acceleration, prerequisites_of_calc=time_only
+            "A_WE_desired", 6, self._calc_acceleration, prerequisites_of_calc=sample_only
         )
 
     def set_initial_quaternion(self, context, q_WD) -> None:
@@ -111,9 +124,18 @@ class DesiredTrajectory(LeafSystem):
         discrete_state.set_value(self._state, np.concatenate(([context.get_time()], q)))
         return EventStatus.Succeeded()
 
+    def _calc_sample(self, context, abstract_value) -> None:
+        t = context.get_time()
+        p, v, a = self._path(t)
+        w, wdot = self._angular_terms(t)
+        abstract_value.set_value((np.asarray(p, dtype=float), np.concatenate((w, v)),
+                                  np.concatenate((wdot, a))))
+
     def _calc_pose(self, context, out) -> None:
-        p, _, _ = self._path(context.get_time())
-        R = RotationMatrix(Quaternion(self.desired_quaternion(context)))
+        p = self._sample.Eval(context)[0]
+        R = self._R_constant
+        if R is None:
+            R = RotationMatrix(Quaternion(self.desired_quaternion(context)))
         out.set_value(RigidTransform(R, p))
 
     def _angular_terms(self, t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -122,13 +144,7 @@ class DesiredTrajectory(LeafSystem):
         return self._angular_velocity(t)
 
     def _calc_twist(self, context, out) -> None:
-        t = context.get_time()
-        _, v, _ = self._path(t)
-        w, _ = self._angular_terms(t)
-        out.SetFromVector(np.concatenate((w, v)))
+        out.SetFromVector(self._sample.Eval(context)[1])
 
     def _calc_acceleration(self, context, out) -> None:
-        t = context.get_time()
-        _, _, a = self._path(t)
-        _, wdot = self._angular_terms(t)
-        out.SetFromVector(np.concatenate((wdot, a)))
+        out.SetFromVector(self._sample.Eval(context)[2])

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from pydrake.systems.framework import LeafSystem
 
-from qfb_drake.control_terms import positive_scalar
+from qfb_drake.control_terms import positive_scalar, velocity_servo
 
 
 class JointVelocityServo(LeafSystem):
@@ -40,6 +40,5 @@ class JointVelocityServo(LeafSystem):
 
     def _calc(self, context, out) -> None:
         v = self._state.Eval(context)[self._nq :]
-        out.SetFromVector(
-            self._feedforward.Eval(context) + self._Kv * (self._command.Eval(context) - v)
-        )
+        out.SetFromVector(velocity_servo(
+            v, self._command.Eval(context), self._feedforward.Eval(context), self._Kv))

@@ -73,6 +73,45 @@ _OUTPUTS = (
 )
 
 
+def declare_sign_memory(system: LeafSystem, hysteresis: float, update_period: float,
+                        initialize, update):
+    """Declare the memory ``[q_WE (4), h, switch count]`` on ``system`` and its events:
+    ``initialize`` at initialization, ``update`` every ``update_period`` s (every step if 0).
+    Checks 0 < hysteresis < 1 and update_period ≥ 0; returns the discrete-state index."""
+    if not 0.0 < hysteresis < 1.0:
+        raise ValueError(f"hybrid hysteresis width delta must be in (0, 1); got {hysteresis}")
+    if not (np.isfinite(update_period) and update_period >= 0.0):
+        raise ValueError(f"update_period must be >= 0; got {update_period}")
+    memory = system.DeclareDiscreteState(np.array([1.0, 0.0, 0.0, 0.0, 1.0, 0.0]))
+    system.DeclareInitializationDiscreteUpdateEvent(initialize)
+    if update_period > 0.0:
+        system.DeclarePeriodicDiscreteUpdateEvent(update_period, 0.0, update)
+    else:
+        system.DeclarePerStepDiscreteUpdateEvent(update)
+    return memory
+
+
+def applied_sign(policy: SignPolicy, deta: float, h: float) -> float:
+    """The sign the policy applies to the raw pair ``(δη, δq)`` now, given the stored h."""
+    if policy is SignPolicy.SHORTEST:
+        return -1.0 if deta < 0.0 else 1.0
+    if policy is SignPolicy.HYBRID:
+        return h
+    return 1.0
+
+
+def updated_sign(policy: SignPolicy, hysteresis: float, deta: float, h: float) -> float:
+    """h after an update that saw the raw δη (HYBRID: the jump set h δη < −δ flips h)."""
+    if policy is SignPolicy.HYBRID:
+        return -h if h * deta < -hysteresis else h
+    return applied_sign(policy, deta, h)
+
+
+def initial_sign(policy: SignPolicy, deta: float) -> float:
+    """h(0): +1 if δη(0) ≥ 0 (always +1 for CONTINUOUS), else −1."""
+    return 1.0 if policy is SignPolicy.CONTINUOUS or deta >= 0.0 else -1.0
+
+
 class QuaternionError(LeafSystem):
     """Orientation error of the hand from the desired orientation (module docstring)."""
 
@@ -86,19 +125,10 @@ class QuaternionError(LeafSystem):
         LeafSystem.__init__(self)
         self._feedback = FeedbackForm(feedback)
         self._sign_policy = SignPolicy(sign_policy)
-        if not 0.0 < hysteresis < 1.0:
-            raise ValueError(f"hybrid hysteresis width delta must be in (0, 1); got {hysteresis}")
-        if not (np.isfinite(update_period) and update_period >= 0.0):
-            raise ValueError(f"update_period must be >= 0; got {update_period}")
         self._delta = float(hysteresis)
         self._X_WE = self.DeclareAbstractInputPort("X_WE", AbstractValue.Make(RigidTransform()))
         self._q_WD = self.DeclareVectorInputPort("quaternion_desired", 4)
-        self._memory = self.DeclareDiscreteState(np.array([1.0, 0.0, 0.0, 0.0, 1.0, 0.0]))
-        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
-        if update_period > 0.0:
-            self.DeclarePeriodicDiscreteUpdateEvent(update_period, 0.0, self._update)
-        else:
-            self.DeclarePerStepDiscreteUpdateEvent(self._update)
+        self._memory = declare_sign_memory(self, hysteresis, update_period, self._initialize, self._update)
         self._error = self.DeclareCacheEntry(
             "quaternion error",
             ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(17)), calc=self._calc),
@@ -149,11 +179,7 @@ class QuaternionError(LeafSystem):
 
     def _sign(self, deta: float, h: float) -> float:
         """The sign the policy applies to the raw pair now, given the stored h."""
-        if self._sign_policy is SignPolicy.SHORTEST:
-            return -1.0 if deta < 0.0 else 1.0
-        if self._sign_policy is SignPolicy.HYBRID:
-            return h
-        return 1.0
+        return applied_sign(self._sign_policy, deta, h)
 
     def _calc(self, context, abstract_value) -> None:
         state = self._state(context)
@@ -172,7 +198,7 @@ class QuaternionError(LeafSystem):
     def _initialize(self, context, discrete_state) -> EventStatus:
         q_WE = quat.from_rotation_matrix(self._X_WE.Eval(context).rotation().matrix())
         _, deta, _ = self._raw_error(context, q_WE)
-        h = 1.0 if self._sign_policy is SignPolicy.CONTINUOUS or deta >= 0.0 else -1.0
+        h = initial_sign(self._sign_policy, deta)
         discrete_state.set_value(self._memory, np.concatenate((q_WE, [h, 0.0])))
         return EventStatus.Succeeded()
 
@@ -181,10 +207,7 @@ class QuaternionError(LeafSystem):
         error = self._error.Eval(context)  # of the state before this update: reuse it
         q_WE, deta = error[0:4], error[4] * error[16]  # δη before the policy's sign
         h = state[_H]
-        if self._sign_policy is SignPolicy.HYBRID:
-            new_h = -h if h * deta < -self._delta else h  # the jump set h δη ≤ −δ
-        else:
-            new_h = self._sign(deta, h)
+        new_h = updated_sign(self._sign_policy, self._delta, deta, h)
         state[_Q] = q_WE
         state[_SWITCHES] += float(new_h != h)
         state[_H] = new_h

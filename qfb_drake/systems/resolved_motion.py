@@ -22,7 +22,7 @@ from pydrake.math import RigidTransform
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from qfb_drake.control_terms import FeedbackForm, position_error
+from qfb_drake.control_terms import FeedbackForm, check_law_arguments, position_error
 
 
 class ResolvedMotionLaw(LeafSystem):
@@ -30,13 +30,7 @@ class ResolvedMotionLaw(LeafSystem):
 
     def __init__(self, num_velocities: int, feedback: FeedbackForm, singular_tolerance: float):
         LeafSystem.__init__(self)
-        if num_velocities < 6:
-            raise ValueError(
-                f"resolved motion control needs at least 6 joints for a 6-D hand motion; "
-                f"the arm has {num_velocities}"
-            )
-        if not 0.0 <= singular_tolerance < 1.0:
-            raise ValueError(f"singular_tolerance must be in [0, 1); got {singular_tolerance}")
+        check_law_arguments(num_velocities, singular_tolerance)
         self._nv = num_velocities
         self._feedback = FeedbackForm(feedback)
         self._singular_tolerance = float(singular_tolerance)
