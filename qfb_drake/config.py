@@ -122,7 +122,8 @@ def _coerce(value, annotation, name: str):
                 return _coerce(value, option, name)
             except (ValueError, TypeError) as e:
                 errors.append(str(e))
-        raise ValueError(f"config field '{name}': {value!r} fits none of the allowed forms")
+        raise ValueError(
+            f"config field '{name}': {value!r} fits none of the allowed forms ({'; '.join(errors)})")
     if isinstance(annotation, type) and issubclass(annotation, Enum):
         try:
             return annotation(value)
@@ -241,6 +242,18 @@ def validate(config: SimulationConfig) -> None:
     for name in ("law", "feedback", "sign_policy", "joint_level", "kinematics", "implementation"):
         annotation = typing.get_type_hints(SimulationConfig)[name]
         setattr(config, name, _coerce(getattr(config, name), annotation, name))
+    for name in ("Kp", "Kv", "Kw"):
+        gain_matrix(getattr(config, name), f"'{name}'")
+    if config.K0 is not None:
+        if config.law is Law.ACCELERATION and np.size(config.K0) != 1:
+            raise ValueError(
+                "config field 'K0': the acceleration law takes a scalar k0 (K0 = k0 I, eq. 40, "
+                f"or k0 (2 δη)^-1 I, eq. 44); got {config.K0!r}"
+            )
+        gain_matrix(config.K0, "'K0'")
+    if not 0.0 < config.hysteresis < 1.0:
+        raise ValueError(f"config field 'hysteresis' must be in (0, 1); got {config.hysteresis}")
+    _positive(config.orientation_noise_deg, "orientation_noise_deg", allow_zero=True)
     if config.implementation is Implementation.FUSED:
         unsupported = [
             reason for reason, present in (
@@ -254,18 +267,6 @@ def validate(config: SimulationConfig) -> None:
                 "config field 'implementation': fused computes the plant's kinematics, error and "
                 f"law in one system and does not support {', '.join(unsupported)}; use modular"
             )
-    for name in ("Kp", "Kv", "Kw"):
-        gain_matrix(getattr(config, name), f"'{name}'")
-    if config.K0 is not None:
-        if config.law is Law.ACCELERATION and np.size(config.K0) != 1:
-            raise ValueError(
-                "config field 'K0': the acceleration law takes a scalar k0 (K0 = k0 I, eq. 40, "
-                f"or k0 (2 δη)^-1 I, eq. 44); got {config.K0!r}"
-            )
-        gain_matrix(config.K0, "'K0'")
-    if not 0.0 < config.hysteresis < 1.0:
-        raise ValueError(f"config field 'hysteresis' must be in (0, 1); got {config.hysteresis}")
-    _positive(config.orientation_noise_deg, "orientation_noise_deg", allow_zero=True)
     _positive(config.Kv_joint, "Kv_joint")
     _positive(config.deta_min, "deta_min")
     if config.deta_min >= 1.0:
@@ -290,7 +291,7 @@ def validate(config: SimulationConfig) -> None:
     _finite_vector(c.normal, 3, "circle.normal", nonzero=True)
     _finite_vector(c.first_direction, 3, "circle.first_direction", nonzero=True)
     if not math.isfinite(c.start_phase_deg):
-        raise ValueError(f"config field 'circle.start_phase_deg' must be finite")
+        raise ValueError(f"config field 'circle.start_phase_deg' must be finite; got {c.start_phase_deg}")
     if c.centre is not None:
         _finite_vector(c.centre, 3, "circle.centre")
     if config.q0 is not None:

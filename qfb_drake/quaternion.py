@@ -146,7 +146,7 @@ def error_angle(deta: float, dq: np.ndarray) -> float:
     return 2.0 * float(np.arctan2(np.linalg.norm(dq), deta))
 
 
-def lyapunov_rate_law(deta: float) -> float:
+def lyapunov_function(deta: float) -> float:
     """Eq. 25, ``V = (η − η_d)² + (q − q_d)ᵀ(q − q_d) = 2 (1 − δη)`` for unit quaternions."""
     return 2.0 * (1.0 - deta)
 

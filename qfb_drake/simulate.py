@@ -116,6 +116,9 @@ def initialize(built: BuiltDiagram, context) -> None:
 
     nv = law.num_velocities
     set_state(built.q0, np.zeros(nv))
+    # The sign memory's h(0) and the trajectory's anchor come from initialization events: run
+    # them now so that v(0) and the held commands below are computed with them.
+    diagram.ExecuteInitializationEvents(context)
     if not config.start_at_rest and (dynamic or config.law is Law.ACCELERATION):
         law_context = law.GetMyContextFromRoot(context)
         if config.law is Law.RATE:
@@ -175,6 +178,8 @@ def simulate(
             completed, message = False, monitor.message
     except ControlFailure as e:
         completed, message = False, f"stopped at t = {context.get_time():.6g} s: {e}"
+    except RuntimeError as e:  # Drake gave up mid-run (e.g. the integrator could not take a step)
+        completed, message = False, f"stopped at t = {context.get_time():.6g} s: {type(e).__name__}: {e}"
     wall_time = time.perf_counter() - start
     if progress and sys.stderr.isatty():
         monitor.report(context.get_time(), end="\n")

@@ -139,3 +139,19 @@ def test_orientation_spin_with_desired_angular_velocity():
     assert result.completed, result.message
     assert np.all(np.diff(result["V"]) <= 1e-12)
     assert result["dq_norm"][-1] < 0.3 * result["dq_norm"][0]
+
+
+@pytest.mark.parametrize("implementation", ["modular", "fused"])
+def test_computed_torque_starts_on_the_command_with_hybrid_memory(implementation):
+    """δη(0) < 0 (desired quaternion flipped) under the hybrid policy: h(0) = −1 comes from an
+    initialization event, and v(0) = θ̇_C(0) must be computed with it, or the joint servo starts
+    off its command and eq. 22's closed form is missed by ~1e-2 (V even rises at first)."""
+    axis, angle, offset = random_case(7)
+    config = SimulationConfig(
+        joint_level="computed_torque", sign_policy="hybrid", flip_desired_quaternion=True,
+        offset_axis=list(axis), offset_angle_deg=angle, position_offset=list(offset), K0=K0,
+        duration=2.0, control_period=0.0, log_period=0.02, implementation=implementation,
+    )
+    result = simulate(config)
+    assert result["h"][0] == -1.0
+    assert_follows_eq22(result)

@@ -140,7 +140,7 @@ def test_a_stop_on_a_singular_jacobian_is_the_same():
     config = SimulationConfig(arm="t3_776", singular_tolerance=0.25, duration=1.0)
     results = {impl: simulate(SimulationConfig(**{**config.__dict__, "implementation": impl}))
                for impl in ("modular", "fused")}
-    assert not results["modular"].completed
+    assert not results["modular"].completed and not results["fused"].completed
     assert results["fused"].message == results["modular"].message
 
 

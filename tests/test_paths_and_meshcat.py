@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import base64
+import re
+
 import numpy as np
 from pydrake.trajectories import PiecewisePolynomial
 
@@ -50,4 +53,10 @@ def test_meshcat_listens_on_localhost_and_saves_a_replay(tmp_path):
     path = save_replay(meshcat, tmp_path / "replay.html")
     html = path.read_text()
     assert html.lstrip().lower().startswith("<!doctype html") or "<html" in html[:2000].lower()
-    assert "hand" in html or "link6" in html  # the arm's geometry is in the page
+    # The scene and the recording travel as base64 msgpack commands inside the page; their raw
+    # bytes hold the arm's link paths and, for a recorded run, one animation command.
+    commands = [base64.b64decode(c) for c in
+                re.findall(r'fetch\("data:application/octet-binary;base64,([^"]*)"\)', html)]
+    blob = b"".join(commands)
+    assert b"link6" in blob and b"link1" in blob
+    assert b"set_animation" in blob

@@ -385,7 +385,7 @@ def test_lyapunov_equals_eq25_directly():
         deta, _ = qm.error(q_WD, q_WE)
         V_direct = (q_WE[0] - q_WD[0]) ** 2 + np.sum((q_WE[1:] - q_WD[1:]) ** 2)
         # Sum of 4 squares of differences ≤ 2: error ~ 10 eps; V ∈ [0, 4].
-        assert abs(qm.lyapunov_rate_law(deta) - V_direct) <= TIGHT
+        assert abs(qm.lyapunov_function(deta) - V_direct) <= TIGHT
 
 
 # ----------------------------------------------------------------------------- 7. derivative
@@ -545,7 +545,7 @@ def test_eq26_lyapunov_rate(seed):
         deta, dq_D = qm.error(q_WD_t(t), q_WE_t(t))
         dq_W = qm.error_in_world(q_WD_t(t), dq_D)
         fd = (V(t + h) - V(t - h)) / (2 * h)
-        assert abs(qm.lyapunov_rate_law(deta) - V(t)) <= TIGHT
+        assert abs(qm.lyapunov_function(deta) - V(t)) <= TIGHT
         assert abs(float(dq_W @ (w_E - w_D)) - fd) <= tol
 
 

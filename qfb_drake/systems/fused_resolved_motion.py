@@ -183,7 +183,7 @@ class FusedResolvedMotion(LeafSystem):
             ("dq_W", 3, lambda t: t.dq_W),
             ("e0_W", 3, lambda t: t.e0),
             ("phi", 1, lambda t: (quat.error_angle(t.deta, np.array(t.dq_D)),)),
-            ("V", 1, lambda t: (quat.lyapunov_rate_law(t.deta),)),
+            ("V", 1, lambda t: (quat.lyapunov_function(t.deta),)),
             ("e_p_W", 3, lambda t: t.e_p),
         ]
         if with_velocity:
@@ -228,7 +228,7 @@ class FusedResolvedMotion(LeafSystem):
         h, switches = self._state(context)[_H:].tolist()
         out.SetFromVector((
             t.deta, *t.dq_D, *t.dq_W, *t.e0, quat.error_angle(t.deta, np.array(t.dq_D)),
-            quat.lyapunov_rate_law(t.deta), h, switches, *t.q_WE))
+            quat.lyapunov_function(t.deta), h, switches, *t.q_WE))
 
     def _tick_output(self, get):
         def calc(context, out):

@@ -30,7 +30,7 @@ import numpy as np
 from pydrake.math import RigidTransform
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
+from pydrake.systems.framework import LeafSystem, ValueProducer
 
 
 def declare_hand_outputs(system: LeafSystem, sample, num_velocities: int, with_velocity: bool,

@@ -191,7 +191,7 @@ class QuaternionError(LeafSystem):
         abstract_value.set_value(
             np.concatenate(
                 (q_WE, [deta], dq_D, dq_W, feedback_vector(self._feedback, deta, dq_W),
-                 [quat.error_angle(deta, dq_D), quat.lyapunov_rate_law(deta), sign])
+                 [quat.error_angle(deta, dq_D), quat.lyapunov_function(deta), sign])
             )
         )
 
