@@ -103,7 +103,10 @@ class SimulationConfig:
     integrator_accuracy: float = 1e-8  # error-controlled integration of the plant
     singular_tolerance: float = 1e-6  # stop when σ_min/σ_max of J falls below this
 
-    def k0_default(self) -> float:
+    def resolved_K0(self):
+        """The K0 field, or its default: 0.2 for the rate law (section V), 1 for eqs. 40/44."""
+        if self.K0 is not None:
+            return self.K0
         return 0.2 if self.law is Law.RATE else 1.0
 
 

@@ -219,7 +219,7 @@ def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_
         QuaternionError(config.feedback, config.sign_policy, config.hysteresis, update_period=period)
     )
     error.set_name("quaternion_error")
-    K0 = config.K0 if config.K0 is not None else config.k0_default()
+    K0 = config.resolved_K0()
     if config.law is Law.RATE:
         law = ResolvedRateController(hand.nv, config.Kp, K0, config.feedback, config.singular_tolerance)
         law.set_name("resolved_rate")
@@ -260,7 +260,7 @@ def _add_fused_law(builder, config, hand: _Hand, needs_velocity: bool, path, q_W
     computes the joint velocity servo (its ``desired_acceleration``); at the kinematic level it
     holds its own command (``<command>_held``, no ZeroOrderHold) when the control is sampled.
     """
-    K0 = config.K0 if config.K0 is not None else config.k0_default()
+    K0 = config.resolved_K0()
     dynamic = config.joint_level is JointLevel.COMPUTED_TORQUE
     common = dict(feedback=config.feedback, sign_policy=config.sign_policy,
                   hysteresis=config.hysteresis, update_period=config.control_period,

@@ -19,7 +19,7 @@ def fixed_axis_closed_form(config: SimulationConfig, t: np.ndarray):
 
     It applies to the rate law with a constant desired orientation and an isotropic K0.
     """
-    K0 = config.K0 if config.K0 is not None else config.k0_default()
+    K0 = config.resolved_K0()
     if config.law is not Law.RATE or np.size(K0) != 1 or any(config.desired_angular_velocity):
         return None
     phi0 = np.radians(abs(config.offset_angle_deg)) % (2 * np.pi)
