@@ -51,6 +51,50 @@ class Implementation(str, Enum):
     FUSED = "fused"  # FusedResolvedRate / FusedResolvedAcceleration: one evaluation per tick
 
 
+class InverseKind(str, Enum):
+    """How J⁺ of eqs. 20/34 is formed."""
+
+    EXACT = "exact"  # the paper's inverse / Moore–Penrose inverse; stops at a singularity
+    DAMPED = "damped"  # damped least squares, damping grows as σ_min falls (qfb_drake.inverse)
+
+
+class TaskFrame(str, Enum):
+    """The frame the task vectors (offset axis, ω_d, circle normal and direction, position
+    offset) are written in: the world W, or the hand frame E at t = 0."""
+
+    WORLD = "world"
+    HAND = "hand"
+
+
+class HeldSignal(str, Enum):
+    """What a digital computed-torque loop samples and holds over each control period."""
+
+    TORQUE = "torque"  # the torque (realistic digital torque loop): O(h) error under gravity
+    ACCELERATION = "acceleration"  # θ̈_C held, inverse dynamics on the current state (idealised)
+
+
+@dataclass
+class HealthRules:
+    """Thresholds of the run-health rules (qfb_drake.health); a breach is a warning."""
+
+    max_position_error: float = 0.01  # m, peak ‖e_p‖ after the start
+    max_orientation_gap: float = 0.01  # rad, |φ − φ_closed form| (where a closed form exists)
+    final_angle_tolerance_deg: float = 5.0  # φ(T) without a closed form, if converging is asked
+    velocity_limit_fraction: float = 1.0  # peak |θ̇_i| ≤ this × the URDF velocity limit
+    min_sigma_ratio: float = 1e-3  # worst σ_min/σ_max of J before a warning
+    joint_limit_margin: float = 0.0  # rad, allowed past a position limit
+
+
+@dataclass
+class VisualConfig:
+    """What the meshcat view and replay draw besides the arm (qfb_drake.overlays)."""
+
+    show_path: bool = True  # the desired path as a line
+    show_frames: bool = True  # desired and actual hand frames as triads
+    show_error_axis: bool = True  # δq_W as an arrow
+    show_trail: bool = True  # the hand's trail
+
+
 @dataclass
 class CircleConfig:
     """The section-V path: a circle of ``radius`` at ``speed`` in the plane with ``normal``."""
@@ -70,6 +114,18 @@ class SimulationConfig:
 
     arm: str = "t3_776"  # a name from qfb_drake.arms.ARMS, or a package:// URL or file path
     ee_frame: Optional[str] = None  # None: the arm's registered hand frame
+    # A tool-centre point not in the file: frame ``ee_frame`` (default "tcp") is added on the
+    # body or frame ``ee_parent`` at this offset (m) and roll-pitch-yaw (deg).
+    ee_parent: Optional[str] = None
+    ee_offset: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    ee_rpy_deg: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # package:// name -> folder, besides package.xml files beside/above the model, ROS_PACKAGE_PATH
+    # and AMENT_PREFIX_PATH
+    packages: dict = field(default_factory=dict)
+    base_frame: Optional[str] = None  # None: the model's root body (no joint's child)
+    base_position: list = field(default_factory=lambda: [0.0, 0.0, 0.0])  # m, in W
+    base_rpy_deg: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    locked_joints: list = field(default_factory=list)  # besides those off the root→EE chain
     q0: Optional[Union[list, dict]] = None  # rad; list in plant order or {joint name: angle}
     law: Law = Law.RATE
     feedback: FeedbackForm = FeedbackForm.QUATERNION
@@ -102,6 +158,15 @@ class SimulationConfig:
     log_period: float = 0.01  # s
     integrator_accuracy: float = 1e-8  # error-controlled integration of the plant
     singular_tolerance: float = 1e-6  # stop when σ_min/σ_max of J falls below this
+    inverse: InverseKind = InverseKind.EXACT
+    damping_threshold: float = 0.05  # ε: damping starts when σ_min of J falls below this
+    damping_max: float = 0.05  # λ_max: the damping at σ_min = 0
+    nullspace_gain: float = 0.0  # k of Liégeois's joint-centring term (rate law, n > 6)
+    nullspace_damping: float = 0.0  # K_n of the self-motion damping (acceleration law, n > 6)
+    task_frame: TaskFrame = TaskFrame.WORLD
+    computed_torque_hold: HeldSignal = HeldSignal.TORQUE
+    health: HealthRules = field(default_factory=HealthRules)
+    visual: VisualConfig = field(default_factory=VisualConfig)
 
     def resolved_K0(self):
         """The K0 field, or its default: 0.2 for the rate law (section V), 1 for eqs. 40/44."""
@@ -242,7 +307,8 @@ def _positive(value: float, name: str, allow_zero: bool = False) -> None:
 
 def validate(config: SimulationConfig) -> None:
     """Check every field that can be checked without the arm model; raise ValueError."""
-    for name in ("law", "feedback", "sign_policy", "joint_level", "kinematics", "implementation"):
+    for name in ("law", "feedback", "sign_policy", "joint_level", "kinematics", "implementation",
+                 "inverse", "task_frame", "computed_torque_hold"):
         annotation = typing.get_type_hints(SimulationConfig)[name]
         setattr(config, name, _coerce(getattr(config, name), annotation, name))
     for name in ("Kp", "Kv", "Kw"):
@@ -282,6 +348,12 @@ def validate(config: SimulationConfig) -> None:
         raise ValueError(
             f"config field 'singular_tolerance' must be in [0, 1); got {config.singular_tolerance}"
         )
+    _positive(config.damping_threshold, "damping_threshold")
+    _positive(config.damping_max, "damping_max")
+    _positive(config.nullspace_gain, "nullspace_gain", allow_zero=True)
+    _positive(config.nullspace_damping, "nullspace_damping", allow_zero=True)
+    for name in ("ee_offset", "ee_rpy_deg", "base_position", "base_rpy_deg"):
+        _finite_vector(getattr(config, name), 3, name)
     _finite_vector(config.offset_axis, 3, "offset_axis", nonzero=True)
     if not math.isfinite(config.offset_angle_deg):
         raise ValueError(f"config field 'offset_angle_deg' must be finite; got {config.offset_angle_deg}")
