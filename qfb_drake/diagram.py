@@ -189,7 +189,8 @@ def _add_free_hand(builder, config: SimulationConfig) -> _Hand:
     """A FreeHand starting at the world origin, aligned with W."""
     if config.joint_level is JointLevel.COMPUTED_TORQUE:
         raise ValueError("config field 'joint_level': the free hand has no dynamics; use kinematic")
-    hand = builder.AddSystem(FreeHand(RigidTransform(), second_order=config.law is Law.ACCELERATION))
+    hand = builder.AddSystem(FreeHand(RigidTransform(), second_order=config.law is Law.ACCELERATION,
+                                      period=config.control_period))
     hand.set_name("free_hand")
     return _Hand(hand, 6, RigidTransform())
 
@@ -375,8 +376,8 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         builder, config, hand, path, angular_velocity, needs_velocity)
     if free:
         command = "desired_acceleration" if config.law is Law.ACCELERATION else "velocity_command"
-        builder.Connect(_held(builder, law.GetOutputPort(command), config.control_period),
-                        hand.kinematics.get_input_port())
+        # The free hand samples the command at each period and steps exactly over it: no hold.
+        builder.Connect(law.GetOutputPort(command), hand.kinematics.get_input_port())
         servo, state_port = hand.kinematics, hand.kinematics.GetOutputPort("state")
         state_columns = named("hand_p", XYZ) + named("hand_q", WXYZ) + (
             named("hand_w", XYZ) + named("hand_v", XYZ) if needs_velocity else ())
