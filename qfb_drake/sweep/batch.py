@@ -1,0 +1,292 @@
+r"""The batch stepper: many free-hand runs advanced together, one numpy array per component.
+
+For ``arm: free_hand`` with sampled control the closed loop of the diagram is, per control
+tick t_k = k h (the order of Drake's Simulator: the log at t_k sees the state before the
+updates at t_k, and every update at t_k reads that same state):
+
+1. the measured quaternion, kept on the sign nearest the last update's
+   (:func:`qfb_drake.formulas.nearest_sign`), and the error with the policy's sign
+   (:func:`~qfb_drake.formulas.signed_error`: eq. 13, R_WD δq_D), e0
+   (:func:`~qfb_drake.formulas.feedback`, eqs. 28/30), e_p (eq. 2);
+2. the logged sample, if t_k is a log time;
+3. the law: eq. 20's bracket (:func:`~qfb_drake.formulas.rate_twist`) or eq. 34's
+   (:func:`~qfb_drake.formulas.acceleration_twist` with :func:`~qfb_drake.formulas.k0_used`,
+   eq. 40/44); with J = I it is the hand's twist or spatial acceleration;
+4. the sign memory update (:func:`~qfb_drake.formulas.sign_memory_update`) and the exact
+   free-hand step over the held period (:func:`qfb_drake.systems.free_hand.rate_step`,
+   :func:`~qfb_drake.systems.free_hand.acceleration_step`).
+
+These are the functions the diagram's QuaternionError, laws and FreeHand call, here on arrays
+over runs (component-wise), so the batch's logs equal the diagram's to rounding
+(tests/test_sweep_batch.py checks 1e-12). The runs of a batch share everything but the
+per-run fields :data:`PER_RUN` (the initial error, the gains, the hysteresis, eq. 44's bound,
+the position offset); :func:`run_batch` groups a task's runs by the rest.
+
+Supported: the free hand at the kinematic level with ``control_period > 0``, a constant desired
+orientation (``desired_angular_velocity`` zero), no orientation noise, ``log_period`` a
+multiple of ``control_period``. :func:`unsupported` says why a spec is not.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from qfb_drake import config as cfg
+from qfb_drake import formulas as f
+from qfb_drake import paths
+from qfb_drake import quaternion as quat
+from qfb_drake.control_terms import gain_matrix
+from qfb_drake.sweep.metrics import measure
+from qfb_drake.systems.free_hand import acceleration_step, rate_step
+
+#: Fields that may differ between the runs of one batch (arrays over runs).
+PER_RUN = ("offset_axis", "offset_angle_deg", "flip_desired_quaternion", "position_offset",
+           "Kp", "K0", "Kv", "Kw", "hysteresis", "deta_min")
+
+#: Columns the batch can log, as the diagram names them.
+LOG_COLUMNS = ("deta", "h", "switch_count", "q_WE_w", "q_WE_x", "q_WE_y", "q_WE_z",
+               "dq_W_x", "dq_W_y", "dq_W_z", "e0_W_x", "e0_W_y", "e0_W_z", "phi",
+               "p_WE_x", "p_WE_y", "p_WE_z", "e_p_x", "e_p_y", "e_p_z",
+               "w_WE_W_x", "w_WE_W_y", "w_WE_W_z", "v_WE_W_x", "v_WE_W_y", "v_WE_W_z", "K0_used")
+#: What :func:`run_batch` keeps to measure the runs.
+METRIC_COLUMNS = ("deta", "h", "switch_count", "q_WE_w", "q_WE_x", "q_WE_y", "q_WE_z")
+
+
+def config_unsupported(config: cfg.SimulationConfig) -> str | None:
+    """Why the batch stepper cannot run ``config`` (None if it can)."""
+    if config.arm != "free_hand":
+        return f"arm is {config.arm!r}, the batch stepper runs the free hand only"
+    if config.joint_level is not cfg.JointLevel.KINEMATIC:
+        return "joint_level must be kinematic"
+    if config.control_period <= 0.0:
+        return "control_period must be > 0 (the exact step over each held period)"
+    if config.orientation_noise_deg != 0.0:
+        return "orientation_noise_deg must be 0"
+    if any(w != 0.0 for w in config.desired_angular_velocity):
+        return "desired_angular_velocity must be zero (a constant desired orientation)"
+    ratio = config.log_period / config.control_period
+    if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
+        return "log_period must be a multiple of control_period"
+    steps = config.duration / config.control_period
+    if abs(steps - round(steps)) > 1e-9 * steps:
+        return "duration must be a multiple of control_period"
+    if config.implementation is not cfg.Implementation.MODULAR:
+        return "implementation must be modular"
+    return None
+
+
+def unsupported(spec) -> str | None:
+    """Why the batch stepper cannot run ``spec`` (None if it can): every case at draw 0."""
+    for case in range(spec.n_cases):
+        reason = config_unsupported(spec.config(case))
+        if reason:
+            return f"case {case} ({spec.case_label(case)}): {reason}"
+    for d in spec.random:  # a random field the check above saw only once
+        if d.name.split(".")[0] in ("arm", "joint_level", "control_period", "orientation_noise_deg",
+                                    "desired_angular_velocity", "log_period", "duration"):
+            return f"random field '{d.name}' is not supported by the batch stepper"
+    return None
+
+
+@dataclass
+class BatchResult:
+    """Logs of n runs: ``columns[name]`` is (samples, n); ``t`` (samples,)."""
+
+    t: np.ndarray
+    columns: dict
+    completed: np.ndarray
+    messages: list
+    samples: np.ndarray  # per run, the number of valid log samples (all, unless stopped)
+    wall_time: float = 0.0
+    configs: list = field(default_factory=list)
+
+
+def _gain_rows(configs, name: str):
+    """The 3×3 gains of the runs as the 9-tuple of row-major entries (floats if all equal)."""
+    K = np.array([gain_matrix(getattr(c, name) if name != "K0" else c.resolved_K0(), name).ravel()
+                  for c in configs])
+    if np.all(K == K[0]):
+        return tuple(float(k) for k in K[0])
+    return tuple(K[:, i].copy() for i in range(9))
+
+
+def _per_run(values) -> np.ndarray | float:
+    a = np.asarray(values, dtype=float)
+    return float(a[0]) if np.all(a == a[0]) else a
+
+
+def _initial_desired(configs):
+    """q_WD(0) per run as the diagram sets it: the hand starts at identity, rotated by the offset
+    from desired, ``q_WD(0) = offset* ⊗ q_WE(0)`` (negated with flip_desired_quaternion)."""
+    q_WE0 = quat.IDENTITY
+    rows = []
+    for c in configs:
+        offset = quat.from_axis_angle(c.offset_axis, np.radians(c.offset_angle_deg))
+        q = quat.multiply(quat.conjugate(offset), q_WE0)
+        rows.append(-q if c.flip_desired_quaternion else q)
+    q = np.array(rows)
+    return tuple(q[:, i].copy() for i in range(4))
+
+
+def _circle(config):
+    """The section-V circle with its centre at the origin, and the runs' centres, as the diagram
+    places it (p_d(0) = hand start − position_offset, the hand starting at the origin)."""
+    c = config.circle
+    phase = np.radians(c.start_phase_deg)
+    template = paths.Circle(np.zeros(3), c.radius, np.asarray(c.normal, float), c.speed, phase,
+                            tuple(c.first_direction))
+    return template, c.centre is None
+
+
+def simulate_batch(configs: list, keep=LOG_COLUMNS) -> BatchResult:
+    """Run ``configs`` (free hand, sharing all but :data:`PER_RUN`) together; logs ``keep``."""
+    for c in configs:
+        cfg.validate(c)  # checks, and turns enum strings into enums
+    first = configs[0]
+    reason = config_unsupported(first)
+    if reason:
+        raise ValueError(f"batch stepper: {reason}")
+    shared = _shared_key(first)
+    for c in configs[1:]:
+        if _shared_key(c) != shared:
+            raise ValueError("batch stepper: the runs of one batch may differ only in " + ", ".join(PER_RUN))
+    start = time.perf_counter()
+    n = len(configs)
+    law, form, policy = first.law, first.feedback, first.sign_policy
+    hc = first.control_period
+    ticks = int(round(first.duration / hc))
+    stride = int(round(first.log_period / hc))
+    acceleration = law is cfg.Law.ACCELERATION
+    Kp, K0, Kv, Kw = (_gain_rows(configs, name) for name in ("Kp", "K0", "Kv", "Kw"))
+    k0 = K0[0]  # the acceleration law's scalar k0 (K0 = k0 I, validated by the config)
+    hysteresis = _per_run([c.hysteresis for c in configs])
+    deta_min = _per_run([c.deta_min for c in configs])
+    q_WD = _initial_desired(configs)
+    template, anchored = _circle(first)
+    offsets = np.array([c.position_offset for c in configs], dtype=float)
+    if anchored:  # centre = p_d(0) − template(0) with p_d(0) = −position_offset
+        centre_rows = -offsets - template.point_at_phase(template.start_phase)
+    else:
+        centre_rows = np.tile(np.asarray(first.circle.centre, float), (n, 1))
+    centre = tuple(centre_rows[:, i].copy() for i in range(3))
+    zeros = np.zeros(n)
+    q = (zeros + 1.0, zeros.copy(), zeros.copy(), zeros.copy())  # the hand starts at identity
+    p = (zeros.copy(), zeros.copy(), zeros.copy())
+    memory_q = q
+    deta_raw0, _ = f.quaternion_error(q_WD, q)
+    h = f.initial_sign(policy, deta_raw0) + zeros
+    switches = zeros.copy()
+    w = (zeros.copy(), zeros.copy(), zeros.copy())
+    v = (zeros.copy(), zeros.copy(), zeros.copy())
+    if acceleration and not first.start_at_rest:  # J⁺ V_d(0) with J = I
+        _, v_d0, _ = template(0.0)
+        v = tuple(zeros + float(x) for x in v_d0)
+
+    n_samples = ticks // stride + 1
+    logs = {name: np.empty((n_samples, n)) for name in keep}
+    t_log = np.empty(n_samples)
+    completed = np.ones(n, dtype=bool)
+    samples = np.full(n, n_samples)
+    messages = ["completed"] * n
+    zero3 = (0.0, 0.0, 0.0)
+    for k in range(ticks + 1):
+        t = k * hc
+        q_meas = f.nearest_sign(q, memory_q)
+        deta, dq_D, dq_W, sign = f.signed_error(policy, q_WD, q_meas, h)
+        e0 = f.feedback(form, deta, dq_W)
+        rel, v_d, a_d = template(t)
+        p_d = (centre[0] + rel[0], centre[1] + rel[1], centre[2] + rel[2])
+        e_p = f.position_error(p, p_d)
+        V_d = (*zero3, float(v_d[0]), float(v_d[1]), float(v_d[2]))
+        if acceleration:
+            A_d = (*zero3, float(a_d[0]), float(a_d[1]), float(a_d[2]))
+            k0_now = f.k0_used(form, k0, deta, deta_min)
+            command = f.acceleration_twist(A_d, (*w, *v), V_d, e0, e_p, k0_now, Kw, Kv, Kp)
+        else:
+            k0_now = K0[0]
+            command = f.rate_twist(V_d, e0, e_p, K0, Kp)
+        if k % stride == 0:
+            row = k // stride
+            t_log[row] = t
+            _log(logs, row, deta=deta, h=h, switch_count=switches, q_WE=q_meas, dq_W=dq_W, e0_W=e0,
+                 dq_D=dq_D, p_WE=p, e_p=e_p, w_WE_W=w, v_WE_W=v, K0_used=k0_now)
+        if k == ticks:
+            break
+        h, switches = f.sign_memory_update(policy, hysteresis, sign * deta, h, switches)
+        memory_q = q_meas
+        if acceleration:
+            q, p, w, v = acceleration_step(q, p, w, v, command[:3], command[3:], hc)
+        else:
+            q, p = rate_step(q, p, command[:3], command[3:], hc)
+        bad = ~np.isfinite(q[0] + q[1] + q[2] + q[3] + p[0] + p[1] + p[2] + w[0] + w[1] + w[2])
+        if np.any(bad & completed):
+            for i in np.flatnonzero(bad & completed):
+                completed[i] = False
+                samples[i] = k // stride + 1  # the samples logged before the bad state
+                messages[i] = f"stopped at t = {(k + 1) * hc:.6g} s: the state has a NaN or infinity"
+    return BatchResult(t=t_log, columns=logs, completed=completed, messages=messages, samples=samples,
+                       wall_time=time.perf_counter() - start, configs=list(configs))
+
+
+def _log(logs: dict, row: int, **signals) -> None:
+    for name, value in signals.items():
+        if isinstance(value, tuple):
+            suffixes = "wxyz" if len(value) == 4 else "xyz"
+            for s, component in zip(suffixes, value):
+                column = f"{name}_{s}"
+                if column in logs:
+                    logs[column][row] = component
+        elif name in logs:
+            logs[name][row] = value
+    if "phi" in logs:
+        logs["phi"][row] = f.error_angle(signals["deta"], signals["dq_D"])
+
+
+def _shared_key(config) -> str:
+    data = cfg.to_dict(config)
+    for name in PER_RUN:
+        data.pop(name, None)
+    return json.dumps(data, sort_keys=True)
+
+
+def run_batch(spec, indices: list[int]) -> list[dict]:
+    """The records of runs ``indices`` of ``spec`` (as :func:`qfb_drake.sweep.execute.run_diagram`
+    gives them, ``executor = batch``; ``wall_s`` is the batch's time divided among its runs)."""
+    from qfb_drake.sweep.execute import base_record, failed_record
+
+    records = {}
+    groups: dict[str, list] = {}
+    for i in indices:
+        try:
+            config = spec.config(i)
+        except ValueError as e:
+            records[i] = failed_record(spec, i, f"ValueError: {e}")
+            continue
+        groups.setdefault(_shared_key(config), []).append((i, config))
+    for members in groups.values():
+        try:
+            result = simulate_batch([c for _, c in members], keep=METRIC_COLUMNS)
+        except Exception as e:  # the whole batch cannot run: each of its runs failed, with why
+            for i, _ in members:
+                records[i] = failed_record(spec, i, f"{type(e).__name__}: {e}")
+            continue
+        wall = result.wall_time / len(members)
+        for j, (i, _) in enumerate(members):
+            m = result.samples[j]
+            logs = {name: result.columns[name][:m, j] for name in METRIC_COLUMNS}
+            q_WE = np.stack([logs[f"q_WE_{c}"] for c in "wxyz"], axis=1)
+            record = base_record(spec, i)
+            record.update(status="done", completed=bool(result.completed[j]), message=result.messages[j],
+                          health=None, wall_s=wall, executor="batch",
+                          **measure(result.t[:m], logs["deta"], logs["h"], logs["switch_count"], q_WE,
+                                    bool(result.completed[j]), spec.tolerance_deg))
+            records[i] = record
+    return [records[i] for i in indices]
+
+
+__all__ = ["simulate_batch", "run_batch", "unsupported", "config_unsupported", "BatchResult",
+           "PER_RUN", "LOG_COLUMNS"]

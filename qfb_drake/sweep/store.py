@@ -1,0 +1,300 @@
+r"""The sweep store: one SQLite file (standard library), one row per run, nothing lost.
+
+* **Atomic.** WAL journal mode and one transaction per finished run: a process killed at any
+  instant (SIGKILL included, in the middle of a commit included) leaves the file with every
+  committed run and none of the interrupted one; SQLite rolls the torn transaction back when the
+  file is next opened. ``synchronous = NORMAL``: in WAL mode a commit survives the death of the
+  process; only an operating-system crash or power loss may lose the last commits (never
+  corrupt the file), and a resumed sweep simply redoes them.
+* **No duplicates.** The run index is the primary key. A run recorded as ``done`` is never
+  written again; a ``failed`` one (its task raised, or Dask gave up on it) is replaced when it
+  is redone.
+* **One spec per store.** The ``meta`` table holds the spec (as JSON) and its hash
+  (:meth:`SweepSpec.digest`); opening the store with a different spec raises ValueError with
+  a message. ``draws`` may grow (the new runs are appended).
+* **One writer.** Only the sweep's client process writes; workers return records.
+
+Columns: ``idx`` (primary key), ``case_index``, ``draw``, ``status`` (``done``/``failed``),
+``error`` (why a run failed), the varied values (:meth:`SweepSpec.varied_values`), ``completed``
+and ``message`` (the simulation's), ``health`` (JSON of ``qfb_drake.health.RunHealth.to_dict()``
+when the run has one, else NULL), the metrics (:data:`qfb_drake.sweep.metrics.METRICS`),
+``wall_s`` and ``executor``. SQLite stores NaN as NULL; :func:`read_columns` gives NaN back for
+REAL columns.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import math
+import os
+import socket
+import sqlite3
+import time
+from pathlib import Path
+
+import numpy as np
+
+from qfb_drake.sweep.metrics import METRICS
+from qfb_drake.sweep.spec import INITIAL_ERROR_COLUMNS, SweepSpec, column_name, from_dict
+
+#: Test hook: seconds to sleep inside each run's transaction, after the insert and before the
+#: commit (so that a test's SIGKILL can land in the middle of a commit).
+COMMIT_SLEEP_ENV = "QFB_SWEEP_COMMIT_SLEEP"
+
+_FIXED_HEAD = (("idx", "INTEGER PRIMARY KEY"), ("case_index", "INTEGER NOT NULL"),
+               ("draw", "INTEGER NOT NULL"),
+               ("status", "TEXT NOT NULL CHECK (status IN ('done', 'failed'))"), ("error", "TEXT"))
+_METRIC_TYPES = {"converged": "INTEGER", "t_converge": "REAL", "total_rotation_deg": "REAL",
+                 "final_angle_deg": "REAL", "switches": "INTEGER", "deta0": "REAL"}
+_FIXED_TAIL = (("completed", "INTEGER"), ("message", "TEXT"), ("health", "TEXT")) + tuple(
+    (m, _METRIC_TYPES[m]) for m in METRICS) + (("wall_s", "REAL"), ("executor", "TEXT"))
+
+
+def _sql_type(value) -> str:
+    if isinstance(value, bool) or isinstance(value, (int, np.integer)):
+        return "INTEGER"
+    if isinstance(value, (float, np.floating)):
+        return "REAL"
+    return "TEXT"
+
+
+def record_columns(spec: SweepSpec) -> list[tuple[str, str]]:
+    """(name, SQL type) of every column of the spec's store, in order."""
+    sample = spec.varied_values(0)
+    varied = [(name, _sql_type(value)) for name, value in sample.items()]
+    for d in spec.random:  # a choice between numbers and strings: store as the widest
+        kinds = {_sql_type(v) for v in d.extremes()}
+        if len(kinds) > 1:
+            varied = [(n, "TEXT" if n == column_name(d.name) else t) for n, t in varied]
+    return list(_FIXED_HEAD) + varied + list(_FIXED_TAIL)
+
+
+def _plain(value):
+    """A value as SQLite stores it: bools as 0/1, lists/dicts as JSON, NaN as NULL."""
+    if isinstance(value, (bool, np.bool_)):
+        return int(value)
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        value = float(value)
+        return None if math.isnan(value) else value
+    if isinstance(value, (list, tuple, dict)):
+        return json.dumps(value, sort_keys=True)
+    return value
+
+
+class Store:
+    """An open sweep store (module docstring). Use :func:`open_store`."""
+
+    def __init__(self, path, spec: SweepSpec, connection: sqlite3.Connection):
+        self.path = Path(path)
+        self.spec = spec
+        self._db = connection
+        self.columns = [name for name, _ in record_columns(spec)]
+        placeholders = ", ".join("?" for _ in self.columns)
+        updates = ", ".join(f'"{c}" = excluded."{c}"' for c in self.columns if c != "idx")
+        self._insert = (f"INSERT INTO runs ({', '.join(repr(c) for c in self.columns)}) VALUES ({placeholders}) "
+                        f"ON CONFLICT (idx) DO UPDATE SET {updates} WHERE runs.status != 'done'")
+        self._sleep = float(os.environ.get(COMMIT_SLEEP_ENV, "0") or 0)
+
+    def close(self) -> None:
+        self._db.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def done_indices(self) -> set[int]:
+        """Indices recorded as done."""
+        return {row[0] for row in self._db.execute("SELECT idx FROM runs WHERE status = 'done'")}
+
+    def pending(self) -> list[int]:
+        """Planned runs not done (never run, or failed), in index order."""
+        done = self.done_indices()
+        return [i for i in range(self.spec.n_runs) if i not in done]
+
+    def write(self, record: dict, running: int | None = None) -> None:
+        """Record one finished run in its own transaction (a done run is never overwritten).
+        ``running``: how many runs the writer still has in flight (for :func:`status`)."""
+        values = [_plain(record.get(c)) for c in self.columns]
+        with _transaction(self._db):
+            self._db.execute(self._insert, values)
+            if running is not None:
+                self._db.execute("INSERT OR REPLACE INTO meta VALUES ('writer', ?)",
+                                 (json.dumps(_writer(running)),))
+            if self._sleep:
+                print(f"commit-begin {record['idx']}", flush=True)
+                time.sleep(self._sleep)
+        if self._sleep:
+            print(f"commit-end {record['idx']}", flush=True)
+
+    def finish(self) -> None:
+        """Mark the writer as gone (nothing running)."""
+        with _transaction(self._db):
+            self._db.execute("DELETE FROM meta WHERE key = 'writer'")
+
+
+@contextlib.contextmanager
+def _transaction(db: sqlite3.Connection):
+    """BEGIN IMMEDIATE ... COMMIT (ROLLBACK on an exception): all or nothing."""
+    db.execute("BEGIN IMMEDIATE")
+    try:
+        yield
+    except BaseException:
+        db.execute("ROLLBACK")
+        raise
+    db.execute("COMMIT")
+
+
+def _writer(running: int) -> dict:
+    return {"pid": os.getpid(), "host": socket.gethostname(), "running": running, "time": time.time()}
+
+
+def _connect(path: Path) -> sqlite3.Connection:
+    db = sqlite3.connect(path, timeout=30.0, isolation_level=None)  # transactions explicit
+    db.execute("PRAGMA journal_mode = WAL")
+    db.execute("PRAGMA synchronous = NORMAL")
+    return db
+
+
+def open_store(path, spec: SweepSpec) -> Store:
+    """Open (or create) the store at ``path`` for ``spec``; ValueError if it holds another spec."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    db = _connect(path)
+    try:
+        with _transaction(db):
+            db.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
+            stored = dict(db.execute("SELECT key, value FROM meta WHERE key IN ('digest', 'draws')"))
+            if "digest" in stored and stored["digest"] != spec.digest():
+                old = json.loads(db.execute("SELECT value FROM meta WHERE key = 'spec'").fetchone()[0])
+                raise ValueError(
+                    f"store {path} holds the results of another sweep spec (hash "
+                    f"{stored['digest'][:12]}, this spec {spec.digest()[:12]}); changed: "
+                    f"{', '.join(_differences(old, spec.source)) or 'see the spec'}. "
+                    "Use another --store, or the spec the store was made with "
+                    "(`qfb sweep status STORE --spec` prints it).")
+            if "draws" in stored and int(stored["draws"]) > spec.draws:
+                raise ValueError(
+                    f"store {path} already plans {stored['draws']} draws per case; this spec has "
+                    f"draws: {spec.draws} (draws may only grow)")
+            columns = ", ".join(f'"{n}" {t}' for n, t in record_columns(spec))
+            db.execute(f"CREATE TABLE IF NOT EXISTS runs ({columns})")
+            for key, value in (("digest", spec.digest()), ("spec", json.dumps(spec.source)),
+                               ("draws", str(spec.draws)), ("n_cases", str(spec.n_cases)),
+                               ("schema", "1")):
+                db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
+    except BaseException:
+        db.close()
+        raise
+    return Store(path, spec, db)
+
+
+def _differences(old: dict, new: dict) -> list[str]:
+    keys = sorted(set(old) | set(new))
+    return [k for k in keys if k not in ("draws", "chunk") and old.get(k) != new.get(k)]
+
+
+def read_spec(path) -> SweepSpec:
+    """The spec a store was made with (with its current draws)."""
+    path = Path(path)
+    if not path.exists():
+        raise ValueError(f"sweep store {path} does not exist")
+    db = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=30.0)
+    try:
+        meta = dict(db.execute("SELECT key, value FROM meta"))
+    except sqlite3.DatabaseError as e:
+        raise ValueError(f"{path} is not a sweep store: {e}") from None
+    finally:
+        db.close()
+    data = json.loads(meta["spec"])
+    data["draws"] = int(meta["draws"])
+    return from_dict(data)
+
+
+def _rows(path, where: str = "") -> tuple[list[str], list[tuple]]:
+    db = sqlite3.connect(f"file:{Path(path)}?mode=ro", uri=True, timeout=30.0)
+    try:
+        cursor = db.execute(f"SELECT * FROM runs {where} ORDER BY idx")
+        return [d[0] for d in cursor.description], cursor.fetchall()
+    finally:
+        db.close()
+
+
+def read_records(path, status: str | None = "done") -> list[dict]:
+    """The store's runs as dicts in index order (``status=None``: done and failed)."""
+    where = "" if status is None else f"WHERE status = '{status}'"
+    names, rows = _rows(path, where)
+    return [dict(zip(names, row)) for row in rows]
+
+
+def read_columns(path, status: str | None = "done") -> dict[str, np.ndarray]:
+    """The store as numpy arrays, one per column (REAL columns float with NaN for NULL,
+    INTEGER columns int, TEXT columns object)."""
+    spec = read_spec(path)
+    types = dict(record_columns(spec))
+    records = read_records(path, status)
+    out = {}
+    for name, kind in types.items():
+        values = [r[name] for r in records]
+        if kind == "REAL":
+            out[name] = np.array([np.nan if v is None else v for v in values], dtype=float)
+        elif kind.startswith("INTEGER") and all(v is not None for v in values):
+            out[name] = np.array(values, dtype=np.int64)
+        else:
+            out[name] = np.array(values, dtype=object)
+    return out
+
+
+def status(path) -> dict:
+    """``planned``, ``done``, ``failed``, ``running``, ``pending`` of a store, and the writer."""
+    spec = read_spec(path)
+    db = sqlite3.connect(f"file:{Path(path)}?mode=ro", uri=True, timeout=30.0)
+    try:
+        counts = dict(db.execute(f"SELECT status, COUNT(*) FROM runs WHERE idx < {spec.n_runs} GROUP BY status"))
+        writer = db.execute("SELECT value FROM meta WHERE key = 'writer'").fetchone()
+        reasons = db.execute("SELECT error, COUNT(*) FROM runs WHERE status = 'failed' GROUP BY error "
+                             "ORDER BY COUNT(*) DESC LIMIT 5").fetchall()
+    finally:
+        db.close()
+    running, alive = 0, None
+    if writer:
+        w = json.loads(writer[0])
+        alive = w["host"] == socket.gethostname() and _pid_alive(w["pid"])
+        if alive or w["host"] != socket.gethostname():
+            running = int(w["running"])
+    done, failed = counts.get("done", 0), counts.get("failed", 0)
+    return {"name": spec.name, "planned": spec.n_runs, "done": done, "failed": failed,
+            "running": running, "pending": spec.n_runs - done, "writer": json.loads(writer[0]) if writer else None,
+            "writer_alive": alive, "failure_reasons": reasons, "digest": spec.digest()}
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def export_csv(path, out, status: str | None = None) -> int:
+    """Write the store's runs (all, or those of ``status``) to CSV; returns the row count."""
+    names, rows = _rows(path, "" if status is None else f"WHERE status = '{status}'")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with open(out, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(names)
+        for row in rows:
+            writer.writerow(["" if v is None else repr(v) if isinstance(v, float) else v for v in row])
+    return len(rows)
+
+
+__all__ = ["Store", "open_store", "read_spec", "read_records", "read_columns", "status", "export_csv",
+           "record_columns", "COMMIT_SLEEP_ENV", "INITIAL_ERROR_COLUMNS"]
