@@ -1,54 +1,75 @@
-"""Monte Carlo in a short mode: seeded, deterministic, resumable."""
+"""The Monte Carlo study (experiments/monte_carlo.yaml) in a short mode: seeded, deterministic,
+resumable, and showing the paper's claims and the double cover."""
 
 from __future__ import annotations
+
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from qfb_drake.monte_carlo import FIELDS, Study, initial_error, read_rows, run_study, summarize
+from qfb_drake.sweep import read_columns, read_records, run_sweep
+from qfb_drake.sweep.report import summarize
+from qfb_drake.sweep.spec import uniform_initial_error, with_changes
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+import monte_carlo  # noqa: E402
 
 # Seed 5 draws 120.8° (desired in the opposite hemisphere) and 153.8° (same hemisphere).
-STUDY = Study(n=2, seed=5, duration=12.0, control_period=0.02)
+SPEC = with_changes(monte_carlo.study(), seed=5, draws=2, base={"duration": 12.0, "control_period": 0.02})
 
 
 def test_draws_are_uniform_on_the_sphere_and_reproducible():
     """On S³ uniform: E[angle] of SO(3)'s Haar measure is π/2 + 2/π (= 126.5°); the
     hemisphere is a fair coin. 4000 draws: standard error of the mean angle ~0.6°."""
-    draws = [initial_error(3, i) for i in range(4000)]
+    draws = [uniform_initial_error(3, i) for i in range(4000)]
     angles = np.array([d[1] for d in draws])
     assert abs(angles.mean() - np.degrees(np.pi / 2 + 2 / np.pi)) < 2.5
     assert abs(np.mean([d[2] for d in draws]) - 0.5) < 0.04
-    a, b = initial_error(3, 17), initial_error(3, 17)
+    a, b = uniform_initial_error(3, 17), uniform_initial_error(3, 17)
     np.testing.assert_array_equal(a[0], b[0])
     assert a[1:] == b[1:]
     np.testing.assert_allclose(np.linalg.norm(draws[5][0]), 1.0)
 
 
+def test_the_shipped_spec_is_the_study():
+    spec = monte_carlo.study()
+    assert spec.n_cases == 12 and spec.draws == 1000 and spec.initial_error
+    assert {(c["law"], c["feedback"], c["sign_policy"]) for c in spec.cases} == {
+        (law, form, policy) for law in ("rate", "acceleration") for form in ("quaternion", "euler")
+        for policy in ("continuous", "shortest", "hybrid")}
+    # Every case sees the same initial errors (common random numbers).
+    assert len({tuple(spec.config(i).offset_axis) for i in range(12)}) == 1
+
+
 @pytest.fixture(scope="module")
 def first_pass(tmp_path_factory):
-    out = tmp_path_factory.mktemp("mc")
-    rows = run_study(Study(**{**STUDY.__dict__, "n": 1}), out, workers=1, progress=False)
-    return out, rows
+    store = tmp_path_factory.mktemp("mc") / "runs.sqlite"
+    run_sweep(with_changes(SPEC, draws=1), store, progress=False)
+    return store
+
+
+def _without_wall_time(records):
+    return [{k: v for k, v in r.items() if k != "wall_s"} for r in records]
 
 
 def test_resume_runs_only_what_is_missing_and_matches_a_fresh_run(first_pass, tmp_path):
-    out, first = first_pass
+    first = read_records(first_pass)
     assert len(first) == 12  # 2 laws × 2 forms × 3 policies, one draw each
-    resumed = run_study(STUDY, out, workers=2, progress=False)
-    assert len(resumed) == 24 and len(read_rows(out / "runs.csv")) == 24  # nothing redone
-    fresh = run_study(STUDY, tmp_path, workers=1, progress=False)
-    for a, b in zip(resumed, fresh):  # same seed: same numbers, whatever order or processes
-        for field in FIELDS:
-            if field not in ("wall_s",):
-                assert a[field] == b[field], field
-    with pytest.raises(ValueError, match="seed"):
-        run_study(Study(**{**STUDY.__dict__, "seed": 8}), out, workers=1, progress=False)
+    state = run_sweep(SPEC, first_pass, progress=False)
+    assert state["done"] == 24 and state["planned"] == 24
+    resumed = read_records(first_pass)
+    assert _without_wall_time(resumed[:12]) == _without_wall_time(first)  # nothing redone
+    run_sweep(SPEC, tmp_path / "fresh.sqlite", progress=False)
+    assert _without_wall_time(read_records(tmp_path / "fresh.sqlite")) == _without_wall_time(resumed)
+    with pytest.raises(ValueError, match="another sweep spec.*seed"):
+        run_sweep(with_changes(SPEC, seed=8), first_pass, progress=False)
 
 
 def test_summary_shows_the_paper_and_the_double_cover(first_pass):
-    out, _ = first_pass
-    rows = run_study(STUDY, out, workers=1, progress=False)
-    summary = {(s["law"], s["feedback"], s["sign_policy"]): s for s in summarize(rows)}
+    run_sweep(SPEC, first_pass, progress=False)
+    summary = {(s["law"], s["feedback"], s["sign_policy"]): s for s in summarize(first_pass)}
     # Shortest/hybrid never travel more than the initial error (up to the 20 ms hold).
     for key, s in summary.items():
         if key[2] != "continuous":
@@ -58,6 +79,8 @@ def test_summary_shows_the_paper_and_the_double_cover(first_pass):
     for form in ("quaternion", "euler"):
         assert summary[("rate", form, "shortest")]["fraction_converged"] == 1.0
     # Under `continuous`, the draw in the opposite hemisphere unwinds: 360° − 120.8° = 239°.
-    unwound = [r for r in rows if r["law"] == "rate" and r["feedback"] == "quaternion"
-               and r["sign_policy"] == "continuous" and r["index"] == "0"][0]
-    assert abs(float(unwound["total_rotation_deg"]) - (360.0 - float(unwound["angle_deg"]))) < 1.0
+    c = read_columns(first_pass)
+    row = np.flatnonzero((c["law"] == "rate") & (c["feedback"] == "quaternion")
+                         & (c["sign_policy"] == "continuous") & (c["draw"] == 0))[0]
+    assert c["opposite"][row] == 1
+    assert abs(c["total_rotation_deg"][row] - (360.0 - c["angle_deg"][row])) < 1.0

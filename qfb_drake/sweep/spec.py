@@ -278,11 +278,11 @@ def from_dict(data: dict) -> SweepSpec:
     expanded = []
     for c, values in itertools.product(cases, itertools.product(*grid.values())):
         point = {**c, **dict(zip(grid, values))}
-        expanded.append({k: point[k] for k in varied if k in point})
-    for point in expanded:
-        missing = [k for k in varied if k not in point]
-        if missing:  # a field some cases set and others do not: the column would be ambiguous
-            _fail(f"every case must set the same fields; case {point} lacks {', '.join(missing)}")
+        expanded.append({k: point[k] for k in varied if k in point})  # in column order
+    for point in expanded:  # a field some cases set and others do not: the base's value
+        for k in varied:
+            if k not in point:
+                point[k] = _base_value(base, k)
     overlap = {d.name for d in distributions} & set(varied)
     if initial_error:
         overlap |= {"offset_axis", "offset_angle_deg", "flip_desired_quaternion"} & (set(varied) | {d.name for d in distributions})
@@ -299,6 +299,18 @@ def from_dict(data: dict) -> SweepSpec:
                      tolerance_deg=float(tolerance), executor=executor, chunk=chunk, source=data)
     _check_configs(spec)
     return spec
+
+
+def _base_value(base: dict, name: str):
+    """Field ``name`` (dotted) of the base, else of SimulationConfig's defaults."""
+    for data in (base, cfg.to_dict(cfg.SimulationConfig())):
+        for part in name.split("."):
+            if not isinstance(data, dict) or part not in data:
+                break
+            data = data[part]
+        else:
+            return copy.deepcopy(data)
+    _fail(f"unknown config field '{name}'")
 
 
 def _check_configs(spec: SweepSpec) -> None:
