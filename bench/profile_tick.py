@@ -9,9 +9,9 @@ For the section-V task on ``t3_776`` (1 kHz, 5 s simulated) it times, interleave
   torque), InverseDynamics, the held command, the sign-memory event, the cache entry and the
   logger cost with no control computation; the difference is the tick's own cost;
 * ``diffik`` / ``diffik_fixed_target`` and ``idc``: the Drake anchors of ``control_loop.py``;
-* the per-tick pieces alone, reference against fast variant: the orientation error in numpy
-  (QuaternionError) and on floats (FusedResolvedMotion), and J⁺ applied to two right-hand sides
-  by ``np.linalg.pinv``, ``solve_resolved`` and ``ResolvedInverse``.
+* the per-tick pieces alone: the orientation error chain (qfb_drake.formulas on floats, as
+  both implementations run it), and J⁺ applied to two right-hand sides
+  by ``np.linalg.pinv`` and ``ResolvedInverse`` (exact, damped, exact + null-space term).
 
 Then, when pyinstrument is installed (``pip install pyinstrument``; not a dependency), a
 sampling profile of one run of each fused loop, printed as a call tree.
@@ -37,11 +37,27 @@ import control_loop as cl  # noqa: E402
 from qfb_drake.systems import fused_resolved_motion  # noqa: E402
 
 
+class _NoInverse:
+    det_sign = 0.0
+
+    @staticmethod
+    def telemetry():
+        return (1.0, 1.0, 0.0)
+
+
 def _zero_tick(self, context, abstract_value):
     """Stand-in for FusedResolvedMotion._calc_tick: read the state input, command zero."""
+    from pydrake.math import RigidTransform
+
+    from qfb_drake.hand_models import KinematicsSample
+
     tick = abstract_value.get_mutable_value()
-    self._input.Eval(context)
-    zero = np.zeros(self._nv)
+    tick.x = self._input.Eval(context)
+    zero, zero6 = np.zeros(self._nv), np.zeros(6)
+    tick.sample = KinematicsSample(RigidTransform(), np.zeros((6, self._nv)), zero6, zero6)
+    tick.q_WE, tick.deta, tick.h, tick.switches, tick.sign = (1.0, 0.0, 0.0, 0.0), 1.0, 1.0, 0.0, 1.0
+    tick.dq_D = tick.dq_W = tick.e0 = tick.e_p = (0.0, 0.0, 0.0)
+    tick.inverse = _NoInverse()
     tick.commands.update(velocity_command=zero, acceleration_feedforward=zero,
                          desired_acceleration=zero)
 
@@ -60,41 +76,45 @@ def floor_case(name, config):
 
 
 def pieces(rounds: int = 15, calls: int = 2000) -> dict:
-    """µs per call of the per-tick pieces, reference against fast variant, timed A B A B."""
-    from qfb_drake import quaternion as quat
-    from qfb_drake.control_terms import (
-        FeedbackForm, ResolvedInverse, feedback_vector, feedback_vector_floats, solve_resolved,
-    )
+    """µs per call of the per-tick pieces, variants timed A B A B: the orientation error chain
+    (:mod:`qfb_drake.formulas` on floats, as both implementations run it), and J⁺ for two
+    right-hand sides: ``np.linalg.pinv``, the exact and the damped ResolvedInverse (one SVD),
+    and the exact one plus the null-space term (n = 7)."""
     from pydrake.math import RigidTransform, RotationMatrix
+
+    from qfb_drake import formulas as fm
+    from qfb_drake import quaternion as quat
+    from qfb_drake.inverse import InverseSettings, JointRanges, ResolvedInverse, joint_centring_gradient
 
     rng = np.random.default_rng(0)
     X = RigidTransform(RotationMatrix(quat.to_rotation_matrix(quat.from_axis_angle([1, 2, 3], 1.0))),
                        [1.0, 2.0, 3.0])
-    q_WD, q_prev = quat.from_axis_angle([0, 0, 1], 0.3), quat.from_axis_angle([1, 2, 3], 1.0)
-    qf_WD, qf_prev = tuple(q_WD.tolist()), tuple(q_prev.tolist())
-    form = FeedbackForm.QUATERNION
+    qf_WD = tuple(quat.from_axis_angle([0, 0, 1], 0.3).tolist())
+    qf_prev = tuple(quat.from_axis_angle([1, 2, 3], 1.0).tolist())
 
-    def error_numpy():  # QuaternionError's chain
-        q = quat.from_rotation_matrix(X.rotation().matrix())
-        q = -q if q @ q_prev < 0.0 else q
-        deta, dq_D = quat.error(q_WD, q)
-        feedback_vector(form, deta, quat.error_in_world(q_WD, dq_D))
+    def error_floats():
+        q = fm.nearest_sign(quat.from_rotation_matrix_floats(X.GetAsMatrix34().tolist()), qf_prev)
+        deta, _, dq_W, _ = fm.signed_error(fm.SHORTEST, qf_WD, q, 1.0)
+        fm.feedback(fm.QUATERNION, deta, dq_W)
 
-    def error_floats():  # FusedResolvedMotion's
-        w, x, y, z = quat.from_rotation_matrix_floats(X.GetAsMatrix34().tolist())
-        if w * qf_prev[0] + x * qf_prev[1] + y * qf_prev[2] + z * qf_prev[3] < 0.0:
-            w, x, y, z = -w, -x, -y, -z
-        deta, dx, dy, dz = quat.relative_floats(qf_WD, (w, x, y, z))
-        feedback_vector_floats(form, deta, quat.rotate_floats(qf_WD, (dx, dy, dz)))
-
-    pairs = {"orientation error (6-DOF tick)": (error_numpy, error_floats)}
+    pairs = {"orientation error (formulas on floats)": (error_floats,)}
+    exact, damped = InverseSettings(), InverseSettings(damped=True)
     for n in (6, 7):
         J, V, A = rng.normal(size=(6, n)), rng.normal(size=6), rng.normal(size=6)
-        pairs[f"J+ V and J+ A, n = {n}: pinv / solve_resolved x2 / ResolvedInverse"] = (
+        ranges = JointRanges(-np.ones(n) * 2.0, np.ones(n) * 2.0)
+        q = rng.uniform(-1.0, 1.0, size=n)
+        variants = [
             lambda J=J, V=V, A=A: (np.linalg.pinv(J) @ V, np.linalg.pinv(J) @ A),
-            lambda J=J, V=V, A=A: (solve_resolved(J, V, 1e-6), solve_resolved(J, A, 1e-6)),
-            lambda J=J, V=V, A=A: (lambda inv: (inv.solve(V), inv.solve(A)))(ResolvedInverse(J, 1e-6)),
-        )
+            lambda J=J, V=V, A=A: (lambda inv: (inv.solve(V), inv.solve(A)))(ResolvedInverse(J, exact)),
+            lambda J=J, V=V, A=A: (lambda inv: (inv.solve(V), inv.solve(A)))(ResolvedInverse(J, damped)),
+        ]
+        label = f"J+ V and J+ A, n = {n}: pinv / exact / damped"
+        if n > 6:
+            variants.append(lambda J=J, V=V, A=A, q=q, ranges=ranges: (lambda inv: (
+                inv.solve(V) + inv.project(0.5 * joint_centring_gradient(q, ranges)), inv.solve(A)))(
+                    ResolvedInverse(J, exact)))
+            label += " / exact + null space"
+        pairs[label] = tuple(variants)
     out = {}
     for name, functions in pairs.items():
         times = [[] for _ in functions]
@@ -141,7 +161,7 @@ def main(argv=None) -> int:
     for name, values in diff.items():
         rows[name] = cl.stats([v / (d / cl.TICK) * 1e6 for v in values])
         print(f"  {name:<22} {cl.fmt(rows[name]):>24}   (fused − floor, per round)")
-    print("\nper-tick pieces, µs per call, median (min–max), reference / fast:")
+    print("\nper-tick pieces, µs per call, median (min–max), variants in order:")
     piece_rows = pieces()
     profiles = {}
     try:

@@ -15,7 +15,7 @@ changes, with ``φ̇ = r_W · ω`` (:mod:`qfb_drake.closed_form`):
   the unwinding run (φ0 > π, δη < 0); the Euler form is singular at φ = π (an equilibrium).
 * resolved acceleration (eq. 36): ``φ̈ = −Kω φ̇ − K0 |e0|``, with ``K0 |e0| = k0 sin(φ/2)``
   for eq. 40, and ``k0 (2 δη)⁻¹ sin φ`` for eq. 44, which with the bound ``|δη| ≥ δη_min`` of
-  :func:`qfb_drake.control_terms.euler_gain_scale` is ``k0 sin(φ/2) min(1, |δη|/δη_min)``
+  :func:`qfb_drake.formulas.k0_used` is ``k0 sin(φ/2) min(1, |δη|/δη_min)``
   (:func:`acceleration_law_angle`, integrated by RK4).
 
 Lyapunov rates. :func:`lyapunov_rates` evaluates, on the logged samples, the paper's
@@ -31,7 +31,8 @@ import math
 import numpy as np
 
 from qfb_drake import quaternion as quat
-from qfb_drake.control_terms import FeedbackForm, euler_gain_scale, gain_matrix
+from qfb_drake import formulas
+from qfb_drake.control_terms import FeedbackForm, gain_matrix
 
 EPS = np.finfo(float).eps
 
@@ -143,9 +144,7 @@ def acceleration_feedback_magnitude(phi, k0: float, form: FeedbackForm, deta_min
     phi = np.asarray(phi, dtype=float)
     if FeedbackForm(form) is FeedbackForm.QUATERNION:
         return k0 * np.sin(0.5 * phi)
-    deta = np.cos(0.5 * phi)
-    scale = np.vectorize(lambda d: euler_gain_scale(float(d), deta_min))(deta)
-    return k0 * scale * np.sin(phi)
+    return formulas.k0_used(FeedbackForm.EULER_ROTATION, k0, np.cos(0.5 * phi), deta_min) * np.sin(phi)
 
 
 def acceleration_law_angle(t, phi0: float, k0: float, Kw: float, form: FeedbackForm,
@@ -164,7 +163,7 @@ def acceleration_law_angle(t, phi0: float, k0: float, Kw: float, form: FeedbackF
     def feedback(phi: float) -> float:  # acceleration_feedback_magnitude, scalar and fast
         if quaternion_form:
             return k0 * math.sin(0.5 * phi)
-        return k0 * euler_gain_scale(math.cos(0.5 * phi), deta_min) * math.sin(phi)
+        return formulas.k0_used(FeedbackForm.EULER_ROTATION, k0, math.cos(0.5 * phi), deta_min) * math.sin(phi)
 
     def f(x):
         return np.array([x[1], -Kw * x[1] - feedback(x[0])])

@@ -138,9 +138,9 @@ class SimulationConfig:
     # plant: the MultibodyPlant's kinematics; zero_reference: the same from the joint axes at
     # q = 0, read off the plant (qfb_drake.zero_reference)
     kinematics: KinematicsBackend = KinematicsBackend.PLANT
-    # modular: one system per equation (the reference); fused: kinematics + error + law in one
-    # system, several times faster per control tick (bench/README.md); plant kinematics only
-    implementation: Implementation = Implementation.MODULAR
+    # fused: kinematics + error + law in one system per tick (the default, bench/README.md);
+    # modular: one system per equation (the readable parts), the same numbers
+    implementation: Implementation = Implementation.FUSED
     Kp: Gain = 1.0
     K0: Optional[Gain] = None  # None: 0.2 for the rate law (section V), 1 for eq. 40/44
     Kv: Gain = 2.0  # acceleration law, eq. 34
@@ -323,19 +323,6 @@ def validate(config: SimulationConfig) -> None:
     if not 0.0 < config.hysteresis < 1.0:
         raise ValueError(f"config field 'hysteresis' must be in (0, 1); got {config.hysteresis}")
     _positive(config.orientation_noise_deg, "orientation_noise_deg", allow_zero=True)
-    if config.implementation is Implementation.FUSED:
-        unsupported = [
-            reason for reason, present in (
-                ("kinematics: zero_reference", config.kinematics is not KinematicsBackend.PLANT),
-                ("orientation_noise_deg > 0", config.orientation_noise_deg != 0.0),
-                ("arm: free_hand", config.arm == "free_hand"),
-            ) if present
-        ]
-        if unsupported:
-            raise ValueError(
-                "config field 'implementation': fused computes the plant's kinematics, error and "
-                f"law in one system and does not support {', '.join(unsupported)}; use modular"
-            )
     _positive(config.Kv_joint, "Kv_joint")
     _positive(config.deta_min, "deta_min")
     if config.deta_min >= 1.0:

@@ -19,12 +19,18 @@ Joint levels:
 With ``arm: free_hand`` there is no arm: a :class:`FreeHand` moves exactly as commanded (J = I),
 which is eqs. 21–24 (rate) or 35–36 (acceleration) themselves.
 
-With ``implementation: fused`` one system, ``fused_resolved_rate`` or
+With ``implementation: fused`` (the default) one system, ``fused_resolved_rate`` or
 ``fused_resolved_acceleration`` (:mod:`qfb_drake.systems.fused_resolved_motion`), replaces
-``hand_kinematics``, ``quaternion_error`` and the law (and, under computed torque, the joint
-velocity servo) with the same output ports, so the same columns are logged; at the kinematic
-level it holds its command itself (no ``control_zoh``). With a constant desired orientation it
-evaluates the same path itself; ``desired_trajectory`` stays for the logs.
+``hand_kinematics``, ``orientation_noise``, ``quaternion_error`` and the law (and, under computed
+torque, the joint velocity servo) with the same output ports, so the same columns are logged; at
+the kinematic level it holds its command itself (no ``control_zoh``). With a constant desired
+orientation it evaluates the same path itself; ``desired_trajectory`` stays for the logs. It
+covers every kinematics backend, the free hand and orientation noise; ``implementation:
+modular`` builds the readable one-system-per-equation diagram with the same numbers.
+
+:class:`BuiltDiagram` carries typed handles to the systems a caller needs (no lookup by name);
+the gains live in the law's Context (:meth:`BuiltDiagram.set_gains`), so one built diagram can
+be re-run or steered with other gains.
 
 With ``control_period > 0`` the joint-level command (θ̇_C, θ̈_C or the torque) is sampled and held
 (ZeroOrderHold), as a digital controller does; with 0 the control is continuous in time.
@@ -42,7 +48,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import (
-    Integrator, LinearSystem, Multiplexer, ZeroOrderHold,
+    Demultiplexer, Integrator, LinearSystem, Multiplexer, ZeroOrderHold,
 )
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 
@@ -53,17 +59,30 @@ from qfb_drake import zero_reference
 from qfb_drake.config import (
     Implementation, JointLevel, KinematicsBackend, Law, SimulationConfig, validate,
 )
+from qfb_drake import laws
+from qfb_drake.hand_models import IdealHand, PlantHand, ZeroReferenceHand
+from qfb_drake.inverse import InverseSettings, JointRanges
+from qfb_drake.config import InverseKind
 from qfb_drake.systems import (
-    DesiredTrajectory, FreeHand, FusedResolvedAcceleration, FusedResolvedRate, HandKinematics, JointVelocityServo, OrientationNoise, QuaternionError,
-    ResolvedAccelerationController, ResolvedRateController, ZeroReferenceKinematics,
-    constant_angular_velocity,
+    DesiredTrajectory, FreeHand, FusedResolvedAcceleration, FusedResolvedRate, HandKinematics,
+    JointVelocityServo, OrientationNoise, QuaternionError, ResolvedAccelerationController,
+    ResolvedRateController, ZeroReferenceKinematics, constant_angular_velocity,
 )
+from qfb_drake.systems.orientation_noise import NoiseSequence
 from qfb_drake.telemetry import WXYZ, XYZ, add_logger, named, signal
 
 
 @dataclass
 class BuiltDiagram:
-    """The diagram and the handles a caller needs to initialise, run and read it."""
+    """The diagram and typed handles to what a caller needs to initialise, run, steer and read it.
+
+    ``kinematics`` has the hand ports (X_WE, Jv_V_WE_W, …): a HandKinematics, a FreeHand or the
+    fused law; ``error`` has QuaternionError's ports (a QuaternionError or the fused law);
+    ``servo`` is what holds the joint (or free-hand) state: an Integrator (ideal rate servos),
+    a LinearSystem (ideal acceleration servos), the FreeHand, or InverseDynamics (computed
+    torque, the state is the plant's); ``zoh`` the ZeroOrderHold of the joint-level command
+    (None when continuous or when the fused law holds its own command).
+    """
 
     config: SimulationConfig
     diagram: object
@@ -75,7 +94,24 @@ class BuiltDiagram:
     logger: object
     columns: tuple[str, ...]
     joint_names: tuple[str, ...]
-    systems: dict = field(default_factory=dict)
+    trajectory: DesiredTrajectory = None
+    kinematics: object = None
+    error: object = None
+    law: object = None
+    servo: object = None
+    zoh: object = None
+    visualizer: object = None
+    free_hand: FreeHand | None = None
+
+    def set_gains(self, context, **gains) -> laws.LawGains:
+        """Change the law's gains in ``context`` (a root context of ``diagram``); see
+        :meth:`qfb_drake.systems.resolved_motion.ResolvedMotionLaw.set_gains`."""
+        return self.law.set_gains(self.law.GetMyMutableContextFromRoot(context), **gains)
+
+    def set_feedback(self, context, form) -> None:
+        """Switch the feedback form (δq or 2 δη δq) everywhere it is used, in ``context``."""
+        for system in {id(self.law): self.law, id(self.error): self.error}.values():
+            system.set_feedback(system.GetMyMutableContextFromRoot(context), form)
 
 
 def _resolve_q0(plant: MultibodyPlant, config: SimulationConfig, arm: ArmSpec) -> np.ndarray:
@@ -138,9 +174,9 @@ def _desired_start(X_WE0: RigidTransform, config: SimulationConfig):
 
 @dataclass
 class _Hand:
-    """The moving side of the loop: an arm model with its kinematics system, or a FreeHand."""
+    """The moving side of the loop: an arm model with its hand model, or a FreeHand."""
 
-    kinematics: object
+    model: object  # a qfb_drake.hand_models model (PlantHand, ZeroReferenceHand, IdealHand)
     nv: int
     X_WE0: RigidTransform
     plant: object = None
@@ -148,10 +184,12 @@ class _Hand:
     q0: np.ndarray = field(default_factory=lambda: np.zeros(0))
     joint_names: tuple[str, ...] = ()
     frame_E: object = None
+    free_hand: FreeHand | None = None
+    kinematics: object = None  # the system with the hand ports (set by _add_controller)
 
 
 def _add_arm(builder, config: SimulationConfig, arm: ArmSpec, needs_velocity: bool) -> _Hand:
-    """Plant (a subsystem only under computed torque), scene graph and the kinematics backend."""
+    """Plant (a subsystem only under computed torque), scene graph and the hand model."""
     if config.joint_level is JointLevel.COMPUTED_TORQUE:
         plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
     else:
@@ -166,23 +204,21 @@ def _add_arm(builder, config: SimulationConfig, arm: ArmSpec, needs_velocity: bo
         raise ValueError(f"arm {arm.url}: only revolute/prismatic chains are supported (nq == nv); got nq={nq}, nv={nv}")
     frame_E = _hand_frame(plant, config.ee_frame or arm.ee_frame, arm.url)
     q0 = _resolve_q0(plant, config, arm)
-    if config.kinematics is KinematicsBackend.ZERO_REFERENCE:  # same ports, from the axes at q = 0
-        try:
-            description = zero_reference.from_plant(plant, frame_E, arm.name)
-        except ValueError as e:
-            raise ValueError(f"config field 'kinematics': {e}") from None
-        kinematics = builder.AddSystem(ZeroReferenceKinematics(description, with_velocity=needs_velocity))
-    elif config.implementation is Implementation.FUSED:
-        kinematics = None  # computed inside the fused law (_add_fused_law)
-    else:
-        kinematics = builder.AddSystem(HandKinematics(plant, frame_E, with_velocity=needs_velocity))
-    if kinematics is not None:
-        kinematics.set_name("hand_kinematics")
     joint_names = tuple(
         plant.get_joint(j).name() for j in plant.GetJointIndices() if plant.get_joint(j).num_positions() == 1
     )
-    return _Hand(kinematics, nv, _hand_pose(plant, frame_E, q0), plant, scene_graph, q0, joint_names,
-                 frame_E)
+    return _Hand(_hand_model(config, plant, frame_E, arm), nv, _hand_pose(plant, frame_E, q0), plant,
+                 scene_graph, q0, joint_names, frame_E)
+
+
+def _hand_model(config: SimulationConfig, plant, frame_E, arm: ArmSpec):
+    """The kinematics backend: the plant's, or the zero-reference description read off it."""
+    if config.kinematics is KinematicsBackend.ZERO_REFERENCE:  # same sample, from the axes at q = 0
+        try:
+            return ZeroReferenceHand(zero_reference.from_plant(plant, frame_E, arm.name))
+        except ValueError as e:
+            raise ValueError(f"config field 'kinematics': {e}") from None
+    return PlantHand(plant, frame_E)
 
 
 def _add_free_hand(builder, config: SimulationConfig) -> _Hand:
@@ -191,7 +227,40 @@ def _add_free_hand(builder, config: SimulationConfig) -> _Hand:
         raise ValueError("config field 'joint_level': the free hand has no dynamics; use kinematic")
     hand = builder.AddSystem(FreeHand(RigidTransform(), second_order=config.law is Law.ACCELERATION))
     hand.set_name("free_hand")
-    return _Hand(hand, 6, RigidTransform())
+    return _Hand(IdealHand(), 6, RigidTransform(), free_hand=hand)
+
+
+def law_gains(config: SimulationConfig) -> laws.LawGains:
+    """The law's gains from the configuration (checked; ValueError names the field)."""
+    acceleration = config.law is Law.ACCELERATION
+    try:
+        return laws.LawGains.make(
+            Kp=config.Kp, K0=config.resolved_K0(), Kv=config.Kv, Kw=config.Kw,
+            feedback=config.feedback, deta_min=config.deta_min,
+            nullspace_gain=config.nullspace_gain, nullspace_damping=config.nullspace_damping,
+            scalar_K0=acceleration)
+    except ValueError as e:
+        raise ValueError(f"config field: {e}") from None
+
+
+def inverse_settings(config: SimulationConfig) -> InverseSettings:
+    return InverseSettings(damped=config.inverse is InverseKind.DAMPED,
+                           singular_tolerance=config.singular_tolerance,
+                           damping_threshold=config.damping_threshold,
+                           damping_max=config.damping_max)
+
+
+def _joint_ranges(config: SimulationConfig, hand: _Hand):
+    """Joint ranges for Liégeois's null-space term (rate law, n > 6, a null-space gain)."""
+    if config.law is not Law.RATE or config.nullspace_gain <= 0.0 or hand.nv <= 6 or hand.plant is None:
+        return None
+    return JointRanges(np.asarray(hand.plant.GetPositionLowerLimits()),
+                       np.asarray(hand.plant.GetPositionUpperLimits()))
+
+
+def _track_switches(config: SimulationConfig) -> bool:
+    """Count sign switches under ``shortest`` only where they can happen: under noise."""
+    return config.orientation_noise_deg > 0.0
 
 
 def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_velocity: bool):
@@ -215,18 +284,30 @@ def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_
                     ("A_WE_desired",) if needs_velocity else ()):
                 builder.Connect(trajectory.GetOutputPort(name), law.GetInputPort(name))
         return q_WD0, trajectory, law, law
-    error = builder.AddSystem(
-        QuaternionError(config.feedback, config.sign_policy, config.hysteresis, update_period=period)
-    )
+    if hand.free_hand is not None:
+        hand.kinematics = hand.free_hand
+    else:
+        hand.kinematics = builder.AddSystem(
+            HandKinematics(None, None, with_velocity=needs_velocity, model=hand.model))
+        hand.kinematics.set_name("hand_kinematics")
+    error = builder.AddSystem(QuaternionError(
+        config.feedback, config.sign_policy, config.hysteresis, update_period=period,
+        track_switches=_track_switches(config)))
     error.set_name("quaternion_error")
-    K0 = config.resolved_K0()
+    gains = law_gains(config)
+    common = dict(inverse=inverse_settings(config), update_period=period)
     if config.law is Law.RATE:
-        law = ResolvedRateController(hand.nv, config.Kp, K0, config.feedback, config.singular_tolerance)
+        ranges = _joint_ranges(config, hand)
+        law = ResolvedRateController(hand.nv, np.reshape(gains.Kp, (3, 3)),
+                                     np.reshape(gains.K0, (3, 3)), config.feedback,
+                                     nullspace_gain=config.nullspace_gain, joint_ranges=ranges, **common)
         law.set_name("resolved_rate")
     else:
         law = ResolvedAccelerationController(
-            hand.nv, config.Kp, config.Kv, config.Kw, float(np.ravel(K0)[0]), config.feedback,
-            config.deta_min, config.singular_tolerance,
+            hand.nv, np.reshape(gains.Kp, (3, 3)), np.reshape(gains.Kv, (3, 3)),
+            np.reshape(gains.Kw, (3, 3)), gains.k0, config.feedback, config.deta_min,
+            nullspace_damping=config.nullspace_damping if hand.nv > 6 else 0.0,
+            num_positions=hand.model.num_positions, **common,
         )
         law.set_name("resolved_acceleration")
     builder.AddSystem(law)
@@ -253,48 +334,69 @@ def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_
 
 
 def _add_fused_law(builder, config, hand: _Hand, needs_velocity: bool, path, q_WD):
-    """One system for kinematics + error + law; it also stands in as ``hand.kinematics``.
+    """One system for kinematics (+ noise) + error + law; it also stands in as ``hand.kinematics``
+    (for the free hand the FreeHand keeps that role and the law reads its state).
 
     Its ports carry the modular systems' names, so the joint level and the logger connect to it
     as to HandKinematics, QuaternionError and the law. Under computed torque the rate law also
     computes the joint velocity servo (its ``desired_acceleration``); at the kinematic level it
     holds its own command (``<command>_held``, no ZeroOrderHold) when the control is sampled.
     """
-    K0 = config.resolved_K0()
     dynamic = config.joint_level is JointLevel.COMPUTED_TORQUE
-    common = dict(feedback=config.feedback, sign_policy=config.sign_policy,
-                  hysteresis=config.hysteresis, update_period=config.control_period,
-                  singular_tolerance=config.singular_tolerance, path=path, q_WD=q_WD,
+    noise = None
+    if config.orientation_noise_deg > 0.0:
+        noise = NoiseSequence(np.radians(config.orientation_noise_deg), config.control_period or 1e-3,
+                              config.noise_seed)
+    common = dict(sign_policy=config.sign_policy, hysteresis=config.hysteresis,
+                  update_period=config.control_period, inverse=inverse_settings(config),
+                  path=path, q_WD=q_WD, noise=noise, track_switches=_track_switches(config),
                   hold_command=not dynamic and config.control_period > 0.0)
+    gains = law_gains(config)
     if config.law is Law.RATE:
-        law = FusedResolvedRate(hand.plant, hand.frame_E, needs_velocity, config.Kp, K0,
-                                Kv_joint=config.Kv_joint if dynamic else None, **common)
+        law = FusedResolvedRate(hand.model, needs_velocity, gains,
+                                Kv_joint=config.Kv_joint if dynamic else None,
+                                joint_ranges=_joint_ranges(config, hand), **common)
         law.set_name("fused_resolved_rate")
     else:
-        law = FusedResolvedAcceleration(
-            hand.plant, hand.frame_E, config.Kp, config.Kv, config.Kw, float(np.ravel(K0)[0]),
-            deta_min=config.deta_min, **common)
+        law = FusedResolvedAcceleration(hand.model, gains, **common)
         law.set_name("fused_resolved_acceleration")
     builder.AddSystem(law)
-    hand.kinematics = law
+    if hand.free_hand is not None:
+        state = hand.free_hand.GetOutputPort("state")
+        builder.Connect(state, law.get_input_port(0))
+        hand.kinematics = hand.free_hand
+    else:
+        hand.kinematics = law
     return law
 
 
 def _held(builder, port, period: float):
-    """The port sampled every control period and held (or the port itself if continuous)."""
+    """``(held port, zoh)``: the port sampled every control period and held (a fused law's own
+    ``<command>_held`` if it has one, else a new ZeroOrderHold), or the port itself if
+    continuous."""
     if period == 0.0:
-        return port
+        return port, None
     system = port.get_system()
-    if system.HasOutputPort(port.get_name() + "_held"):  # a fused law holds its own command
-        return system.GetOutputPort(port.get_name() + "_held")
+    if isinstance(system, (FusedResolvedRate, FusedResolvedAcceleration)) and system.HasOutputPort(
+            port.get_name() + "_held"):
+        return system.GetOutputPort(port.get_name() + "_held"), None
     zoh = builder.AddSystem(ZeroOrderHold(period, port.size()))
     zoh.set_name("control_zoh")
     builder.Connect(port, zoh.get_input_port())
-    return zoh.get_output_port()
+    return zoh.get_output_port(), zoh
+
+
+def _connect_nullspace_inputs(builder, law, position_port, state_port) -> None:
+    """The joint inputs of a modular law's null-space term, when it has one (a fused law reads
+    the joint state through its own state input)."""
+    if isinstance(law, ResolvedRateController) and law.HasInputPort("position"):
+        builder.Connect(position_port, law.GetInputPort("position"))
+    if isinstance(law, ResolvedAccelerationController) and law.HasInputPort("estimated_state"):
+        builder.Connect(state_port, law.GetInputPort("estimated_state"))
 
 
 def _add_joint_level(builder, config, hand: _Hand, law):
-    """Ideal servos or computed torque for an arm; returns (servo, state port)."""
+    """Ideal servos or computed torque for an arm; returns (servo, state port, zoh)."""
     connect = builder.Connect
     plant, kinematics, nv = hand.plant, hand.kinematics, hand.nv
     period = config.control_period
@@ -306,6 +408,13 @@ def _add_joint_level(builder, config, hand: _Hand, law):
         state_port = plant.get_state_output_port()
         connect(state_port, kinematics.GetInputPort("estimated_state"))
         connect(state_port, inverse_dynamics.get_input_port_estimated_state())
+        if isinstance(law, ResolvedRateController) and law.HasInputPort("position"):
+            split = builder.AddSystem(Demultiplexer([plant.num_positions(), nv]))
+            split.set_name("state_split")
+            connect(state_port, split.get_input_port())
+            _connect_nullspace_inputs(builder, law, split.get_output_port(0), state_port)
+        else:
+            _connect_nullspace_inputs(builder, law, None, state_port)
         if config.law is Law.RATE and not law.HasOutputPort("desired_acceleration"):
             velocity_servo = builder.AddSystem(JointVelocityServo(nv, nv, config.Kv_joint))
             velocity_servo.set_name("joint_velocity_servo")
@@ -322,13 +431,13 @@ def _add_joint_level(builder, config, hand: _Hand, law):
                 f"arm model: computed torque needs one actuator per joint, declared in joint "
                 f"order (actuation matrix = identity); got a {B.shape} actuation matrix"
             )
-        connect(_held(builder, inverse_dynamics.get_output_port_generalized_force(), period),
-                plant.get_actuation_input_port())
-        return inverse_dynamics, state_port
+        torque, zoh = _held(builder, inverse_dynamics.get_output_port_generalized_force(), period)
+        connect(torque, plant.get_actuation_input_port())
+        return inverse_dynamics, state_port, zoh
     if config.law is Law.RATE:
         servo = builder.AddSystem(Integrator(nv))
         servo.set_name("ideal_rate_servo")
-        rate = _held(builder, law.GetOutputPort("velocity_command"), period)
+        rate, zoh = _held(builder, law.GetOutputPort("velocity_command"), period)
         connect(rate, servo.get_input_port())
         position_port = servo.get_output_port()
         connect(position_port, kinematics.GetInputPort("position"))
@@ -337,6 +446,7 @@ def _add_joint_level(builder, config, hand: _Hand, law):
         connect(position_port, mux.get_input_port(0))
         connect(rate, mux.get_input_port(1))
         state_port = mux.get_output_port()
+        _connect_nullspace_inputs(builder, law, position_port, None)
     else:
         zero, eye = np.zeros((nv, nv)), np.eye(nv)
         servo = builder.AddSystem(
@@ -344,9 +454,11 @@ def _add_joint_level(builder, config, hand: _Hand, law):
                          np.eye(2 * nv), np.zeros((2 * nv, nv)))
         )
         servo.set_name("ideal_acceleration_servo")
-        connect(_held(builder, law.GetOutputPort("desired_acceleration"), period), servo.get_input_port())
+        acceleration, zoh = _held(builder, law.GetOutputPort("desired_acceleration"), period)
+        connect(acceleration, servo.get_input_port())
         state_port = servo.get_output_port()
         connect(state_port, kinematics.GetInputPort("estimated_state"))
+        _connect_nullspace_inputs(builder, law, None, state_port)
         position_port = None
     # Draw the kinematic model's configuration (the plant is not a subsystem here).
     to_pose = builder.AddSystem(
@@ -355,7 +467,7 @@ def _add_joint_level(builder, config, hand: _Hand, law):
     to_pose.set_name("position_to_geometry_pose")
     connect(position_port if position_port is not None else state_port, to_pose.get_input_port())
     connect(to_pose.get_output_port(), hand.scene_graph.get_source_pose_port(plant.get_source_id()))
-    return servo, state_port
+    return servo, state_port, zoh
 
 
 def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_velocity=None) -> BuiltDiagram:
@@ -363,7 +475,8 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
 
     ``path`` (a :mod:`qfb_drake.paths` callable) and ``angular_velocity`` (``t -> (w, ẇ)``)
     override the configuration's circle and constant ω_d, for users with their own trajectories.
-    ``meshcat``: a ``pydrake.geometry.Meshcat`` to draw into, or None.
+    ``meshcat``: a ``pydrake.geometry.Meshcat`` to draw into, or None (the free hand has no
+    geometry and ignores it).
     """
     validate(config)
     arm = resolve_arm(config.arm)
@@ -375,13 +488,13 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         builder, config, hand, path, angular_velocity, needs_velocity)
     if free:
         command = "desired_acceleration" if config.law is Law.ACCELERATION else "velocity_command"
-        builder.Connect(_held(builder, law.GetOutputPort(command), config.control_period),
-                        hand.kinematics.get_input_port())
-        servo, state_port = hand.kinematics, hand.kinematics.GetOutputPort("state")
+        held, zoh = _held(builder, law.GetOutputPort(command), config.control_period)
+        builder.Connect(held, hand.free_hand.get_input_port())
+        servo, state_port = hand.free_hand, hand.free_hand.GetOutputPort("state")
         state_columns = named("hand_p", XYZ) + named("hand_q", WXYZ) + (
             named("hand_w", XYZ) + named("hand_v", XYZ) if needs_velocity else ())
     else:
-        servo, state_port = _add_joint_level(builder, config, hand, law)
+        servo, state_port, zoh = _add_joint_level(builder, config, hand, law)
         state_columns = named("q", hand.joint_names) + named("v", hand.joint_names)
 
     kinematics = hand.kinematics
@@ -397,13 +510,14 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         signal(error.GetOutputPort("switch_count"), "switch_count"),
         signal(error.GetOutputPort("quaternion_measured"), named("q_WE", WXYZ)),
     ]
-    if error.HasOutputPort("error_telemetry"):  # a fused law: the same columns from one port
+    if isinstance(error, (FusedResolvedRate, FusedResolvedAcceleration)):  # the same columns, one port
         error_signals = [signal(error.GetOutputPort("error_telemetry"),
                                 [c for s in error_signals for c in s.columns])]
     signals = error_signals + [
         signal(trajectory.GetOutputPort("quaternion_desired"), named("q_WD", WXYZ)),
         signal(law.GetOutputPort("e_p_W"), named("e_p", XYZ)),
         signal(law.GetOutputPort("K0_used"), named("K0", range(9))),
+        signal(law.GetOutputPort("inverse_telemetry"), ("sigma_min", "sigma_max", "damping")),
         signal(kinematics.GetOutputPort("p_WE_W"), named("p_WE", XYZ)),
         signal(trajectory.GetOutputPort("V_WE_desired"), twist("D")),
         signal(state_port, state_columns),
@@ -412,21 +526,19 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         signals.append(signal(kinematics.GetOutputPort("V_WE_W"), twist("E")))
     logger, columns = add_logger(builder, signals, config.log_period)
 
-    systems = {"servo": servo}
-    if meshcat is not None:
-        if free:
-            raise ValueError("the free hand has no geometry to show in meshcat")
+    visualizer = None
+    if meshcat is not None and not free:
         from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
 
         params = MeshcatVisualizerParams()
         params.publish_period = max(config.log_period, 1.0 / 32.0)
-        systems["visualizer"] = MeshcatVisualizer.AddToBuilder(builder, hand.scene_graph, meshcat, params)
+        visualizer = MeshcatVisualizer.AddToBuilder(builder, hand.scene_graph, meshcat, params)
 
     diagram = builder.Build()
     diagram.set_name("qfb_closed_loop")
-    systems.update(trajectory=trajectory, kinematics=kinematics, error=error, law=law)
     return BuiltDiagram(
         config=config, diagram=diagram, plant=hand.plant, scene_graph=hand.scene_graph, arm=arm,
         q0=hand.q0, q_WD0=q_WD0, logger=logger, columns=columns, joint_names=hand.joint_names,
-        systems=systems,
+        trajectory=trajectory, kinematics=kinematics, error=error, law=law, servo=servo, zoh=zoh,
+        visualizer=visualizer, free_hand=hand.free_hand,
     )

@@ -6,18 +6,20 @@ A run that goes wrong (a singular Jacobian, a NaN in the state) stops with a mes
 
 from __future__ import annotations
 
+import re
 import sys
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import InitializeParams, Simulator
 from pydrake.systems.framework import EventStatus
 
 from qfb_drake.config import JointLevel, Law, SimulationConfig
-from qfb_drake.control_terms import ControlFailure, solve_resolved
-from qfb_drake.diagram import BuiltDiagram, build_diagram
-from qfb_drake.systems import FreeHand
+from qfb_drake.control_terms import ControlFailure
+from qfb_drake.diagram import BuiltDiagram, build_diagram, inverse_settings
+from qfb_drake.inverse import solve_resolved
+from qfb_drake.systems import FusedResolvedAcceleration, FusedResolvedRate
 from qfb_drake.telemetry import derived_columns
 
 #: Columns every log file starts with, in this order (then the joint positions, then the rest).
@@ -93,18 +95,19 @@ class _Monitor:
 
 
 def initialize(built: BuiltDiagram, context) -> None:
-    """Set q(0), v(0) and the held commands in ``context`` (a root context of ``built.diagram``)."""
+    """Set q(0), v(0) and the held commands in ``context`` (a root context of ``built.diagram``)
+    and run the initialization events once. Call :meth:`Simulator.Initialize` afterwards with
+    ``InitializeParams(suppress_initialization_events=True)`` (as :func:`simulate` does)."""
     config, plant, diagram = built.config, built.plant, built.diagram
-    servo = built.systems["servo"]
-    law = built.systems["law"]
+    servo, law = built.servo, built.law
     dynamic = config.joint_level is JointLevel.COMPUTED_TORQUE
 
     def set_state(q, v):
-        if isinstance(servo, FreeHand):
-            servo_context = servo.GetMyMutableContextFromRoot(context)
-            servo.set_default_state(servo_context)
+        if built.free_hand is not None:
+            hand_context = servo.GetMyMutableContextFromRoot(context)
+            servo.set_default_state(hand_context)
             if config.law is Law.ACCELERATION:
-                servo.set_twist(servo_context, v)
+                servo.set_twist(hand_context, v)
         elif dynamic:
             plant_context = plant.GetMyMutableContextFromRoot(context)
             plant.SetPositions(plant_context, q)
@@ -117,29 +120,43 @@ def initialize(built: BuiltDiagram, context) -> None:
     nv = law.num_velocities
     set_state(built.q0, np.zeros(nv))
     # The sign memory's h(0) and the trajectory's anchor come from initialization events: run
-    # them now so that v(0) and the held commands below are computed with them.
+    # them now (once) so that v(0) and the held commands below are computed with them.
     diagram.ExecuteInitializationEvents(context)
     if not config.start_at_rest and (dynamic or config.law is Law.ACCELERATION):
         law_context = law.GetMyContextFromRoot(context)
         if config.law is Law.RATE:
             v0 = law.GetOutputPort("velocity_command").Eval(law_context)
         else:  # move with the desired twist: J⁺ V_d(0)
-            kinematics = built.systems["kinematics"]  # HandKinematics, or the fused law itself
+            kinematics = built.kinematics
             J = kinematics.GetOutputPort("Jv_V_WE_W").Eval(kinematics.GetMyContextFromRoot(context))
-            trajectory = built.systems["trajectory"]
+            trajectory = built.trajectory
             V_d = trajectory.GetOutputPort("V_WE_desired").Eval(trajectory.GetMyContextFromRoot(context))
-            v0 = solve_resolved(J, V_d, config.singular_tolerance)
+            v0 = solve_resolved(J, V_d, inverse_settings(config))
         set_state(built.q0, v0)
-    if hasattr(law, "hold_current_command"):  # a fused law that holds its own command
+    if isinstance(law, (FusedResolvedRate, FusedResolvedAcceleration)):
         law.hold_current_command(law.GetMyMutableContextFromRoot(context))
-    zoh = _find_subsystem(diagram, "control_zoh")
-    if zoh is not None:
-        zoh_context = zoh.GetMyMutableContextFromRoot(context)
-        zoh.SetVectorState(zoh_context, zoh.get_input_port().Eval(zoh_context))
+    if built.zoh is not None:
+        zoh_context = built.zoh.GetMyMutableContextFromRoot(context)
+        built.zoh.SetVectorState(zoh_context, built.zoh.get_input_port().Eval(zoh_context))
 
 
-def _find_subsystem(diagram, name: str):
-    return diagram.GetSubsystemByName(name) if diagram.HasSubsystemNamed(name) else None
+#: Drake's own run-time failures of a simulation (pydrake raises RuntimeError for them and for
+#: wiring or programming errors alike): the integrator giving up, a non-finite state or
+#: derivative. These stop a run with "stopped at t = …"; any other RuntimeError is a bug and
+#: propagates.
+_SIMULATION_FAILURE = re.compile(
+    r"integrat|step size|minimum step|error control|NaN|non-?finite|infinit|did not converge",
+    re.IGNORECASE)
+
+
+def is_simulation_failure(error: BaseException) -> bool:
+    """The rule that tells a run that went wrong from a bug: our :class:`ControlFailure` (a law
+    cannot produce a command), or a RuntimeError whose message is one of Drake's simulation
+    failures (:data:`_SIMULATION_FAILURE`). Anything else (a wrong port, a Python error in a
+    system) is not caught."""
+    if isinstance(error, ControlFailure):
+        return True
+    return type(error) is RuntimeError and bool(_SIMULATION_FAILURE.search(str(error)))
 
 
 def simulate(
@@ -165,21 +182,22 @@ def simulate(
     context = simulator.get_mutable_context()
     monitor = _Monitor(config.duration, progress)
     simulator.set_monitor(monitor)
-    visualizer = built.systems.get("visualizer")
+    visualizer = built.visualizer
     completed, message = True, "completed"
     start = time.perf_counter()
     try:
         initialize(built, context)
         if record and visualizer is not None:
             visualizer.StartRecording()
-        simulator.Initialize()
+        simulator.Initialize(InitializeParams(suppress_initialization_events=True))
         simulator.AdvanceTo(config.duration)
         if monitor.message:
             completed, message = False, monitor.message
-    except ControlFailure as e:
-        completed, message = False, f"stopped at t = {context.get_time():.6g} s: {e}"
-    except RuntimeError as e:  # Drake gave up mid-run (e.g. the integrator could not take a step)
-        completed, message = False, f"stopped at t = {context.get_time():.6g} s: {type(e).__name__}: {e}"
+    except RuntimeError as e:  # ControlFailure is a RuntimeError too
+        if not is_simulation_failure(e):
+            raise
+        detail = str(e) if isinstance(e, ControlFailure) else f"{type(e).__name__}: {e}"
+        completed, message = False, f"stopped at t = {context.get_time():.6g} s: {detail}"
     wall_time = time.perf_counter() - start
     if progress and sys.stderr.isatty():
         monitor.report(context.get_time(), end="\n")

@@ -101,12 +101,15 @@ def test_log_file_with_nan_is_rejected(tmp_path):
 
 def test_singular_jacobian_stops_the_run_and_keeps_the_log():
     """A desired point 2 m beyond the hand's start is out of reach: the arm stretches until the
-    elbow is singular; the run stops with a message and the samples before it are kept."""
+    elbow is singular; the run stops with a message and the samples before it are kept. At the
+    1 ms hold the elbow steps through straight between two ticks (σ_min/σ_max ≈ 2.5e-3 at both,
+    above the tolerance): det J changes sign and that stops the run too."""
     config = SimulationConfig(position_offset=[-2.0, 0.0, 0.0], duration=20.0, Kp=1.0,
                               singular_tolerance=1e-3, log_period=0.01)
     result = simulate(config)
     assert not result.completed
-    assert "hand Jacobian is singular" in result.message
+    assert ("hand Jacobian is singular" in result.message
+            or "det J changed sign between the last control update" in result.message)
     assert 0.1 < result.t[-1] < 20.0 and len(result.t) > 10
     assert np.all(np.isfinite(result["dq_norm"]))
 

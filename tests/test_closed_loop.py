@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import qfb_drake.quaternion as quat
+from qfb_drake import formulas
 from qfb_drake import SimulationConfig, simulate
 from qfb_drake.closed_form import dq_norm as closed_form_dq_norm
 from qfb_drake.control_terms import FeedbackForm
@@ -103,20 +104,24 @@ def test_acceleration_law_lyapunov_and_position_error(joint_level, feedback):
     assert result["dq_norm"][-1] < 0.5 * result["dq_norm"][0]
 
 
+@pytest.mark.parametrize("implementation", ["fused", "modular"])
 @pytest.mark.parametrize(
     "slip",
     ["dq_D used as if in W", "sign of dq flipped"],
 )
-def test_a_sign_or_frame_slip_is_caught(monkeypatch, slip):
+def test_a_sign_or_frame_slip_is_caught(monkeypatch, slip, implementation):
     """The section V start (desired = tool down, R_WD = RotY(π); error about world z) maps
-    δq_W = R_WD δq_D to −δq_D, so either slip reverses the feedback: the checks above fail."""
+    δq_W = R_WD δq_D to −δq_D, so either slip reverses the feedback: the checks above fail.
+    Both implementations take the error from :mod:`qfb_drake.formulas`, so one slip there
+    reaches both."""
     if slip == "dq_D used as if in W":
-        monkeypatch.setattr(quat, "error_in_world", lambda q_WD, dq_D: dq_D)
+        monkeypatch.setattr(formulas, "rotate", lambda q_WD, dq_D: tuple(dq_D))
     else:
-        original = quat.error
-        monkeypatch.setattr(quat, "error", lambda q_WD, q_WE: (lambda d: (d[0], -d[1]))(original(q_WD, q_WE)))
+        original = formulas.quaternion_error
+        monkeypatch.setattr(formulas, "quaternion_error",
+                            lambda q_WD, q_WE: (lambda d: (d[0], tuple(-x for x in d[1])))(original(q_WD, q_WE)))
     config = SimulationConfig(duration=3.0, control_period=0.0, K0=K0, offset_angle_deg=60.0,
-                              log_period=0.02)
+                              log_period=0.02, implementation=implementation)
     result = simulate(config)
     with pytest.raises(AssertionError):
         assert_follows_eq22(result)

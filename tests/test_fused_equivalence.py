@@ -1,14 +1,13 @@
-"""``implementation: fused`` against ``modular``: the same logs to 1e-9, and the fast pieces alone.
+"""``implementation: fused`` (the default) against ``modular``: the same logs to 1e-9.
 
-The fused laws (qfb_drake.systems.FusedResolvedRate / FusedResolvedAcceleration) exist for speed
-(bench/control_loop.py); the modular chain HandKinematics → QuaternionError → law is the
-reference. Closed loop: every logged column of the section-V task, both laws, both feedback
-forms, both joint levels, the three sign policies (the hybrid one starting with h = −1 through a
-flipped desired quaternion), continuous-time control, a rotating desired orientation (the fused
-law then reads the trajectory's ports) and a run that stops on a singular Jacobian must agree
-to 1e-9 (they agree to ~1e-15: only the rounding of a few sums differs). The float variants of
-quaternion.py / control_terms.py and ResolvedInverse are checked against their numpy originals
-on random inputs, including exact half-turns. Tests never assert speed.
+Both implementations call the same functions (:mod:`qfb_drake.formulas`, :mod:`qfb_drake.laws`,
+:mod:`qfb_drake.inverse`, :mod:`qfb_drake.hand_models`), each tested alone in
+tests/test_formulas.py and tests/test_inverse.py. What is left to guard here is the wiring:
+which inputs reach which function, the sign memory's events, the held command, the free
+hand's state and the noise sequence inside the fused tick. So the closed loop is compared column
+by column for both laws and joint levels, the sign policies with memory, continuous-time
+control, a rotating desired orientation, each kinematics backend, orientation noise, the free
+hand, the damped inverse and a run that stops on a singular Jacobian. Tests never assert speed.
 """
 
 from __future__ import annotations
@@ -17,70 +16,8 @@ import numpy as np
 import pytest
 
 from qfb_drake import SimulationConfig, simulate
-from qfb_drake import quaternion as quat
-from qfb_drake.control_terms import (
-    NonFiniteSignalError, ResolvedInverse, SingularJacobianError, solve_resolved,
-)
 
 TOLERANCE = 1e-9
-
-
-def random_quaternions(rng, n):
-    q = rng.normal(size=(n, 4))
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
-
-
-# -- the fast pieces alone ----------------------------------------------------------------------
-
-
-def test_float_rotation_matches_the_rotation_matrix():
-    """rotate_floats (used by error_in_world and the fused laws) against eq. 9's matrix form."""
-    rng = np.random.default_rng(1988)
-    for a in random_quaternions(rng, 200):
-        v = rng.normal(size=3)
-        np.testing.assert_allclose(quat.rotate_floats(a, v), quat.to_rotation_matrix(a) @ v,
-                                   rtol=0, atol=1e-14)
-
-
-@pytest.mark.parametrize("axis", [(1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 1)])
-def test_extraction_is_exact_at_a_half_turn(axis):
-    a = np.asarray(axis, float) / np.linalg.norm(axis)
-    R = 2.0 * np.outer(a, a) - np.eye(3)  # exactly symmetric: w = 0 exactly (test_sign_policies)
-    q = quat.from_rotation_matrix(R)
-    assert q[0] == 0.0
-    np.testing.assert_allclose(np.abs(q[1:]), np.abs(a), rtol=0, atol=1e-15)
-
-
-@pytest.mark.parametrize("n", [6, 7, 12])
-def test_resolved_inverse_equals_solve_resolved(n):
-    rng = np.random.default_rng(n)
-    for _ in range(50):
-        J = rng.normal(size=(6, n))
-        inverse = ResolvedInverse(J, 1e-6)
-        for _ in range(2):  # one factorisation, several right-hand sides
-            V = rng.normal(size=6)
-            np.testing.assert_allclose(inverse.solve(V), solve_resolved(J, V, 1e-6), rtol=1e-10, atol=1e-12)
-
-
-def test_resolved_inverse_near_and_below_the_tolerance_decides_as_solve_resolved():
-    rng = np.random.default_rng(3)
-    U, _, Vt = np.linalg.svd(rng.normal(size=(6, 6)))
-    V = rng.normal(size=6)
-    for ratio in (3e-6, 1.5e-6):  # above the tolerance, but below what the cheap bound certifies
-        J = U @ np.diag([1.0, 0.8, 0.5, 0.3, 0.1, ratio]) @ Vt
-        np.testing.assert_allclose(ResolvedInverse(J, 1e-6).solve(V), solve_resolved(J, V, 1e-6),
-                                   rtol=1e-9)
-    J = U @ np.diag([1.0, 0.8, 0.5, 0.3, 0.1, 5e-7]) @ Vt
-    with pytest.raises(SingularJacobianError, match="sigma_min/sigma_max"):
-        ResolvedInverse(J, 1e-6).solve(V)
-    with pytest.raises(SingularJacobianError):
-        ResolvedInverse(np.zeros((6, 6)), 1e-6).solve(V)
-    with pytest.raises(NonFiniteSignalError):
-        ResolvedInverse(U, 1e-6).solve(np.array([np.nan, 0, 0, 0, 0, 0]))
-    J_nan = U.copy()
-    J_nan[2, 3] = np.nan
-    with pytest.raises(NonFiniteSignalError):
-        ResolvedInverse(J_nan, 1e-6).solve(V)
 
 
 # -- the closed loop ----------------------------------------------------------------------------
@@ -98,8 +35,8 @@ def assert_same_logs(config: SimulationConfig) -> None:
         np.testing.assert_allclose(fused[name], values, rtol=0, atol=TOLERANCE, err_msg=name)
 
 
-@pytest.mark.parametrize("joint_level", ["kinematic", "computed_torque"])
-@pytest.mark.parametrize("feedback", ["quaternion", "euler"])
+@pytest.mark.parametrize("joint_level,feedback", [("kinematic", "quaternion"),
+                                                  ("computed_torque", "euler")])
 @pytest.mark.parametrize("law", ["rate", "acceleration"])
 def test_section_v_fused_equals_modular(law, feedback, joint_level):
     assert_same_logs(SimulationConfig(arm="t3_776", law=law, feedback=feedback,
@@ -112,8 +49,7 @@ def test_redundant_arm_fused_equals_modular(law, joint_level):
     assert_same_logs(SimulationConfig(arm="srs7", law=law, joint_level=joint_level, duration=1.5))
 
 
-@pytest.mark.parametrize("policy", ["shortest", "continuous", "hybrid"])
-@pytest.mark.parametrize("law", ["rate", "acceleration"])
+@pytest.mark.parametrize("policy,law", [("continuous", "rate"), ("hybrid", "acceleration")])
 def test_sign_policies_with_memory_fused_equals_modular(policy, law):
     # q_WD in the other hemisphere, 160° off: δη(0) < 0, so hybrid starts at h = −1 and
     # continuous unwinds; the memory (q_WE sign, h, switch count) is exercised every tick.
@@ -144,10 +80,80 @@ def test_a_stop_on_a_singular_jacobian_is_the_same():
     assert results["fused"].message == results["modular"].message
 
 
-@pytest.mark.parametrize("bad", [dict(kinematics="zero_reference"), dict(orientation_noise_deg=1.0),
-                                 dict(arm="free_hand")])
-def test_fused_rejects_what_it_does_not_compute(bad):
-    from qfb_drake.config import validate
+@pytest.mark.parametrize("law", ["rate", "acceleration"])
+def test_zero_reference_kinematics_fused_equals_modular(law):
+    assert_same_logs(SimulationConfig(arm="t3_776_offset", kinematics="zero_reference", law=law,
+                                      duration=1.0))
 
-    with pytest.raises(ValueError, match="'implementation'"):
-        validate(SimulationConfig(implementation="fused", **bad))
+
+@pytest.mark.parametrize("policy", ["shortest", "hybrid"])
+def test_orientation_noise_fused_equals_modular(policy):
+    # The same NoiseSequence applied inside the fused tick and by OrientationNoise; under
+    # noise the shortest policy tracks its sign switches (an event per tick) in both.
+    assert_same_logs(SimulationConfig(arm="srs7", orientation_noise_deg=2.0, noise_seed=3,
+                                      sign_policy=policy, offset_angle_deg=178.0, K0=0.5,
+                                      duration=1.0))
+
+
+@pytest.mark.parametrize("law", ["rate", "acceleration"])
+@pytest.mark.parametrize("policy", ["shortest", "continuous"])
+def test_free_hand_fused_equals_modular(law, policy):
+    assert_same_logs(SimulationConfig(arm="free_hand", law=law, sign_policy=policy,
+                                      flip_desired_quaternion=True, offset_angle_deg=150.0,
+                                      offset_axis=[1.0, -2.0, 0.5], K0=1.0, duration=2.0,
+                                      control_period=0.01))
+
+
+def test_damped_inverse_fused_equals_modular():
+    assert_same_logs(SimulationConfig(arm="t3_776", inverse="damped", damping_threshold=0.5,
+                                      damping_max=0.1, duration=1.0))
+
+
+def test_events_only_where_the_configuration_needs_them():
+    """Under ``shortest`` with the damped inverse and computed torque the fused law declares no
+    discrete state and no event (the tick enters Python only when a port is evaluated); the sign
+    memory, the det J sign (exact inverse, n = 6) and the held command each add state, all
+    updated by one periodic event."""
+    from qfb_drake.diagram import build_diagram
+
+    def law_of(**fields):
+        built = build_diagram(SimulationConfig(**fields))
+        context = built.law.CreateDefaultContext()
+        return built.law, context
+
+    law, context = law_of(joint_level="computed_torque", inverse="damped")
+    assert context.num_discrete_state_groups() == 0
+    assert law.GetUniquePeriodicDiscreteUpdateAttribute() is None
+    law, context = law_of(joint_level="computed_torque")  # exact: det J memory
+    assert context.num_discrete_state_groups() == 1
+    assert law.GetUniquePeriodicDiscreteUpdateAttribute().period_sec() == 1e-3
+    law, context = law_of(sign_policy="hybrid")  # memory + det + held command, one event
+    assert context.num_discrete_state_groups() == 3
+    assert law.GetUniquePeriodicDiscreteUpdateAttribute().period_sec() == 1e-3
+
+
+def test_one_built_diagram_reruns_with_other_gains():
+    """The gains live in the Context: a diagram built for K0 = 0.2 and re-run with K0 = 0.5 gives
+    the logs of a diagram built for K0 = 0.5 (to rounding)."""
+    from pydrake.systems.analysis import InitializeParams, Simulator
+
+    from qfb_drake.diagram import build_diagram
+    from qfb_drake.simulate import initialize
+
+    def run(built, **gains):
+        simulator = Simulator(built.diagram)
+        simulator.get_mutable_integrator().set_target_accuracy(1e-8)
+        context = simulator.get_mutable_context()
+        if gains:
+            built.set_gains(context, **gains)
+        initialize(built, context)
+        simulator.Initialize(InitializeParams(suppress_initialization_events=True))
+        simulator.AdvanceTo(1.0)
+        return built.logger.FindLog(context).data()
+
+    for implementation in ("fused", "modular"):
+        config = dict(implementation=implementation, duration=1.0)
+        reused = run(build_diagram(SimulationConfig(K0=0.2, **config)), K0=0.5)
+        fresh = run(build_diagram(SimulationConfig(K0=0.5, **config)))
+        np.testing.assert_allclose(reused, fresh, rtol=0, atol=1e-12)
+        assert not np.allclose(reused, run(build_diagram(SimulationConfig(K0=0.2, **config))))

@@ -170,7 +170,8 @@ class Driver:
     """A QuaternionError with a 1 ms update, stepped by hand with chosen measurements."""
 
     def __init__(self, policy, hysteresis, q_first):
-        self.system = QuaternionError(FeedbackForm.QUATERNION, policy, hysteresis, update_period=1e-3)
+        self.system = QuaternionError(FeedbackForm.QUATERNION, policy, hysteresis, update_period=1e-3,
+                                      track_switches=True)
         self.context = self.system.CreateDefaultContext()
         self.system.GetInputPort("quaternion_desired").FixValue(self.context, quat.IDENTITY)
         self.set(q_first)

@@ -26,34 +26,50 @@ from qfb_drake import quaternion as quat
 _CHUNK = 4096
 
 
-class OrientationNoise(LeafSystem):
-    """Rotation noise of rms angle ``sigma`` (rad), redrawn every ``period`` s (module docstring)."""
+class NoiseSequence:
+    """The noise rotations ``Exp(n_k)`` as a pure function of ``(seed, k)`` (module docstring);
+    the fused laws apply the same sequence inside their tick."""
 
     def __init__(self, sigma: float, period: float, seed: int = 0):
-        LeafSystem.__init__(self)
         if not (np.isfinite(sigma) and sigma >= 0.0):
             raise ValueError(f"orientation noise rms must be >= 0; got {sigma}")
         if not (np.isfinite(period) and period > 0.0):
             raise ValueError(f"orientation noise period must be > 0; got {period}")
-        self._sigma, self._period, self._seed = float(sigma), float(period), int(seed)
+        self.sigma, self.period, self.seed = float(sigma), float(period), int(seed)
         self._chunks: dict[int, np.ndarray] = {}  # a memo of a pure function of (seed, chunk)
-        self._X_WE = self.DeclareAbstractInputPort("X_WE", AbstractValue.Make(RigidTransform()))
-        self.DeclareAbstractOutputPort(
-            "X_WE_measured", lambda: AbstractValue.Make(RigidTransform()), self._calc,
-            prerequisites_of_calc={self._X_WE.ticket(), self.time_ticket()},
-        )
 
     def sample(self, k: int) -> np.ndarray:
         """The rotation-vector noise n_k (rad) of sample index k."""
         chunk, offset = divmod(int(k), _CHUNK)
         if chunk not in self._chunks:
-            rng = np.random.default_rng([self._seed, chunk])
-            self._chunks[chunk] = rng.normal(scale=self._sigma / np.sqrt(3.0), size=(_CHUNK, 3))
+            rng = np.random.default_rng([self.seed, chunk])
+            self._chunks[chunk] = rng.normal(scale=self.sigma / np.sqrt(3.0), size=(_CHUNK, 3))
         return self._chunks[chunk][offset]
 
-    def _calc(self, context, out) -> None:
-        X_WE = self._X_WE.Eval(context)
-        k = int(np.floor(context.get_time() / self._period + 1e-9))
-        R_noise = quat.to_rotation_matrix(quat.exp_map(self.sample(k)))
-        out.set_value(RigidTransform(RotationMatrix(R_noise @ X_WE.rotation().matrix()),
-                                     X_WE.translation()))
+    def rotation(self, t: float) -> np.ndarray:
+        """``R = Exp(n_k)`` held over ``[k period, (k + 1) period)``."""
+        k = int(np.floor(t / self.period + 1e-9))
+        return quat.to_rotation_matrix(quat.exp_map(self.sample(k)))
+
+    def apply(self, t: float, X_WE: RigidTransform) -> RigidTransform:
+        """The measured pose: ``Exp(n_k) R_WE``, the same position."""
+        return RigidTransform(RotationMatrix(self.rotation(t) @ X_WE.rotation().matrix()),
+                              X_WE.translation())
+
+
+class OrientationNoise(LeafSystem):
+    """Rotation noise of rms angle ``sigma`` (rad), redrawn every ``period`` s (module docstring)."""
+
+    def __init__(self, sigma: float, period: float, seed: int = 0):
+        LeafSystem.__init__(self)
+        self._noise = NoiseSequence(sigma, period, seed)
+        self._X_WE = self.DeclareAbstractInputPort("X_WE", AbstractValue.Make(RigidTransform()))
+        self.DeclareAbstractOutputPort(
+            "X_WE_measured", lambda: AbstractValue.Make(RigidTransform()),
+            lambda c, out: out.set_value(self._noise.apply(c.get_time(), self._X_WE.Eval(c))),
+            prerequisites_of_calc={self._X_WE.ticket(), self.time_ticket()},
+        )
+
+    def sample(self, k: int) -> np.ndarray:
+        """The rotation-vector noise n_k (rad) of sample index k."""
+        return self._noise.sample(k)

@@ -40,7 +40,16 @@ outputs still differ). The resolved-acceleration law's eq. 44 gain (2 δη)⁻¹
 of δη, so there K0 e0 = δq and the policies matter again (``continuous`` unwinds).
 
 The memory (last measured quaternion, h and the switch count) is updated every
-``update_period`` seconds, or at every simulator step when ``update_period`` is 0.
+``update_period`` seconds, or at every simulator step when ``update_period`` is 0. Under
+``SHORTEST`` the law needs no memory, so none is declared (no event per tick) unless
+``track_switches`` asks for the count of sign changes (the diagram asks for it under
+measurement noise); without it ``h`` is the sign applied now, ``switch_count`` stays 0 and
+``quaternion_measured`` is the canonical quaternion (w ≥ 0). (Without noise, φ is
+non-increasing under either law from δη(0) ≥ 0, so δη does not cross 0.)
+
+The formulas are :mod:`qfb_drake.formulas` (``signed_error``, ``feedback``,
+``sign_memory_update``, …), the same functions the fused laws call. The feedback form is a
+numeric parameter (:meth:`set_feedback`), so a built diagram can switch it.
 """
 
 from __future__ import annotations
@@ -50,10 +59,13 @@ from enum import Enum
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import EventStatus, LeafSystem, ValueProducer
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem, ValueProducer
 
+from qfb_drake import formulas as f
 from qfb_drake import quaternion as quat
-from qfb_drake.control_terms import FeedbackForm, feedback_vector
+from qfb_drake.control_terms import FeedbackForm
+
+_FORMS = (FeedbackForm.QUATERNION, FeedbackForm.EULER_ROTATION)
 
 
 class SignPolicy(str, Enum):
@@ -71,6 +83,12 @@ _OUTPUTS = (
     ("quaternion_measured", 0, 4), ("deta", 4, 1), ("dq_D", 5, 3), ("dq_W", 8, 3),
     ("e0_W", 11, 3), ("phi", 14, 1), ("V", 15, 1),
 )
+_IDENTITY_MEMORY = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
+
+
+def needs_sign_memory(policy: SignPolicy, track_switches: bool) -> bool:
+    """Whether the error needs the memory ``[q_WE, h, switches]`` (and its event per tick)."""
+    return SignPolicy(policy) is not SignPolicy.SHORTEST or track_switches
 
 
 def declare_sign_memory(system: LeafSystem, hysteresis: float, update_period: float,
@@ -78,11 +96,8 @@ def declare_sign_memory(system: LeafSystem, hysteresis: float, update_period: fl
     """Declare the memory ``[q_WE (4), h, switch count]`` on ``system`` and its events:
     ``initialize`` at initialization, ``update`` every ``update_period`` s (every step if 0).
     Checks 0 < hysteresis < 1 and update_period ≥ 0; returns the discrete-state index."""
-    if not 0.0 < hysteresis < 1.0:
-        raise ValueError(f"hybrid hysteresis width delta must be in (0, 1); got {hysteresis}")
-    if not (np.isfinite(update_period) and update_period >= 0.0):
-        raise ValueError(f"update_period must be >= 0; got {update_period}")
-    memory = system.DeclareDiscreteState(np.array([1.0, 0.0, 0.0, 0.0, 1.0, 0.0]))
+    check_memory_arguments(hysteresis, update_period)
+    memory = system.DeclareDiscreteState(np.array(_IDENTITY_MEMORY))
     system.DeclareInitializationDiscreteUpdateEvent(initialize)
     if update_period > 0.0:
         system.DeclarePeriodicDiscreteUpdateEvent(update_period, 0.0, update)
@@ -91,25 +106,23 @@ def declare_sign_memory(system: LeafSystem, hysteresis: float, update_period: fl
     return memory
 
 
-def applied_sign(policy: SignPolicy, deta: float, h: float) -> float:
-    """The sign the policy applies to the raw pair ``(δη, δq)`` now, given the stored h."""
-    if policy is SignPolicy.SHORTEST:
-        return -1.0 if deta < 0.0 else 1.0
-    if policy is SignPolicy.HYBRID:
-        return h
-    return 1.0
+def check_memory_arguments(hysteresis: float, update_period: float) -> None:
+    if not 0.0 < hysteresis < 1.0:
+        raise ValueError(f"hybrid hysteresis width delta must be in (0, 1); got {hysteresis}")
+    if not (np.isfinite(update_period) and update_period >= 0.0):
+        raise ValueError(f"update_period must be >= 0; got {update_period}")
 
 
-def updated_sign(policy: SignPolicy, hysteresis: float, deta: float, h: float) -> float:
-    """h after an update that saw the raw δη (HYBRID: the jump set h δη < −δ flips h)."""
-    if policy is SignPolicy.HYBRID:
-        return -h if h * deta < -hysteresis else h
-    return applied_sign(policy, deta, h)
+def initial_memory(policy: SignPolicy, q_WD, q_WE) -> np.ndarray:
+    """The memory at initialization: the canonical q_WE (w ≥ 0) and h(0) from the raw δη."""
+    deta, _ = f.quaternion_error(q_WD, q_WE)
+    return np.array((*q_WE, f.initial_sign(policy, deta), 0.0))
 
 
-def initial_sign(policy: SignPolicy, deta: float) -> float:
-    """h(0): +1 if δη(0) ≥ 0 (always +1 for CONTINUOUS), else −1."""
-    return 1.0 if policy is SignPolicy.CONTINUOUS or deta >= 0.0 else -1.0
+def updated_memory(policy: SignPolicy, hysteresis: float, q_WE, deta_raw, memory) -> np.ndarray:
+    """The memory after an update that measured ``q_WE`` with the raw ``δη``."""
+    h, switches = f.sign_memory_update(policy, hysteresis, deta_raw, memory[4], memory[5])
+    return np.array((*q_WE, h, switches))
 
 
 class QuaternionError(LeafSystem):
@@ -121,45 +134,59 @@ class QuaternionError(LeafSystem):
         sign_policy: SignPolicy = SignPolicy.SHORTEST,
         hysteresis: float = 0.2,
         update_period: float = 0.0,
+        track_switches: bool = False,
     ):
         LeafSystem.__init__(self)
-        self._feedback = FeedbackForm(feedback)
         self._sign_policy = SignPolicy(sign_policy)
         self._delta = float(hysteresis)
+        check_memory_arguments(hysteresis, update_period)
+        self._form = self.DeclareNumericParameter(BasicVector([float(_FORMS.index(FeedbackForm(feedback)))]))
         self._X_WE = self.DeclareAbstractInputPort("X_WE", AbstractValue.Make(RigidTransform()))
         self._q_WD = self.DeclareVectorInputPort("quaternion_desired", 4)
-        self._memory = declare_sign_memory(self, hysteresis, update_period, self._initialize, self._update)
+        self._memory = None
+        prerequisites = {self._X_WE.ticket(), self._q_WD.ticket(), self.all_parameters_ticket()}
+        if needs_sign_memory(self._sign_policy, track_switches):
+            self._memory = declare_sign_memory(self, hysteresis, update_period, self._initialize,
+                                               self._update)
+            prerequisites.add(self.discrete_state_ticket(self._memory))
         self._error = self.DeclareCacheEntry(
             "quaternion error",
             ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(17)), calc=self._calc),
-            prerequisites_of_calc={
-                self._X_WE.ticket(), self._q_WD.ticket(), self.discrete_state_ticket(self._memory)
-            },
+            prerequisites_of_calc=prerequisites,
         )
         for name, start, size in _OUTPUTS:
             self.DeclareVectorOutputPort(
                 name, size, self._slice_output(start, size),
                 prerequisites_of_calc={self._error.ticket()},
             )
-        memory = {self.discrete_state_ticket(self._memory)}
+        memory = ({self.discrete_state_ticket(self._memory)} if self._memory is not None
+                  else {self._error.ticket()})
         self.DeclareVectorOutputPort(
-            "h", 1, lambda c, out: out.SetAtIndex(0, self._state(c)[_H]), prerequisites_of_calc=memory
+            "h", 1, lambda c, out: out.SetAtIndex(0, self._memory_now(c)[_H]), prerequisites_of_calc=memory
         )
         self.DeclareVectorOutputPort(
-            "switch_count", 1, lambda c, out: out.SetAtIndex(0, self._state(c)[_SWITCHES]),
+            "switch_count", 1, lambda c, out: out.SetAtIndex(0, self._memory_now(c)[_SWITCHES]),
             prerequisites_of_calc=memory,
         )
 
-    @property
-    def feedback(self) -> FeedbackForm:
-        return self._feedback
+    def feedback(self, context=None) -> FeedbackForm:
+        """The feedback form in ``context`` (the default one if None)."""
+        context = context if context is not None else self.CreateDefaultContext()
+        return _FORMS[int(context.get_numeric_parameter(self._form).GetAtIndex(0))]
+
+    def set_feedback(self, context, form) -> None:
+        """Switch the feedback form (e0 = δq or 2 δη δq) in ``context``."""
+        context.get_mutable_numeric_parameter(self._form).SetAtIndex(0, float(_FORMS.index(FeedbackForm(form))))
 
     @property
     def sign_policy(self) -> SignPolicy:
         return self._sign_policy
 
-    def _state(self, context) -> np.ndarray:
-        return context.get_discrete_state(self._memory).get_value()
+    def _memory_now(self, context) -> np.ndarray:
+        if self._memory is not None:
+            return context.get_discrete_state(self._memory).get_value()
+        error = self._error.Eval(context)
+        return np.array((*error[0:4], error[16], 0.0))
 
     def _slice_output(self, start: int, size: int):
         def calc(context, out):
@@ -167,49 +194,34 @@ class QuaternionError(LeafSystem):
 
         return calc
 
-    def _measured(self, context, q_previous: np.ndarray) -> np.ndarray:
-        """q_WE from R_WE, with the sign nearest ``q_previous`` (kept continuous in time)."""
-        q = quat.from_rotation_matrix(self._X_WE.Eval(context).rotation().matrix())
-        return -q if q @ q_previous < 0.0 else q
+    def _measured(self, context) -> tuple:
+        """q_WE from R_WE (canonical, w ≥ 0)."""
+        return tuple(quat.from_rotation_matrix(self._X_WE.Eval(context).rotation().matrix()).tolist())
 
-    def _raw_error(self, context, q_WE: np.ndarray):
-        q_WD = quat.require_unit(self._q_WD.Eval(context), "input quaternion_desired", 1e-6)
-        deta, dq_D = quat.error(q_WD, q_WE)
-        return q_WD, deta, dq_D
-
-    def _sign(self, deta: float, h: float) -> float:
-        """The sign the policy applies to the raw pair now, given the stored h."""
-        return applied_sign(self._sign_policy, deta, h)
+    def _desired(self, context) -> tuple:
+        return tuple(quat.require_unit(self._q_WD.Eval(context), "input quaternion_desired", 1e-6).tolist())
 
     def _calc(self, context, abstract_value) -> None:
-        state = self._state(context)
-        q_WE = self._measured(context, state[_Q])
-        q_WD, deta, dq_D = self._raw_error(context, q_WE)
-        sign = self._sign(deta, state[_H])
-        deta, dq_D = sign * deta, sign * dq_D
-        dq_W = quat.error_in_world(q_WD, dq_D)
-        abstract_value.set_value(
-            np.concatenate(
-                (q_WE, [deta], dq_D, dq_W, feedback_vector(self._feedback, deta, dq_W),
-                 [quat.error_angle(deta, dq_D), quat.lyapunov_function(deta), sign])
-            )
-        )
+        q_WE = self._measured(context)
+        h = 1.0
+        if self._memory is not None:
+            memory = context.get_discrete_state(self._memory).get_value()
+            q_WE = f.nearest_sign(q_WE, tuple(memory[_Q]))  # kept continuous in time
+            h = memory[_H]
+        q_WD = self._desired(context)
+        deta, dq_D, dq_W, sign = f.signed_error(self._sign_policy, q_WD, q_WE, h)
+        abstract_value.set_value(np.array((
+            *q_WE, deta, *dq_D, *dq_W, *f.feedback(self.feedback(context), deta, dq_W),
+            f.error_angle(deta, dq_D), f.lyapunov_function(deta), sign)))
 
     def _initialize(self, context, discrete_state) -> EventStatus:
-        q_WE = quat.from_rotation_matrix(self._X_WE.Eval(context).rotation().matrix())
-        _, deta, _ = self._raw_error(context, q_WE)
-        h = initial_sign(self._sign_policy, deta)
-        discrete_state.set_value(self._memory, np.concatenate((q_WE, [h, 0.0])))
+        memory = initial_memory(self._sign_policy, self._desired(context), self._measured(context))
+        discrete_state.set_value(self._memory, memory)
         return EventStatus.Succeeded()
 
     def _update(self, context, discrete_state) -> EventStatus:
-        state = self._state(context).copy()
         error = self._error.Eval(context)  # of the state before this update: reuse it
-        q_WE, deta = error[0:4], error[4] * error[16]  # δη before the policy's sign
-        h = state[_H]
-        new_h = updated_sign(self._sign_policy, self._delta, deta, h)
-        state[_Q] = q_WE
-        state[_SWITCHES] += float(new_h != h)
-        state[_H] = new_h
-        discrete_state.set_value(self._memory, state)
+        q_WE, deta_raw = tuple(error[0:4]), error[4] * error[16]  # δη before the policy's sign
+        discrete_state.set_value(self._memory, updated_memory(
+            self._sign_policy, self._delta, q_WE, deta_raw, context.get_discrete_state(self._memory).get_value()))
         return EventStatus.Succeeded()

@@ -5,20 +5,23 @@
     name: ResolvedAccelerationController
     input_ports:
     - X_WE, Jv_V_WE_W, X_WE_desired, V_WE_desired, e0_W, deta, dq_W  (see ResolvedMotionLaw)
-    - V_WE_W        (6, measured hand twist [ω; ṗ] = J θ̇)
-    - AsBias_WE_W   (6, J̇θ̇)
-    - A_WE_desired  (6, [ω̇_d; p̈_d])
+    - V_WE_W           (6, measured hand twist [ω; ṗ] = J θ̇)
+    - AsBias_WE_W      (6, J̇θ̇)
+    - A_WE_desired     (6, [ω̇_d; p̈_d])
+    - estimated_state  ([q; v]; only with a null-space damping)
     output_ports:
     - desired_acceleration  (nv: θ̈_C; connects to Drake's InverseDynamics)
     - e_p_W                 (3)
     - K0_used               (9)
+    - inverse_telemetry     (3: σ_min, σ_max, λ²)
 
-Eq. 34 in Drake's order::
+Eq. 34 in Drake's order (:func:`qfb_drake.laws.acceleration_command`)::
 
     θ̈_C = J⁺ ([ω̇_d − Kω (ω − ω_d) − K0 e0 ;  p̈_d − Kv (ṗ − ṗ_d) − Kp e_p] − J̇θ̇)
+           (− (I − J⁺J) K_n θ̇ with a null-space damping, n > 6)
 
 K0 is chosen by the feedback form so that V of eq. 37 satisfies eq. 41,
-``V̇ = −(ω − ω_d)ᵀ Kω (ω − ω_d)``:
+``V̇ = −(ω − ω_d)ᵀ Kω (ω − ω_d)`` (:func:`qfb_drake.formulas.k0_used`):
 
 * QUATERNION, e0 = δq: ``K0 = k0 I`` (eq. 40 is k0 = 1, the default; a scalar k0 scales the
   quaternion part of V).
@@ -32,9 +35,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from qfb_drake.control_terms import (
-    FeedbackForm, euler_gain_scale, gain_matrix, position_error, positive_scalar, solve_resolved,
-)
+from qfb_drake import formulas as f
+from qfb_drake import laws
+from qfb_drake.control_terms import FeedbackForm
+from qfb_drake.inverse import InverseSettings
 from qfb_drake.systems.resolved_motion import ResolvedMotionLaw
 
 
@@ -51,52 +55,57 @@ class ResolvedAccelerationController(ResolvedMotionLaw):
         feedback: FeedbackForm = FeedbackForm.QUATERNION,
         deta_min: float = 1e-3,
         singular_tolerance: float = 1e-6,
+        inverse: InverseSettings | None = None,
+        update_period: float = 0.0,
+        nullspace_damping: float = 0.0,
+        num_positions: int | None = None,
     ):
-        ResolvedMotionLaw.__init__(self, num_velocities, feedback, singular_tolerance)
-        self._Kp = gain_matrix(Kp, "Kp")
-        self._Kv = gain_matrix(Kv, "Kv")
-        self._Kw = gain_matrix(Kw, "Kw")
-        self._k0 = positive_scalar(k0, "K0 (the scalar k0 of eq. 40/44)")
-        self._deta_min = positive_scalar(deta_min, "deta_min")
+        inverse = inverse or InverseSettings(singular_tolerance=singular_tolerance)
+        gains = laws.LawGains.make(Kp=Kp, K0=k0, Kv=Kv, Kw=Kw, feedback=feedback,
+                                   deta_min=deta_min, nullspace_damping=nullspace_damping,
+                                   scalar_K0=True)
+        ResolvedMotionLaw.__init__(self, num_velocities, gains, inverse, update_period, scalar_K0=True)
         self._V_WE = self.DeclareVectorInputPort("V_WE_W", 6)
         self._AsBias = self.DeclareVectorInputPort("AsBias_WE_W", 6)
         self._A_desired = self.DeclareVectorInputPort("A_WE_desired", 6)
+        self._state = None
+        prerequisites = {
+            p.ticket() for p in (
+                self._X_WE, self._J, self._X_WE_desired, self._V_desired, self._e0,
+                self._deta, self._V_WE, self._AsBias, self._A_desired,
+            )
+        } | {self.all_parameters_ticket(), self.all_state_ticket()}
+        if nullspace_damping > 0.0:
+            nq = num_positions if num_positions is not None else num_velocities
+            self._nq = nq
+            self._state = self.DeclareVectorInputPort("estimated_state", nq + num_velocities)
+            prerequisites.add(self._state.ticket())
         self.DeclareVectorOutputPort(
             "desired_acceleration", num_velocities,
             lambda c, out: out.SetFromVector(self.desired_acceleration(c)),
-            prerequisites_of_calc={
-                p.ticket() for p in (
-                    self._X_WE, self._J, self._X_WE_desired, self._V_desired, self._e0,
-                    self._deta, self._V_WE, self._AsBias, self._A_desired,
-                )
-            },
+            prerequisites_of_calc=prerequisites,
         )
         self.DeclareVectorOutputPort(
             "K0_used", 9, lambda c, out: out.SetFromVector(self.k0_used(c) * np.eye(3).ravel()),
-            prerequisites_of_calc={self._deta.ticket()},
+            prerequisites_of_calc={self._deta.ticket(), self.all_parameters_ticket()},
         )
 
     def k0_used(self, context) -> float:
         """The scalar K0 applied: k0 (eq. 40) or k0 (2 δη)⁻¹ with the bound (eq. 44)."""
-        if self._feedback is FeedbackForm.QUATERNION:
-            return self._k0
-        return self._k0 * euler_gain_scale(self._deta.Eval(context)[0], self._deta_min)
+        return laws.k0_used(self.gains(context), self._deta.Eval(context)[0])
 
     def commanded_acceleration(self, context) -> np.ndarray:
         """The bracket of eq. 34: the hand spatial acceleration commanded (eqs. 35–36)."""
-        V_WE = self._V_WE.Eval(context)
-        V_d = self._V_desired.Eval(context)
-        A_d = self._A_desired.Eval(context)
-        return np.concatenate((
-            A_d[:3] - self._Kw @ (V_WE[:3] - V_d[:3]) - self.k0_used(context) * self._e0.Eval(context),
-            A_d[3:] - self._Kv @ position_error(V_WE[3:], V_d[3:])
-            - self._Kp @ self.position_error(context),
-        ))
+        g = self.gains(context)
+        return np.array(f.acceleration_twist(
+            self._A_desired.Eval(context), self._V_WE.Eval(context), self._V_desired.Eval(context),
+            self._e0.Eval(context), self.position_error(context), self.k0_used(context),
+            g.Kw, g.Kv, g.Kp))
 
     def desired_acceleration(self, context) -> np.ndarray:
         """θ̈_C of eq. 34."""
-        return solve_resolved(
-            self.jacobian(context),
-            self.commanded_acceleration(context) - self._AsBias.Eval(context),
-            self._singular_tolerance,
-        )
+        v = self._state.Eval(context)[self._nq:] if self._state is not None else None
+        return laws.acceleration_command(
+            self.inverse(context), self._A_desired.Eval(context), self._V_WE.Eval(context),
+            self._V_desired.Eval(context), self._e0.Eval(context), self.position_error(context),
+            self._deta.Eval(context)[0], self._AsBias.Eval(context), self.gains(context), v)

@@ -1,4 +1,4 @@
-"""ResolvedMotionLaw: the input ports and checks shared by the laws of eqs. 20 and 34.
+"""ResolvedMotionLaw: the ports, parameters and J⁺ shared by the laws of eqs. 20 and 34.
 
 Not used on its own. It declares the ports both laws read (all in W, Drake order
 [rotation; translation]):
@@ -11,29 +11,66 @@ Not used on its own. It declares the ports both laws read (all in W, Drake order
 - ``deta`` (1: δη, for eq. 44 and for d e0/dt)
 - ``dq_W`` (3: δq_W, for d e0/dt)
 
-and the diagnostic outputs ``e_p_W`` (3, eq. 2) and ``K0_used`` (9, the 3×3 gain applied to
-e0, row-major). Subclasses add their own inputs and command outputs.
+and the outputs ``e_p_W`` (3, eq. 2), ``K0_used`` (9, the 3×3 gain applied to e0, row-major)
+and ``inverse_telemetry`` (3: σ_min, σ_max of J and the damping λ² used). Subclasses add their
+own inputs and command outputs.
+
+The gains are one numeric parameter (:class:`qfb_drake.laws.LawGains`; :meth:`set_gains`),
+J⁺ one cache entry per J (:class:`qfb_drake.inverse.ResolvedInverse`, exact or damped). With
+the exact inverse on a 6-joint arm, the sign of det J at the last control update is discrete
+state, and a command whose J has the other sign stops the run: a singularity was passed between
+two ticks (:func:`qfb_drake.inverse.crossed_singularity`).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from pydrake.math import RigidTransform
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import EventStatus, LeafSystem, ValueProducer
 
-from qfb_drake.control_terms import FeedbackForm, check_law_arguments, position_error
+from qfb_drake import formulas as f
+from qfb_drake import laws
+from qfb_drake.control_terms import SingularJacobianError, check_law_arguments
+from qfb_drake.inverse import InverseSettings, ResolvedInverse, crossed_singularity
+
+
+def declare_crossing_memory(system: LeafSystem, update_period: float, current_sign):
+    """Discrete state ``[sign det J at the last update]`` (0 before the first), updated every
+    ``update_period`` (every step if 0) with ``current_sign(context)``; returns its index."""
+    index = system.DeclareDiscreteState(1)
+
+    def update(context, discrete_state):
+        discrete_state.set_value(index, [current_sign(context)])
+        return EventStatus.Succeeded()
+
+    if update_period > 0.0:
+        system.DeclarePeriodicDiscreteUpdateEvent(update_period, 0.0, update)
+    else:
+        system.DeclarePerStepDiscreteUpdateEvent(update)
+    return index
+
+
+def check_crossing(det_sign_before: float, inverse: ResolvedInverse, time: float) -> None:
+    """Raise :class:`SingularJacobianError` when det J changed sign since the last update."""
+    if crossed_singularity(det_sign_before, inverse.det_sign):
+        raise SingularJacobianError(
+            f"det J changed sign between the last control update and t = {time:.6g} s: the arm "
+            f"passed through a singular configuration between two ticks (sigma_min/sigma_max now "
+            f"{inverse.sigma_ratio:.3g}); inverse: damped passes through")
 
 
 class ResolvedMotionLaw(LeafSystem):
     """Common ports of the resolved-rate and resolved-acceleration laws."""
 
-    def __init__(self, num_velocities: int, feedback: FeedbackForm, singular_tolerance: float):
+    def __init__(self, num_velocities: int, gains: laws.LawGains, inverse: InverseSettings,
+                 update_period: float, scalar_K0: bool):
         LeafSystem.__init__(self)
-        check_law_arguments(num_velocities, singular_tolerance)
+        check_law_arguments(num_velocities, inverse.singular_tolerance)
         self._nv = num_velocities
-        self._feedback = FeedbackForm(feedback)
-        self._singular_tolerance = float(singular_tolerance)
+        self._settings = inverse
+        self._scalar_K0 = scalar_K0
+        self._gains = laws.declare_gains(self, gains)
         pose = AbstractValue.Make(RigidTransform())
         self._X_WE = self.DeclareAbstractInputPort("X_WE", pose)
         self._J = self.DeclareAbstractInputPort(
@@ -44,9 +81,23 @@ class ResolvedMotionLaw(LeafSystem):
         self._e0 = self.DeclareVectorInputPort("e0_W", 3)
         self._deta = self.DeclareVectorInputPort("deta", 1)
         self._dq_W = self.DeclareVectorInputPort("dq_W", 3)
+        self._inverse = self.DeclareCacheEntry(
+            "inverse", ValueProducer(allocate=lambda: AbstractValue.Make(object()),
+                                     calc=self._calc_inverse),
+            prerequisites_of_calc={self._J.ticket()},
+        )
+        self._det_memory = None
+        if not inverse.damped and num_velocities == 6:
+            self._det_memory = declare_crossing_memory(
+                self, update_period, lambda c: self._inverse.Eval(c).det_sign)
         self.DeclareVectorOutputPort(
             "e_p_W", 3, lambda c, out: out.SetFromVector(self.position_error(c)),
             prerequisites_of_calc={self._X_WE.ticket(), self._X_WE_desired.ticket()},
+        )
+        self.DeclareVectorOutputPort(
+            "inverse_telemetry", 3,
+            lambda c, out: out.SetFromVector(self._inverse.Eval(c).telemetry()),
+            prerequisites_of_calc={self._inverse.ticket()},
         )
 
     @property
@@ -54,17 +105,33 @@ class ResolvedMotionLaw(LeafSystem):
         return self._nv
 
     @property
-    def feedback(self) -> FeedbackForm:
-        return self._feedback
+    def feedback(self):
+        return self.gains(self.CreateDefaultContext()).feedback
+
+    def gains(self, context) -> laws.LawGains:
+        """The gains in ``context`` (a numeric parameter)."""
+        return laws.read_gains(context, self._gains)
+
+    def set_gains(self, context, **gains) -> laws.LawGains:
+        """Change gains in ``context``: ``Kp``, ``K0``, ``Kv``, ``Kw`` (friendly forms),
+        ``feedback``, ``deta_min``, ``nullspace_gain``, ``nullspace_damping``."""
+        return laws.write_gains(context, self._gains, self._scalar_K0, **gains)
 
     def position_error(self, context) -> np.ndarray:
         """Eq. 2, e_p = p − p_d."""
-        return position_error(
-            self._X_WE.Eval(context).translation(), self._X_WE_desired.Eval(context).translation()
-        )
+        return np.array(f.position_error(self._X_WE.Eval(context).translation(),
+                                         self._X_WE_desired.Eval(context).translation()))
 
-    def jacobian(self, context) -> np.ndarray:
+    def inverse(self, context) -> ResolvedInverse:
+        """J⁺ of this tick, checked for a singularity passed since the last update."""
+        inverse = self._inverse.Eval(context)
+        if self._det_memory is not None:
+            check_crossing(context.get_discrete_state(self._det_memory).value()[0], inverse,
+                           context.get_time())
+        return inverse
+
+    def _calc_inverse(self, context, abstract_value) -> None:
         J = np.asarray(self._J.Eval(context))
         if J.shape != (6, self._nv):
             raise ValueError(f"input Jv_V_WE_W must be 6x{self._nv}; got {J.shape}")
-        return J
+        abstract_value.set_value(ResolvedInverse(J, self._settings))

@@ -1,0 +1,154 @@
+"""J⁺ of eqs. 20 and 34: exact or damped, from one SVD per tick; and the null-space terms.
+
+Both inverses come from the singular-value decomposition ``J = Σ σᵢ uᵢ vᵢᵀ`` (6 × n, n ≥ 6):
+
+* ``exact`` (the paper): ``J⁺ = Σ σᵢ⁻¹ vᵢ uᵢᵀ`` — the inverse for n = 6 and the Moore–Penrose
+  inverse ``Jᵀ (J Jᵀ)⁻¹`` for n > 6 (eq. 19's remark). A run stops with
+  :class:`~qfb_drake.control_terms.SingularJacobianError` when σ_min/σ_max falls below
+  ``singular_tolerance``, or when ``sign det J`` changed since the last control tick with σ_min
+  large at both (n = 6): J passed through a singular configuration between two ticks
+  (:func:`crossed_singularity`), which a check at the ticks alone cannot see.
+* ``damped`` (damped least squares; Nakamura & Hanafusa, ASME J. DSMC 108, 1986; Wampler, IEEE
+  SMC 16, 1986): ``J⁺_λ = Jᵀ (J Jᵀ + λ² I)⁻¹ = Σ σᵢ/(σᵢ² + λ²) vᵢ uᵢᵀ``, with the damping of
+  Maciejewski & Klein (J. Robotic Systems 5, 1988) as in Chiaverini (IEEE T-RA 13, 1997)::
+
+      λ² = (1 − (σ_min/ε)²) λ_max²   if σ_min < ε,   else 0
+
+  zero away from singularities (J⁺_λ = J⁺ exactly) and growing smoothly to λ_max² as σ_min → 0.
+  Each direction is scaled by σᵢ²/(σᵢ² + λ²) against the exact inverse: that is the task error
+  the damping costs, logged through ``damping`` (λ²). Never raises for a singular J.
+
+The SVD is formed once per tick (never ``(J Jᵀ)⁻¹`` explicitly near a singularity, whose
+condition number is the square of J's) and applied to every right-hand side of the tick.
+
+Redundancy (n > 6), with ``N = I − J⁺J`` the null-space projector:
+
+* rate law, Liégeois (IEEE SMC 7, 1977): ``θ̇ = J⁺ V + N k ∇H``, with the joint-range criterion
+  ``H(θ) = −(1/2n) Σᵢ ((θᵢ − θ̄ᵢ)/(θᵢ,max − θᵢ,min))²`` (θ̄ the mid-range; joints without a
+  finite range are left out): :func:`joint_centring_gradient`; k > 0 moves the joints toward
+  mid-range without disturbing the hand;
+* acceleration law: ``θ̈ = J⁺ (a − J̇θ̇) − N K_n θ̇`` damps the self-motion, which eq. 34 alone
+  leaves uncontrolled.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from qfb_drake.control_terms import NonFiniteSignalError, SingularJacobianError
+
+
+@dataclass(frozen=True)
+class InverseSettings:
+    """How J⁺ is formed (config fields ``inverse``, ``singular_tolerance``, ``damping_*``)."""
+
+    damped: bool = False
+    singular_tolerance: float = 1e-6  # exact: stop below this σ_min/σ_max
+    damping_threshold: float = 0.05  # ε: damping starts below this σ_min
+    damping_max: float = 0.05  # λ_max
+
+    def __post_init__(self):
+        if not 0.0 <= self.singular_tolerance < 1.0:
+            raise ValueError(f"singular_tolerance must be in [0, 1); got {self.singular_tolerance}")
+        for name in ("damping_threshold", "damping_max"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be a finite number > 0; got {value}")
+
+
+def damping(sigma_min: float, threshold: float, damping_max: float) -> float:
+    """λ² of Maciejewski & Klein (module docstring): 0 for σ_min ≥ ε, → λ_max² as σ_min → 0."""
+    if sigma_min >= threshold:
+        return 0.0
+    r = sigma_min / threshold
+    return (1.0 - r * r) * damping_max * damping_max
+
+
+class ResolvedInverse:
+    """J⁺ of one tick from one SVD (module docstring); ``solve(V)`` = J⁺ V.
+
+    ``sigma_min``, ``sigma_max``, ``damping`` (λ²) and ``det_sign`` (n = 6, else 0) are kept
+    for the logs and the run-health record. Raises at construction, as the exact law must.
+    """
+
+    __slots__ = ("J", "J_plus", "sigma_min", "sigma_max", "damping", "det_sign")
+
+    def __init__(self, J: np.ndarray, settings: InverseSettings):
+        if not np.all(np.isfinite(J)):
+            raise NonFiniteSignalError("non-finite value in the hand Jacobian J")
+        U, s, Vt = np.linalg.svd(J, full_matrices=False)
+        self.J = J
+        self.sigma_max, self.sigma_min = float(s[0]), float(s[-1])
+        ratio = self.sigma_min / self.sigma_max if self.sigma_max > 0.0 else 0.0
+        if settings.damped:
+            lam2 = damping(self.sigma_min, settings.damping_threshold, settings.damping_max)
+        else:
+            if not ratio >= settings.singular_tolerance:
+                raise SingularJacobianError(
+                    f"hand Jacobian is singular: sigma_min/sigma_max = {ratio:.3g} < "
+                    f"{settings.singular_tolerance:.3g} (singular values "
+                    f"{np.array2string(s, precision=4)}); inverse: damped passes through")
+            lam2 = 0.0
+        self.damping = lam2
+        self.J_plus = (Vt.T * (s / (s * s + lam2))).dot(U.T)
+        self.det_sign = float(np.sign(np.linalg.det(J))) if J.shape[1] == 6 else 0.0
+
+    @property
+    def sigma_ratio(self) -> float:
+        return self.sigma_min / self.sigma_max if self.sigma_max > 0.0 else 0.0
+
+    def telemetry(self) -> tuple[float, float, float]:
+        """``(σ_min, σ_max, λ²)`` for the ``inverse_telemetry`` port."""
+        return self.sigma_min, self.sigma_max, self.damping
+
+    def solve(self, V) -> np.ndarray:
+        """``J⁺ V``; raises :class:`NonFiniteSignalError` for a non-finite result."""
+        x = self.J_plus.dot(V)
+        if not np.isfinite(x.dot(x)):
+            raise NonFiniteSignalError(
+                "non-finite value in the resolved-motion inputs: commanded twist/acceleration = "
+                f"{np.array2string(np.asarray(V, dtype=float), precision=4)}")
+        return x
+
+    def project(self, z: np.ndarray) -> np.ndarray:
+        """``N z = (I − J⁺J) z``: the part of a joint vector that does not move the hand."""
+        return z - self.J_plus.dot(self.J.dot(z))
+
+
+def solve_resolved(J: np.ndarray, V, settings: InverseSettings) -> np.ndarray:
+    """``J⁺ V`` for one right-hand side (:class:`ResolvedInverse`)."""
+    return ResolvedInverse(np.asarray(J, dtype=float), settings).solve(np.asarray(V, dtype=float))
+
+
+def crossed_singularity(det_sign_before: float, det_sign_now: float) -> bool:
+    """True when ``sign det J`` changed between two ticks (n = 6): J passed through a singular
+    configuration in between (e.g. a wrist flip, q5 through 0), although σ_min at both ticks was
+    above the tolerance. A zero sign (no previous tick, or n > 6) never counts."""
+    return det_sign_before * det_sign_now < 0.0
+
+
+@dataclass(frozen=True)
+class JointRanges:
+    """Position limits of the controlled joints, for :func:`joint_centring_gradient`."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+
+    @property
+    def bounded(self) -> np.ndarray:
+        """Joints with a finite range (continuous joints have none and are left out of H)."""
+        return np.isfinite(self.lower) & np.isfinite(self.upper) & (self.upper > self.lower)
+
+
+def joint_centring_gradient(q: np.ndarray, ranges: JointRanges) -> np.ndarray:
+    """``∇H`` of Liégeois's criterion (module docstring): ``−(θᵢ − θ̄ᵢ) / (n Δᵢ²)`` on joints
+    with a finite range Δᵢ = θᵢ,max − θᵢ,min, 0 on the others."""
+    n = len(q)
+    grad = np.zeros(n)
+    b = ranges.bounded
+    lo, hi = ranges.lower[b], ranges.upper[b]
+    span = hi - lo
+    grad[b] = -(q[b] - 0.5 * (lo + hi)) / (n * span * span)
+    return grad

@@ -1,0 +1,127 @@
+"""qfb_drake.inverse alone: J⁺ exact and damped against their closed forms, the damping law,
+the singularity checks (at a tick and between ticks), and the null-space terms."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qfb_drake.control_terms import NonFiniteSignalError, SingularJacobianError
+from qfb_drake.inverse import (
+    InverseSettings, JointRanges, ResolvedInverse, crossed_singularity, damping,
+    joint_centring_gradient, solve_resolved,
+)
+
+EXACT = InverseSettings()
+
+
+def with_singular_values(rng, values, n=6):
+    U, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    V, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    S = np.zeros((6, n))
+    S[:, :6] = np.diag(values)
+    return U @ S @ V.T
+
+
+@pytest.mark.parametrize("n", [6, 7, 12])
+def test_exact_inverse_is_the_inverse_or_the_moore_penrose_inverse(n):
+    rng = np.random.default_rng(n)
+    for _ in range(30):
+        J = rng.normal(size=(6, n))
+        inverse = ResolvedInverse(J, EXACT)
+        reference = np.linalg.inv(J) if n == 6 else J.T @ np.linalg.inv(J @ J.T)
+        np.testing.assert_allclose(inverse.J_plus, reference, rtol=0, atol=1e-10 * np.abs(reference).max())
+        V = rng.normal(size=6)
+        np.testing.assert_allclose(J @ inverse.solve(V), V, rtol=0, atol=1e-10)
+        s = np.linalg.svd(J, compute_uv=False)
+        assert inverse.sigma_min == pytest.approx(s[-1], rel=1e-12)
+        assert inverse.sigma_max == pytest.approx(s[0], rel=1e-12)
+        assert inverse.damping == 0.0
+        assert inverse.det_sign == (np.sign(np.linalg.det(J)) if n == 6 else 0.0)
+
+
+def test_damping_is_maciejewski_klein():
+    eps, lam = 0.05, 0.1
+    assert damping(0.05, eps, lam) == 0.0 and damping(0.3, eps, lam) == 0.0
+    assert damping(0.0, eps, lam) == pytest.approx(lam ** 2)
+    assert damping(0.025, eps, lam) == pytest.approx((1 - 0.25) * lam ** 2)
+    # continuous at σ_min = ε, monotone below
+    values = [damping(s, eps, lam) for s in np.linspace(0.0, eps, 50)]
+    assert all(a >= b for a, b in zip(values, values[1:]))
+
+
+@pytest.mark.parametrize("n", [6, 7])
+def test_damped_inverse_is_the_damped_least_squares_closed_form(n):
+    rng = np.random.default_rng(40 + n)
+    settings = InverseSettings(damped=True, damping_threshold=0.05, damping_max=0.1)
+    for sigma_min in (1e-9, 0.01, 0.04, 0.2):
+        J = with_singular_values(rng, [2.0, 1.5, 1.0, 0.7, 0.3, sigma_min], n)
+        inverse = ResolvedInverse(J, settings)  # never raises, even at σ_min = 1e-9
+        lam2 = damping(sigma_min, 0.05, 0.1)
+        assert inverse.damping == pytest.approx(lam2, rel=1e-9, abs=1e-15)
+        reference = J.T @ np.linalg.inv(J @ J.T + lam2 * np.eye(6))
+        np.testing.assert_allclose(inverse.J_plus, reference, rtol=0, atol=1e-8 * np.abs(reference).max())
+        # Each singular direction scaled by σ²/(σ² + λ²): the task error the damping costs.
+        V = rng.normal(size=6)
+        U, s, _ = np.linalg.svd(J, full_matrices=False)
+        achieved = U.T @ (J @ inverse.solve(V))
+        np.testing.assert_allclose(achieved, (s * s / (s * s + lam2)) * (U.T @ V), rtol=0, atol=1e-8)
+    # Away from singularities the damped inverse is the exact one.
+    J = with_singular_values(rng, [2.0, 1.5, 1.0, 0.7, 0.3, 0.2], n)
+    np.testing.assert_array_equal(ResolvedInverse(J, settings).J_plus, ResolvedInverse(J, EXACT).J_plus)
+
+
+def test_exact_inverse_stops_at_a_singularity_and_on_non_finite_input():
+    rng = np.random.default_rng(3)
+    J = with_singular_values(rng, [1.0, 0.8, 0.5, 0.3, 0.1, 5e-7])
+    with pytest.raises(SingularJacobianError, match="sigma_min/sigma_max"):
+        ResolvedInverse(J, EXACT)
+    ResolvedInverse(with_singular_values(rng, [1.0, 0.8, 0.5, 0.3, 0.1, 2e-6]), EXACT)  # above 1e-6
+    with pytest.raises(SingularJacobianError):
+        ResolvedInverse(np.zeros((6, 6)), EXACT)
+    J_nan = np.eye(6)
+    J_nan[2, 3] = np.nan
+    with pytest.raises(NonFiniteSignalError):
+        ResolvedInverse(J_nan, EXACT)
+    with pytest.raises(NonFiniteSignalError):
+        solve_resolved(np.eye(6), [np.nan, 0, 0, 0, 0, 0], EXACT)
+
+
+def test_a_singularity_between_two_ticks_flips_the_sign_of_det_j():
+    """A wrist-like singularity passed between ticks: σ_min is large at both ticks, det J has
+    changed sign. (J(s) = diag(1, 1, 1, 1, 1, s) passes s = 0 between s = ±0.3.)"""
+    before = ResolvedInverse(np.diag([1, 1, 1, 1, 1, 0.3]), EXACT)
+    after = ResolvedInverse(np.diag([1, 1, 1, 1, 1, -0.3]), EXACT)
+    assert before.sigma_ratio == after.sigma_ratio == pytest.approx(0.3)
+    assert crossed_singularity(before.det_sign, after.det_sign)
+    assert not crossed_singularity(before.det_sign, before.det_sign)
+    assert not crossed_singularity(0.0, after.det_sign)  # no previous tick
+
+
+def test_null_space_projector_and_joint_centring_gradient():
+    rng = np.random.default_rng(77)
+    J = rng.normal(size=(6, 7))
+    inverse = ResolvedInverse(J, EXACT)
+    z = rng.normal(size=7)
+    np.testing.assert_allclose(J @ inverse.project(z), np.zeros(6), atol=1e-12)  # hand unmoved
+    np.testing.assert_allclose(inverse.project(inverse.project(z)), inverse.project(z), atol=1e-12)
+    lower = np.array([-2.0, -1.0, -3.0, -np.inf, -1.5, -2.0, -0.5])
+    upper = np.array([2.0, 2.0, 1.0, np.inf, 1.5, 2.5, 0.5])
+    ranges = JointRanges(lower, upper)
+    q = rng.uniform(-1, 1, size=7)
+
+    def H(q):
+        b = ranges.bounded
+        return -np.sum(((q[b] - 0.5 * (lower[b] + upper[b])) / (upper[b] - lower[b])) ** 2) / (2 * 7)
+
+    h = 1e-6
+    numeric = np.array([(H(q + h * e) - H(q - h * e)) / (2 * h) for e in np.eye(7)])
+    np.testing.assert_allclose(joint_centring_gradient(q, ranges), numeric, rtol=0, atol=1e-9)
+    assert joint_centring_gradient(q, ranges)[3] == 0.0  # a continuous joint has no range
+
+
+def test_settings_are_checked():
+    with pytest.raises(ValueError, match="singular_tolerance"):
+        InverseSettings(singular_tolerance=1.5)
+    with pytest.raises(ValueError, match="damping_max"):
+        InverseSettings(damping_max=-1.0)
