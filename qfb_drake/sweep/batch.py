@@ -74,8 +74,6 @@ def config_unsupported(config: cfg.SimulationConfig) -> str | None:
     steps = config.duration / config.control_period
     if abs(steps - round(steps)) > 1e-9 * steps:
         return "duration must be a multiple of control_period"
-    if config.implementation is not cfg.Implementation.MODULAR:
-        return "implementation must be modular"
     return None
 
 

@@ -58,6 +58,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import EventStatus, LeafSystem
 
+from qfb_drake import formulas as f
 from qfb_drake import quaternion as quat
 from qfb_drake.control_terms import NonFiniteSignalError
 
@@ -67,17 +68,9 @@ _SMALL_ANGLE = 1e-4
 
 def _half_angle_terms(theta):
     """``(cos(θ/2), sin(θ/2)/θ)`` for θ ≥ 0, a float or an array (elementwise)."""
-    if isinstance(theta, np.ndarray):
-        small = theta < _SMALL_ANGLE
-        safe = np.where(small, 1.0, theta)
-        return np.cos(0.5 * theta), np.where(small, 0.5 - theta * theta / 48.0, np.sin(0.5 * safe) / safe)
-    if theta < _SMALL_ANGLE:
-        return math.cos(0.5 * theta), 0.5 - theta * theta / 48.0
-    return math.cos(0.5 * theta), math.sin(0.5 * theta) / theta
-
-
-def _sqrt(x):
-    return np.sqrt(x) if isinstance(x, np.ndarray) else math.sqrt(x)
+    small = theta < _SMALL_ANGLE
+    safe = f.select(small, 1.0, theta)
+    return np.cos(0.5 * theta), f.select(small, 0.5 - theta * theta / 48.0, np.sin(0.5 * safe) / safe)
 
 
 def rotate_by(q_WE, r_W):
@@ -87,9 +80,9 @@ def rotate_by(q_WE, r_W):
     The product is renormalised, which removes only rounding (the step is a rotation).
     """
     rx, ry, rz = r_W
-    c, s = _half_angle_terms(_sqrt(rx * rx + ry * ry + rz * rz))
+    c, s = _half_angle_terms(np.sqrt(rx * rx + ry * ry + rz * rz))
     w, x, y, z = quat.multiply((c, s * rx, s * ry, s * rz), q_WE)
-    n = _sqrt(w * w + x * x + y * y + z * z)
+    n = np.sqrt(w * w + x * x + y * y + z * z)
     return (w / n, x / n, y / n, z / n)
 
 
