@@ -29,6 +29,7 @@ multiple of ``control_period``. :func:`unsupported` says why a spec is not.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import dataclass, field
@@ -142,15 +143,15 @@ def _circle(config):
 
 def simulate_batch(configs: list, keep=LOG_COLUMNS) -> BatchResult:
     """Run ``configs`` (free hand, sharing all but :data:`PER_RUN`) together; logs ``keep``."""
-    for c in configs:
-        cfg.validate(c)  # checks, and turns enum strings into enums
     first = configs[0]
+    cfg.validate(first)  # checks the shared fields, and turns enum strings into enums
     reason = config_unsupported(first)
     if reason:
         raise ValueError(f"batch stepper: {reason}")
     shared = _shared_key(first)
-    for c in configs[1:]:
-        if _shared_key(c) != shared:
+    for c in configs:
+        _check_per_run(c)
+        if c is not first and _shared_key(c) != shared:
             raise ValueError("batch stepper: the runs of one batch may differ only in " + ", ".join(PER_RUN))
     start = time.perf_counter()
     n = len(configs)
@@ -251,6 +252,35 @@ def _shared_key(config) -> str:
     return json.dumps(data, sort_keys=True)
 
 
+def _check_per_run(config) -> None:
+    """The checks of :func:`qfb_drake.config.validate` for the per-run fields (the gains are
+    checked when they are read, by ``gain_matrix``)."""
+    if not 0.0 < config.hysteresis < 1.0:
+        raise ValueError(f"config field 'hysteresis' must be in (0, 1); got {config.hysteresis}")
+    if not 0.0 < config.deta_min < 1.0:
+        raise ValueError(f"config field 'deta_min' must be in (0, 1); got {config.deta_min}")
+    for name in ("offset_axis", "position_offset"):
+        v = np.asarray(getattr(config, name), dtype=float)
+        if v.shape != (3,) or not np.all(np.isfinite(v)):
+            raise ValueError(f"config field '{name}' must be 3 finite numbers; got {getattr(config, name)!r}")
+    if not np.isfinite(config.offset_angle_deg):
+        raise ValueError(f"config field 'offset_angle_deg' must be finite; got {config.offset_angle_deg}")
+
+
+def _configs(spec, members: list) -> list:
+    """SimulationConfigs of ``members`` ((index, config mapping) sharing all but PER_RUN): the
+    first validated in full, the others the first with their per-run fields."""
+    first = cfg.from_dict(members[0][1])
+    out = [first]
+    for _, data in members[1:]:
+        changes = {k: data[k] for k in PER_RUN if k in data}
+        for k in ("offset_angle_deg", "hysteresis", "deta_min"):
+            if k in changes:
+                changes[k] = float(changes[k])
+        out.append(dataclasses.replace(first, **changes))
+    return out
+
+
 def run_batch(spec, indices: list[int]) -> list[dict]:
     """The records of runs ``indices`` of ``spec`` (as :func:`qfb_drake.sweep.execute.run_diagram`
     gives them, ``executor = batch``; ``wall_s`` is the batch's time divided among its runs)."""
@@ -259,15 +289,12 @@ def run_batch(spec, indices: list[int]) -> list[dict]:
     records = {}
     groups: dict[str, list] = {}
     for i in indices:
-        try:
-            config = spec.config(i)
-        except ValueError as e:
-            records[i] = failed_record(spec, i, f"ValueError: {e}")
-            continue
-        groups.setdefault(_shared_key(config), []).append((i, config))
+        data = spec.config_data(i)
+        shared = json.dumps({k: v for k, v in data.items() if k not in PER_RUN}, sort_keys=True)
+        groups.setdefault(shared, []).append((i, data))
     for members in groups.values():
         try:
-            result = simulate_batch([c for _, c in members], keep=METRIC_COLUMNS)
+            result = simulate_batch(_configs(spec, members), keep=METRIC_COLUMNS)
         except Exception as e:  # the whole batch cannot run: each of its runs failed, with why
             for i, _ in members:
                 records[i] = failed_record(spec, i, f"{type(e).__name__}: {e}")

@@ -141,8 +141,17 @@ class _Progress:
         sys.stderr.flush()
 
 
-def _chunks(indices: list[int], size: int) -> list[list[int]]:
-    return [indices[i:i + size] for i in range(0, len(indices), size)]
+def make_tasks(spec: SweepSpec, indices: list[int], executor: str) -> list[list[int]]:
+    """The runs cut into tasks of ``default_chunk`` runs; for the batch stepper each task holds
+    runs of one case (one array over runs per tick), for the diagram consecutive indices."""
+    size = default_chunk(spec, executor)
+    groups = [indices]
+    if executor == "batch":
+        by_case: dict[int, list[int]] = {}
+        for i in indices:
+            by_case.setdefault(spec.locate(i)[0], []).append(i)
+        groups = list(by_case.values())
+    return [g[i:i + size] for g in groups for i in range(0, len(g), size)]
 
 
 def run_sweep(spec: SweepSpec, store_path, workers: int = 0, scheduler: str | None = None,
@@ -160,7 +169,7 @@ def run_sweep(spec: SweepSpec, store_path, workers: int = 0, scheduler: str | No
     with open_store(store_path, spec) as store:
         pending = store.pending()
         report = _Progress(len(pending), spec.n_runs - len(pending), progress)
-        tasks = _chunks(pending, default_chunk(spec, executor))
+        tasks = make_tasks(spec, pending, executor)
         if tasks:
             if client is None and scheduler is None and workers == 0:
                 _run_here(spec, tasks, executor, store, report)
