@@ -102,11 +102,49 @@ class BuiltDiagram:
     zoh: object = None
     visualizer: object = None
     free_hand: FreeHand | None = None
+    X_WE0: RigidTransform = None  # the hand's pose at q0 (the task's anchor)
 
     def set_gains(self, context, **gains) -> laws.LawGains:
         """Change the law's gains in ``context`` (a root context of ``diagram``); see
         :meth:`qfb_drake.systems.resolved_motion.ResolvedMotionLaw.set_gains`."""
         return self.law.set_gains(self.law.GetMyMutableContextFromRoot(context), **gains)
+
+    def set_task(self, context, q_WD0=None, path_offset=None) -> None:
+        """Set the initial desired quaternion and/or an offset (W, m) added to the desired path,
+        in ``context``, wherever the desired motion is computed."""
+        systems = [self.trajectory] + ([self.law] if getattr(self.law, "_task", None) is not None else [])
+        for system in systems:
+            system.set_task(system.GetMyMutableContextFromRoot(context), q_WD0, path_offset)
+
+    def reconfigure(self, context, config: SimulationConfig) -> None:
+        """Apply to ``context`` what ``config`` changes that lives in the Context: the gains, the
+        initial desired orientation (offset axis, angle, flip) and the desired path's position
+        (position offset); ``built.q0`` is read by :func:`qfb_drake.simulate.initialize`.
+        Everything else must equal what the diagram was built for (ValueError names it)."""
+        validate(config)
+        context_fields = {"Kp", "K0", "Kv", "Kw", "feedback", "deta_min", "nullspace_gain",
+                          "nullspace_damping", "offset_axis", "offset_angle_deg",
+                          "flip_desired_quaternion", "position_offset", "duration", "log_period"}
+        built_for = self.config
+        for name in built_for.__dataclass_fields__:
+            if name not in context_fields and getattr(config, name) != getattr(built_for, name):
+                raise ValueError(
+                    f"config field '{name}' differs from the built diagram's ({getattr(config, name)!r} "
+                    f"vs {getattr(built_for, name)!r}); build a new diagram for it")
+        if config.nullspace_gain > 0.0 and built_for.nullspace_gain == 0.0:
+            raise ValueError("config field 'nullspace_gain': the diagram was built without the null-space term")
+        law = self.law
+        gains = law_gains(config)
+        law.set_gains(law.GetMyMutableContextFromRoot(context), **{
+            name: getattr(gains, name) if name not in ("Kp", "K0", "Kv", "Kw")
+            else np.reshape(getattr(gains, name), (3, 3))
+            for name in ("Kp", "K0", "Kv", "Kw", "feedback", "deta_min", "nullspace_gain",
+                         "nullspace_damping")})
+        if self.error is not law:
+            self.error.set_feedback(self.error.GetMyMutableContextFromRoot(context), config.feedback)
+        q_WD0, circle = _desired_start(self.X_WE0, config)
+        _, built_circle = _desired_start(self.X_WE0, built_for)
+        self.set_task(context, q_WD0, circle.centre - built_circle.centre)
 
     def set_feedback(self, context, form) -> None:
         """Switch the feedback form (δq or 2 δη δq) everywhere it is used, in ``context``."""
@@ -540,5 +578,5 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         config=config, diagram=diagram, plant=hand.plant, scene_graph=hand.scene_graph, arm=arm,
         q0=hand.q0, q_WD0=q_WD0, logger=logger, columns=columns, joint_names=hand.joint_names,
         trajectory=trajectory, kinematics=kinematics, error=error, law=law, servo=servo, zoh=zoh,
-        visualizer=visualizer, free_hand=hand.free_hand,
+        visualizer=visualizer, free_hand=hand.free_hand, X_WE0=hand.X_WE0,
     )

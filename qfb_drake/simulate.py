@@ -167,19 +167,25 @@ def simulate(
     realtime_rate: float = 0.0,
     path=None,
     angular_velocity=None,
+    built: BuiltDiagram | None = None,
 ) -> SimulationResult:
     """Build and run ``config``; return the logs (also when the run stops early).
 
     ``meshcat``: draw into this ``pydrake.geometry.Meshcat``; ``record``: keep a replay of the
     run in it (``meshcat.StaticHtml()`` then holds the animation). ``path``/``angular_velocity``
     override the configured trajectory (see :func:`qfb_drake.diagram.build_diagram`).
+    ``built``: run on this already built diagram instead (a sweep reuses one per worker): what
+    ``config`` changes must live in the Context (:meth:`BuiltDiagram.reconfigure`).
     """
-    built = build_diagram(config, meshcat=meshcat, path=path, angular_velocity=angular_velocity)
+    if built is None:
+        built = build_diagram(config, meshcat=meshcat, path=path, angular_velocity=angular_velocity)
     simulator = Simulator(built.diagram)
     simulator.set_target_realtime_rate(realtime_rate)
     integrator = simulator.get_mutable_integrator()
     integrator.set_target_accuracy(config.integrator_accuracy)
     context = simulator.get_mutable_context()
+    if built.config is not config:
+        built.reconfigure(context, config)
     monitor = _Monitor(config.duration, progress)
     simulator.set_monitor(monitor)
     visualizer = built.visualizer
@@ -211,5 +217,6 @@ def simulate(
     return SimulationResult(
         config=config, columns=columns, joint_names=built.joint_names, completed=completed,
         message=message, wall_time=wall_time, simulated_time=context.get_time(),
-        q_WD0=built.q_WD0, extras={"arm_url": built.arm.url},
+        q_WD0=built.trajectory.task(built.trajectory.GetMyContextFromRoot(context))[0].copy(),
+        extras={"arm_url": built.arm.url},
     )

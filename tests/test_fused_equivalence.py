@@ -157,3 +157,39 @@ def test_one_built_diagram_reruns_with_other_gains():
         fresh = run(build_diagram(SimulationConfig(K0=0.5, **config)))
         np.testing.assert_allclose(reused, fresh, rtol=0, atol=1e-12)
         assert not np.allclose(reused, run(build_diagram(SimulationConfig(K0=0.2, **config))))
+
+
+@pytest.mark.parametrize("implementation", ["fused", "modular"])
+def test_reconfigure_a_built_diagram_equals_a_fresh_build(implementation):
+    """Gains, the initial error (axis, angle, hemisphere) and the position offset live in the
+    Context: a diagram built for one run and reconfigured for another logs what a fresh build
+    of the other logs. Only the path's centre is reached another way (c_A + (c_B − c_A) instead
+    of c_B: a rounding of ~1e-16 m), hence 1e-12 and not bit equality; re-running the first
+    configuration is bit-identical."""
+    from pydrake.systems.analysis import InitializeParams, Simulator
+
+    from qfb_drake.diagram import build_diagram
+    from qfb_drake.simulate import initialize
+
+    def run(built, config=None):
+        simulator = Simulator(built.diagram)
+        simulator.get_mutable_integrator().set_target_accuracy(1e-8)
+        context = simulator.get_mutable_context()
+        if config is not None:
+            built.reconfigure(context, config)
+        initialize(built, context)
+        simulator.Initialize(InitializeParams(suppress_initialization_events=True))
+        simulator.AdvanceTo(1.0)
+        return built.logger.FindLog(context).data()
+
+    base = dict(implementation=implementation, duration=1.0, sign_policy="hybrid")
+    first = SimulationConfig(**base)
+    other = SimulationConfig(K0=[0.5, 0.3, 0.4], Kp=2.0, offset_axis=[1.0, 2.0, 0.5],
+                             offset_angle_deg=120.0, flip_desired_quaternion=True,
+                             position_offset=[0.01, -0.02, 0.0], **base)
+    built = build_diagram(first)
+    np.testing.assert_allclose(run(built, other), run(build_diagram(other)), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(run(built, first), run(build_diagram(first)))
+    with pytest.raises(ValueError, match="'law'"):
+        built.reconfigure(built.diagram.CreateDefaultContext(),
+                          SimulationConfig(law="acceleration", **base))

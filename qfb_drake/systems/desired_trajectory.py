@@ -19,6 +19,10 @@ updates the output is the same step taken from t_k to t, so it is continuous in 
 
 The path and ω are evaluated once per time, in a cache entry that all outputs read (a path call
 costs a few µs of numpy; the control tick reads three outputs).
+
+The task's anchor is a numeric parameter ``[q_WD(0) (4); path offset (3)]``
+(:meth:`set_task`): the initial desired quaternion and a translation added to the path, so one
+built diagram can be re-run with another initial error or start point.
 """
 
 from __future__ import annotations
@@ -29,7 +33,9 @@ import numpy as np
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import EventStatus, LeafSystem, ValueProducer
+from pydrake.systems.framework import (
+    BasicVector, EventStatus, LeafSystem, NumericParameterIndex, ValueProducer,
+)
 
 from qfb_drake import quaternion as quat
 from qfb_drake.paths import PositionPath
@@ -57,20 +63,22 @@ class DesiredTrajectory(LeafSystem):
     ):
         LeafSystem.__init__(self)
         self._path = path
-        self._q0 = quat.require_unit(q_WD_initial, "initial desired quaternion q_WD")
+        q0 = quat.require_unit(q_WD_initial, "initial desired quaternion q_WD")
+        self._task = self.DeclareNumericParameter(BasicVector(np.concatenate((q0, np.zeros(3)))))
         self._angular_velocity = angular_velocity
+        task = {self.numeric_parameter_ticket(NumericParameterIndex(self._task))}
         if angular_velocity is not None:
             if not (np.isfinite(period) and period > 0.0):
                 raise ValueError(f"eq. 23 integration period must be > 0; got {period}")
-            self._state = self.DeclareDiscreteState(np.concatenate(([0.0], self._q0)))
+            self._state = self.DeclareDiscreteState(np.concatenate(([0.0], q0)))
             self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._propagate)
             self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
             orientation_ticket = {self.time_ticket(), self.discrete_state_ticket(self._state)}
-            pose_ticket = orientation_ticket
+            pose_ticket = orientation_ticket | task
         else:
-            orientation_ticket = {self.nothing_ticket()}
-            pose_ticket = {self.time_ticket()}
-        time_only = {self.time_ticket()}
+            orientation_ticket = task
+            pose_ticket = {self.time_ticket()} | task
+        time_only = {self.time_ticket()} | task
         # [p_d, V_d = (ω_d, ṗ_d), A_d = (ω̇_d, p̈_d)] at the context's time
         self._sample = self.DeclareCacheEntry(
             "path sample",
@@ -78,8 +86,6 @@ class DesiredTrajectory(LeafSystem):
                           calc=self._calc_sample),
             prerequisites_of_calc=time_only,
         )
-        self._R_constant = (
-            RotationMatrix(Quaternion(self._q0)) if angular_velocity is None else None)
         sample_only = {self._sample.ticket()}
         self.DeclareAbstractOutputPort(
             "X_WE_desired", lambda: AbstractValue.Make(RigidTransform()), self._calc_pose,
@@ -97,15 +103,33 @@ class DesiredTrajectory(LeafSystem):
             "A_WE_desired", 6, self._calc_acceleration, prerequisites_of_calc=sample_only
         )
 
+    def set_task(self, context, q_WD0=None, path_offset=None) -> None:
+        """Set the initial desired quaternion and/or the offset added to the path (W, m)."""
+        task = context.get_mutable_numeric_parameter(self._task)
+        if q_WD0 is not None:
+            task.SetFromVector(np.concatenate((quat.require_unit(q_WD0, "desired quaternion q_WD"),
+                                               task.value()[4:])))
+        if path_offset is not None:
+            offset = np.asarray(path_offset, dtype=float)
+            if offset.shape != (3,) or not np.all(np.isfinite(offset)):
+                raise ValueError(f"path offset must be a finite 3-vector; got {offset.tolist()}")
+            task.SetFromVector(np.concatenate((task.value()[:4], offset)))
+
+    def task(self, context) -> tuple[np.ndarray, np.ndarray]:
+        """``(q_WD(0), path offset)`` in ``context``."""
+        value = context.get_numeric_parameter(self._task).value()
+        return value[:4], value[4:]
+
     def set_initial_quaternion(self, context, q_WD) -> None:
         """Set the integrated desired orientation at the context's time (only with ω_d given)."""
         q = quat.require_unit(q_WD, "desired quaternion q_WD")
+        self.set_task(context, q_WD0=q)
         context.SetDiscreteState(np.concatenate(([context.get_time()], q)))
 
     def desired_quaternion(self, context) -> np.ndarray:
         """q_WD at the context's time (eq. 23 propagated from the last update)."""
         if self._angular_velocity is None:
-            return self._q0
+            return self.task(context)[0]
         state = context.get_discrete_state(self._state).get_value()
         t_k, q_k = state[0], state[1:]
         t = context.get_time()
@@ -113,10 +137,8 @@ class DesiredTrajectory(LeafSystem):
         return quat.propagate(q_k, w, t - t_k)
 
     def _initialize(self, context, discrete_state) -> EventStatus:
-        # Re-anchor the stored time at the simulation's start time (which may be non-zero).
-        state = context.get_discrete_state(self._state).get_value().copy()
-        state[0] = context.get_time()
-        discrete_state.set_value(self._state, state)
+        # Start eq. 23 from the task's q_WD(0) at the simulation's start time (maybe non-zero).
+        discrete_state.set_value(self._state, np.concatenate(([context.get_time()], self.task(context)[0])))
         return EventStatus.Succeeded()
 
     def _propagate(self, context, discrete_state) -> EventStatus:
@@ -128,15 +150,12 @@ class DesiredTrajectory(LeafSystem):
         t = context.get_time()
         p, v, a = self._path(t)
         w, wdot = self._angular_terms(t)
-        abstract_value.set_value((np.asarray(p, dtype=float), np.concatenate((w, v)),
+        abstract_value.set_value((np.asarray(p, dtype=float) + self.task(context)[1], np.concatenate((w, v)),
                                   np.concatenate((wdot, a))))
 
     def _calc_pose(self, context, out) -> None:
         p = self._sample.Eval(context)[0]
-        R = self._R_constant
-        if R is None:
-            R = RotationMatrix(Quaternion(self.desired_quaternion(context)))
-        out.set_value(RigidTransform(R, p))
+        out.set_value(RigidTransform(RotationMatrix(Quaternion(self.desired_quaternion(context))), p))
 
     def _angular_terms(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         if self._angular_velocity is None:

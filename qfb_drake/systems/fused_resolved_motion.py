@@ -34,7 +34,8 @@ law (:mod:`qfb_drake.laws`).
 
 The desired motion comes either from the input ports (any source, e.g. DesiredTrajectory) or,
 with ``path`` and a constant ``q_WD`` given, from ``path(t)`` called inside the tick (no port
-round trip; the diagram keeps a DesiredTrajectory on the same path for the logs).
+round trip; the diagram keeps a DesiredTrajectory on the same path for the logs). Then, as in
+DesiredTrajectory, ``[q_WD (4); path offset (3)]`` is a numeric parameter (:meth:`set_task`).
 
 Per control tick everything is one cache entry, ``tick``, on the state input, the time, the
 desired inputs, the parameters (gains) and the discrete state. Discrete state, each part only
@@ -50,7 +51,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import EventStatus, LeafSystem, ValueProducer
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem, ValueProducer
 
 from qfb_drake import formulas as f
 from qfb_drake import laws
@@ -116,9 +117,11 @@ class FusedResolvedMotion(LeafSystem):
         self._needs_A = needs_acceleration_desired
         self._path = path
         self._noise = noise
-        self._q_WD = None if q_WD is None else tuple(
-            quat.require_unit(q_WD, "desired quaternion q_WD").tolist())
         self._gains = laws.declare_gains(self, gains)
+        self._task = None
+        if path is not None:
+            self._task = self.DeclareNumericParameter(BasicVector(np.concatenate((
+                quat.require_unit(q_WD, "desired quaternion q_WD"), np.zeros(3)))))
 
         if with_velocity:
             self._input = self.DeclareVectorInputPort("estimated_state", nq + nv)
@@ -255,6 +258,18 @@ class FusedResolvedMotion(LeafSystem):
     def set_feedback(self, context, form) -> None:
         self.set_gains(context, feedback=form)
 
+    def set_task(self, context, q_WD0=None, path_offset=None) -> None:
+        """As :meth:`DesiredTrajectory.set_task` (only when the path is evaluated inside)."""
+        if self._task is None:
+            raise ValueError("this law reads the desired motion from its ports; set the task there")
+        task = context.get_mutable_numeric_parameter(self._task)
+        value = task.value().copy()
+        if q_WD0 is not None:
+            value[:4] = quat.require_unit(q_WD0, "desired quaternion q_WD")
+        if path_offset is not None:
+            value[4:] = path_offset
+        task.SetFromVector(value)
+
     def hold_current_command(self, context) -> None:
         """Set the held command to the command now (as a ZeroOrderHold's state is set)."""
         if self._held is not None:
@@ -278,7 +293,9 @@ class FusedResolvedMotion(LeafSystem):
             t.A_d = self._A_desired.Eval(context) if self._needs_A else None
         else:
             p_d, v_d, a_d = self._path(context.get_time())
-            t.q_WD = self._q_WD
+            task = context.get_numeric_parameter(self._task).value().tolist()
+            t.q_WD = tuple(task[:4])
+            p_d = p_d + task[4:]
             t.V_d = np.concatenate((_ZERO3, v_d))
             t.A_d = np.concatenate((_ZERO3, a_d)) if self._needs_A else None
         return p_d
@@ -319,7 +336,7 @@ class FusedResolvedMotion(LeafSystem):
         if self._path is None:
             q_WD = quat.require_unit(self._q_WD_port.Eval(context), "input quaternion_desired", 1e-6)
         else:
-            q_WD = self._q_WD
+            q_WD = context.get_numeric_parameter(self._task).value()[:4]
         discrete_state.set_value(self._memory, initial_memory(self._sign_policy, tuple(q_WD), q_WE))
         for index in (self._det, self._held and self._held[1]):  # keep what was set before
             if index is not None:
