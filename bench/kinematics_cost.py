@@ -42,7 +42,7 @@ HERE = Path(__file__).resolve().parent
 def cases(arm: str, states: int, seed: int = 1988):
     """``{pair: (plant_call, zero_reference_call)}``; each call runs over all states once."""
     plant = MultibodyPlant(0.0)
-    model = load_arm(plant, arm)
+    model = load_arm(plant, arm).model
     plant.Finalize()
     frame = plant.GetFrameByName(ARMS[arm].ee_frame, model)
     world = plant.world_frame()

@@ -112,7 +112,7 @@ class PointwiseIK:
 
     def __init__(self, arm: str = ARM):
         self.plant = MultibodyPlant(0.0)
-        model = load_arm(self.plant, arm)
+        model = load_arm(self.plant, arm).model
         self.plant.Finalize()
         self.hand = self.plant.GetFrameByName(ARMS[arm].ee_frame, model)
         self.world = self.plant.world_frame()

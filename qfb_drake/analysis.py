@@ -90,9 +90,10 @@ def true_hand_quaternions(result) -> np.ndarray:
     config = result.config
     arm = resolve_arm(config.arm)
     plant = MultibodyPlant(0.0)
-    model = load_arm(plant, arm.url)
+    loaded = load_arm(plant, arm.url, config)  # the run's cut: same joints, same EE frame
     plant.Finalize()
-    frame = plant.GetFrameByName(config.ee_frame or arm.ee_frame, model)
+    model = loaded.model
+    frame = plant.GetFrameByName(loaded.ee_frame, model)
     context = plant.CreateDefaultContext()
     starts = [plant.GetJointByName(n, model).position_start() for n in result.joint_names]
     positions = result.joint_positions()

@@ -28,9 +28,10 @@ Example::
 
     plant = MultibodyPlant(0.0)
     arm = resolve_arm("t3_776")
-    model = load_arm(plant, arm.url)
+    loaded = load_arm(plant, arm.url)
     plant.Finalize()
-    hand = plant.GetFrameByName(arm.ee_frame, model)
+    hand = plant.GetFrameByName(arm.ee_frame, loaded.model)
+    print(loaded.summary.line())  # what loading skipped (nothing, for the shipped arms)
 """
 
 from __future__ import annotations
@@ -41,8 +42,8 @@ from dataclasses import dataclass
 
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import ModelInstanceIndex
-from pydrake.math import RigidTransform
+
+from qfb_drake.model_loading import LoadedArm, LoadOptions, load_model
 
 PACKAGE_NAME = "qfb_drake"
 _MODEL_SUFFIXES = (".urdf", ".sdf", ".xml", ".mjcf", ".dmd.yaml")
@@ -199,33 +200,26 @@ def resolve_arm(name_or_url: str) -> ArmSpec:
     )
 
 
-def load_arm(plant: MultibodyPlant, name_or_url: str) -> ModelInstanceIndex:
-    """Parse an arm into ``plant`` and weld its ``base`` body to the world at identity.
+def load_arm(plant: MultibodyPlant, name_or_url: str, options=None) -> LoadedArm:
+    """Parse an arm into ``plant`` as published and weld its root body to the world.
 
     ``name_or_url`` is a registered arm name, a URL (``package://``, ``file://``) or a model
-    file path.  The weld is added only if the model has a body named ``base`` that is not
-    already attached to something.  Raises ValueError (with the URL and the parser's message)
-    if parsing fails.  Call before ``plant.Finalize()``.
+    file path (``.urdf``, ``.urdf.xacro``, ``.sdf``, ...). ``options`` is a
+    :class:`~qfb_drake.model_loading.LoadOptions`, or a ``SimulationConfig`` whose fields
+    ``ee_frame``, ``ee_parent``/``ee_offset``/``ee_rpy_deg``, ``packages``, ``base_frame``,
+    ``base_position``/``base_rpy_deg``, ``locked_joints`` and ``q0`` are used; None: the
+    registered arm's hand frame (no chain cut for an unregistered model). The shipped models
+    load unchanged: their ``base`` body welded at identity, their joints and actuators as in
+    the file. Returns the :class:`~qfb_drake.model_loading.LoadedArm` (``.model`` is the
+    model instance, ``.summary.line()`` says what was skipped). Raises ValueError naming the
+    element if the model cannot be used. Call before ``plant.Finalize()``.
     """
-    url = resolve_arm(name_or_url).url
+    spec = resolve_arm(name_or_url)
+    if options is None:
+        registered = spec.url in {a.url for a in ARMS.values()}
+        options = LoadOptions(ee_frame=spec.ee_frame if registered else None)
+    elif not isinstance(options, LoadOptions):
+        options = LoadOptions.from_config(options, spec.ee_frame)
     parser = Parser(plant)
     add_qfb_package(parser)
-    try:
-        if "://" in url:
-            models = parser.AddModelsFromUrl(url)
-        else:
-            models = parser.AddModels(str(pathlib.Path(url).expanduser()))
-    except Exception as error:  # Drake reports parse errors as RuntimeError
-        raise ValueError(f"could not load arm model {url!r}: {error}") from error
-    if len(models) != 1:
-        raise ValueError(f"arm model {url!r} defines {len(models)} models; expected one")
-    model = models[0]
-    if plant.HasBodyNamed("base", model):
-        base = plant.GetBodyByName("base", model)
-        attached = any(
-            plant.get_joint(j).child_body().index() == base.index()
-            for j in plant.GetJointIndices()
-        )
-        if not attached:
-            plant.WeldFrames(plant.world_frame(), base.body_frame(), RigidTransform())
-    return model
+    return load_model(plant, spec.url, options, parser)

@@ -37,7 +37,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.geometry import SceneGraph
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
-from pydrake.multibody.tree import FrameIndex
 from pydrake.math import RigidTransform
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import DiagramBuilder
@@ -49,6 +48,7 @@ from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 from qfb_drake import paths
 from qfb_drake import quaternion as quat
 from qfb_drake.arms import FREE_HAND, ArmSpec, load_arm, resolve_arm
+from qfb_drake.model_loading import LoadedArm, LoadOptions
 from qfb_drake import zero_reference
 from qfb_drake.config import (
     Implementation, JointLevel, KinematicsBackend, Law, SimulationConfig, validate,
@@ -76,34 +76,32 @@ class BuiltDiagram:
     columns: tuple[str, ...]
     joint_names: tuple[str, ...]
     systems: dict = field(default_factory=dict)
+    loaded_arm: LoadedArm | None = None  # limits, locked joints, load summary (None: free hand)
 
 
-def _resolve_q0(plant: MultibodyPlant, config: SimulationConfig, arm: ArmSpec) -> np.ndarray:
-    nq = plant.num_positions()
+def _resolve_q0(plant: MultibodyPlant, config: SimulationConfig, arm: ArmSpec,
+                loaded: LoadedArm) -> np.ndarray:
+    """q(0) of the controlled joints (plant order = ``loaded.joint_names``) from ``config.q0``
+    (a list, or {joint: angle} with the other joints at 0) or the arm's registered start."""
+    names = loaded.joint_names
     q0 = config.q0 if config.q0 is not None else list(arm.q0)
     if isinstance(q0, dict):
         q = plant.GetPositions(plant.CreateDefaultContext()).copy()
         for name, value in q0.items():
-            if not plant.HasJointNamed(name):
-                known = [plant.get_joint(j).name() for j in plant.GetJointIndices()]
-                raise ValueError(f"config field 'q0': no joint named '{name}' in {arm.url}; joints: {known}")
-            joint = plant.GetJointByName(name)
-            if joint.num_positions() != 1:
-                raise ValueError(f"config field 'q0': joint '{name}' is not a 1-DOF joint")
-            q[joint.position_start()] = float(value)
+            if name in loaded.locked:
+                continue  # its lock value (model_loading)
+            if name not in names:
+                raise ValueError(
+                    f"config field 'q0': no joint named '{name}' in {arm.url}; controlled joints: "
+                    f"{list(names)}" + (f", locked: {list(loaded.locked)}" if loaded.locked else ""))
+            q[plant.GetJointByName(name, loaded.model).position_start()] = float(value)
         return q
-    if len(q0) != nq:
+    if len(q0) != len(names):
+        given = "no q0 is given and none is registered" if len(q0) == 0 else f"{len(q0)} entries"
         raise ValueError(
-            f"config field 'q0' has {len(q0)} entries but the arm {arm.url} has {nq} positions"
-        )
+            f"config field 'q0' has {given} but the arm {arm.url} has {len(names)} controlled "
+            f"joints, in this order: {', '.join(names)} (or give q0 as {{joint: angle}})")
     return np.asarray(q0, dtype=float)
-
-
-def _hand_frame(plant: MultibodyPlant, name: str, url: str):
-    if not plant.HasFrameNamed(name):
-        frames = sorted({plant.get_frame(FrameIndex(i)).name() for i in range(plant.num_frames())})
-        raise ValueError(f"config field 'ee_frame': no frame named '{name}' in {url}; frames: {frames}")
-    return plant.GetFrameByName(name)
 
 
 def _hand_pose(plant, frame_E, q0: np.ndarray):
@@ -148,24 +146,30 @@ class _Hand:
     q0: np.ndarray = field(default_factory=lambda: np.zeros(0))
     joint_names: tuple[str, ...] = ()
     frame_E: object = None
+    loaded: LoadedArm | None = None  # what loading the arm kept, locked and skipped
 
 
 def _add_arm(builder, config: SimulationConfig, arm: ArmSpec, needs_velocity: bool) -> _Hand:
-    """Plant (a subsystem only under computed torque), scene graph and the kinematics backend."""
+    """Plant (a subsystem only under computed torque), scene graph and the kinematics backend.
+
+    The arm is loaded as published (:mod:`qfb_drake.model_loading`): the plant holds only the
+    joints on the chain from the root to the EE frame, each with an actuator, in chain order.
+    """
     if config.joint_level is JointLevel.COMPUTED_TORQUE:
         plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
     else:
         scene_graph = builder.AddSystem(SceneGraph())
         plant = MultibodyPlant(time_step=0.0)
         plant.RegisterAsSourceForSceneGraph(scene_graph)
-    load_arm(plant, arm.url)
+    loaded = load_arm(plant, arm.url, LoadOptions.from_config(config, arm.ee_frame))
     plant.Finalize()
     plant.set_name("plant")
+    loaded.check_finalized(plant)
     nq, nv = plant.num_positions(), plant.num_velocities()
     if nq != nv:
         raise ValueError(f"arm {arm.url}: only revolute/prismatic chains are supported (nq == nv); got nq={nq}, nv={nv}")
-    frame_E = _hand_frame(plant, config.ee_frame or arm.ee_frame, arm.url)
-    q0 = _resolve_q0(plant, config, arm)
+    frame_E = plant.GetFrameByName(loaded.ee_frame, loaded.model)
+    q0 = _resolve_q0(plant, config, arm, loaded)
     if config.kinematics is KinematicsBackend.ZERO_REFERENCE:  # same ports, from the axes at q = 0
         try:
             description = zero_reference.from_plant(plant, frame_E, arm.name)
@@ -178,11 +182,8 @@ def _add_arm(builder, config: SimulationConfig, arm: ArmSpec, needs_velocity: bo
         kinematics = builder.AddSystem(HandKinematics(plant, frame_E, with_velocity=needs_velocity))
     if kinematics is not None:
         kinematics.set_name("hand_kinematics")
-    joint_names = tuple(
-        plant.get_joint(j).name() for j in plant.GetJointIndices() if plant.get_joint(j).num_positions() == 1
-    )
-    return _Hand(kinematics, nv, _hand_pose(plant, frame_E, q0), plant, scene_graph, q0, joint_names,
-                 frame_E)
+    return _Hand(kinematics, nv, _hand_pose(plant, frame_E, q0), plant, scene_graph, q0,
+                 loaded.joint_names, frame_E, loaded)
 
 
 def _add_free_hand(builder, config: SimulationConfig) -> _Hand:
@@ -428,5 +429,5 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
     return BuiltDiagram(
         config=config, diagram=diagram, plant=hand.plant, scene_graph=hand.scene_graph, arm=arm,
         q0=hand.q0, q_WD0=q_WD0, logger=logger, columns=columns, joint_names=hand.joint_names,
-        systems=systems,
+        systems=systems, loaded_arm=hand.loaded,
     )

@@ -385,7 +385,7 @@ def describe_arm(arm: str) -> ZeroReferenceDescription:
 
     spec = resolve_arm(arm)
     plant = MultibodyPlant(0.0)
-    model = load_arm(plant, spec.url)
+    model = load_arm(plant, spec.url).model
     plant.Finalize()
     return from_plant(plant, plant.GetFrameByName(spec.ee_frame, model), spec.name)
 

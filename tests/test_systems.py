@@ -50,7 +50,7 @@ class Arm:
     def __init__(self, name):
         self.name = name
         self.plant = MultibodyPlant(0.0)
-        model = load_arm(self.plant, resolve_arm(name).url)
+        model = load_arm(self.plant, resolve_arm(name).url).model
         self.plant.Finalize()
         self.frame = self.plant.GetFrameByName("hand", model)
         self.context = self.plant.CreateDefaultContext()

@@ -43,7 +43,7 @@ class Arm:
 
     def __init__(self, name):
         self.plant = MultibodyPlant(0.0)
-        model = load_arm(self.plant, name)
+        model = load_arm(self.plant, name).model
         self.plant.Finalize()
         self.frame = self.plant.GetFrameByName(ARMS[name].ee_frame, model)
         self.world = self.plant.world_frame()
@@ -316,13 +316,17 @@ def test_bad_kinematics_config_is_rejected(tmp_path):
     # An arm the description cannot hold is rejected when the diagram is built, naming the field.
     link = '<link name="{}"><inertial><mass value="1"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>'
     urdf = tmp_path / "slider.urdf"
-    urdf.write_text(
-        '<robot name="slider">' + link.format("base") + link.format("carriage") + '<link name="hand"/>'
-        '<joint name="slide" type="prismatic"><parent link="base"/><child link="carriage"/>'
+    revolute = "".join(
+        f'<joint name="j{i}" type="revolute"><parent link="l{i - 1}"/><child link="l{i}"/>'
+        f'<origin xyz="0 0 0.3"/><axis xyz="{"0 0 1" if i % 2 else "0 1 0"}"/></joint>' for i in range(1, 6))
+    urdf.write_text(  # five revolute joints and a prismatic one (the loader needs six joints)
+        '<robot name="slider">' + "".join(link.format(f"l{i}") for i in range(6)) + link.format("carriage")
+        + '<link name="hand"/>' + revolute +
+        '<joint name="slide" type="prismatic"><parent link="l5"/><child link="carriage"/>'
         '<axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="10" velocity="1"/></joint>'
         '<joint name="hand_joint" type="fixed"><parent link="carriage"/><child link="hand"/></joint></robot>')
     with pytest.raises(ValueError, match="config field 'kinematics': joint 'slide' is a prismatic joint"):
-        build_diagram(SimulationConfig(arm=str(urdf), kinematics="zero_reference", q0=[0.0]))
+        build_diagram(SimulationConfig(arm=str(urdf), kinematics="zero_reference", q0=[0.0] * 6))
 
 
 # ----------------------------------------------------------------------------- the experiment
