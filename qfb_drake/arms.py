@@ -46,7 +46,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from qfb_drake.model_loading import LoadedArm, LoadOptions, load_model
 
 PACKAGE_NAME = "qfb_drake"
-_MODEL_SUFFIXES = (".urdf", ".sdf", ".xml", ".mjcf", ".dmd.yaml")
+_MODEL_SUFFIXES = (".urdf", ".xacro", ".sdf", ".xml", ".mjcf", ".dmd.yaml")
 
 
 @dataclass(frozen=True)

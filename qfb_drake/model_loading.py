@@ -443,7 +443,7 @@ def load_model(plant: MultibodyPlant, url: str, options: LoadOptions | None = No
     ee = surgery.add_ee_frame()
     root = surgery.weld_root()
     notes += surgery.notes
-    chain = surgery.chain_to(ee)
+    chain = surgery.chain_to(ee, root)
     locked, lock_notes = surgery.lock(chain, mimics,
                                       [c for c in _constraint_ids(plant) if c not in constraints_before])
     controlled = [j for j in chain if j not in locked and plant.GetJointByName(j, model).num_velocities() > 0]
@@ -581,24 +581,27 @@ class _Surgery:
             self.notes.append(f"the file's weld '{weld.name()}' to the world moved by the base pose")
         return to_world[0].child_body().name() if to_world else "world"
 
-    def chain_to(self, ee: Optional[str]) -> list[str]:
-        """Joint names from the world to the EE frame's body (all joints if ``ee`` is None)."""
+    def chain_to(self, ee: Optional[str], root: str) -> list[str]:
+        """Joint names from the world to the EE frame's body (all joints if ``ee`` is None);
+        the chain must start at the welded ``root``."""
         plant = self.plant
         if ee is None:
             return [j.name() for j in self.joints()]
         by_child = {}
-        for j in self.plant.GetJointIndices():
+        for j in plant.GetJointIndices():
             joint = plant.get_joint(j)
             by_child[joint.child_body().index()] = joint
         body = plant.GetFrameByName(ee, self.model).body()
-        chain = []
+        chain, top = [], body
         while body.index() != plant.world_body().index():
-            joint = by_child.get(body.index())
-            if joint is None:  # cannot happen after weld_root; kept as a guard
-                raise ValueError(f"arm model {self.url}: no chain of joints from the world to the EE "
-                                 f"frame '{ee}' (body '{body.name()}' has no parent joint)")
+            joint = by_child[body.index()]  # every body has a parent joint after weld_root
             chain.append(joint.name())
-            body = joint.parent_body()
+            top, body = body, joint.parent_body()
+        if top.name() != root and root != "world":
+            raise ValueError(
+                f"arm model {self.url}: no chain of joints from the base '{root}' to the EE frame "
+                f"'{ee}' (its chain starts at body '{top.name()}'); set 'base_frame' to a frame on "
+                f"'{top.name()}' or choose an EE frame on the arm")
         return [name for name in reversed(chain) if plant.HasJointNamed(name, self.model)]
 
     def lock_values(self, to_lock: list[str], mimics: dict) -> dict:

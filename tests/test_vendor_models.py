@@ -43,6 +43,12 @@ K0 = 0.5
 DURATION = 0.5
 
 
+@pytest.fixture(autouse=True)
+def mesh_cache(tmp_path, monkeypatch):
+    """Converted meshes go to a cache inside the test's folder, not the user's."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+
+
 def inertial(mass: float, length: float, radius: float = 0.05) -> str:
     i_xx = mass * (3 * radius**2 + length**2) / 12
     return (f'<inertial><origin xyz="0 0 {length / 2}"/><mass value="{mass}"/>'
@@ -212,7 +218,7 @@ def test_xacro_with_a_property_and_a_macro_is_expanded(tmp_path):
         <link name="${{name}}">
           <inertial><origin xyz="0 0 0.15"/><mass value="${{link_mass}}"/>
             <inertia ixx="0.0325" iyy="0.0325" izz="0.005" ixy="0" ixz="0" iyz="0"/></inertial>
-          <visual><geometry><box size="0.08 0.08 0.2"/></geometry></visual>
+          <visual><geometry><mesh filename="$(find xacro_arm_pkg)/meshes/link.stl"/></geometry></visual>
         </link>
       </xacro:macro>
       <xacro:arm_link name="base_link"/>
@@ -222,8 +228,11 @@ def test_xacro_with_a_property_and_a_macro_is_expanded(tmp_path):
       <joint name="tool0_joint" type="fixed"><parent link="link6"/><child link="tool0"/>
         <origin xyz="0 0 0.1"/></joint>
     </robot>"""
-    path = write(tmp_path / "arm.urdf.xacro", textwrap.dedent(text))
+    package_xml(tmp_path, "xacro_arm_pkg")  # $(find xacro_arm_pkg) resolves from it
+    stl_meshes(tmp_path / "meshes", ["link"])
+    path = write(tmp_path / "urdf" / "arm.urdf.xacro", textwrap.dedent(text))
     plant, arm = loaded(path)
+    assert "converted 1 STL visual mesh(es) to OBJ for meshcat" in arm.summary.notes
     np.testing.assert_array_equal(arm.effort_limit, np.full(6, 400.0))  # the property, expanded
     assert plant.GetBodyByName("link3").default_mass() == 4.0  # the macro, expanded
     run(path, joint_level="computed_torque")
@@ -232,8 +241,7 @@ def test_xacro_with_a_property_and_a_macro_is_expanded(tmp_path):
 # ----------------------------------------------------------------------------- geometry
 
 
-def test_stl_collision_meshes_are_dropped_and_stl_visuals_converted_with_their_scale(tmp_path, monkeypatch):
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+def test_stl_collision_meshes_are_dropped_and_stl_visuals_converted_with_their_scale(tmp_path):
     names = ["base_link"] + [f"link{i}" for i in range(1, 7)]
     stl_meshes(tmp_path / "meshes", names)  # relative paths, as many URDFs have
     collision = lambda name: (f'<collision><geometry><mesh filename="meshes/{name}.stl"/></geometry>'  # noqa: E731
@@ -255,6 +263,17 @@ def test_stl_collision_meshes_are_dropped_and_stl_visuals_converted_with_their_s
         np.testing.assert_array_equal(mesh.scale3(), [0.5, 0.5, 0.5])
         converted = trimesh.load(str(obj), force="mesh")
         np.testing.assert_allclose(converted.bounds, [[-0.04, -0.04, -0.1], [0.04, 0.04, 0.1]], atol=1e-6)
+    run(urdf)
+
+
+def test_a_mesh_that_cannot_be_converted_is_dropped_and_reported(tmp_path):
+    stl_meshes(tmp_path / "meshes", ["base_link"] + [f"link{i}" for i in range(1, 7)])
+    (tmp_path / "meshes" / "link3.stl").write_text("solid broken\nthis is not an STL\n")
+    urdf = write(tmp_path / "arm.urdf", arm_urdf(visual=mesh_visual("meshes")))
+    plant, arm = loaded(urdf)
+    assert "converted 6 STL visual mesh(es) to OBJ for meshcat" in arm.summary.notes
+    assert any(n.startswith("1 visual mesh(es) not shown: meshes/link3.stl") for n in arm.summary.notes), \
+        arm.summary.notes
     run(urdf)
 
 
@@ -391,6 +410,8 @@ def test_two_root_bodies_need_base_frame(tmp_path):
     urdf = write(tmp_path / "arm.urdf", text)
     with pytest.raises(ValueError, match=r"2 bodies are no joint's child.*'base_frame'"):
         build_diagram(SimulationConfig(arm=str(urdf), ee_frame="tool0", q0=Q0))
+    with pytest.raises(ValueError, match=r"no chain of joints from the base 'camera_stand' to the EE frame 'tool0'"):
+        build_diagram(SimulationConfig(arm=str(urdf), ee_frame="tool0", q0=Q0, base_frame="camera_stand"))
     run(urdf, base_frame="base_link")
 
 
@@ -402,10 +423,9 @@ def test_mimic_joints_both_on_the_chain_are_refused(tmp_path):
         build_diagram(SimulationConfig(arm=str(urdf), ee_frame="tool0", q0=Q0))
 
 
-def test_the_replay_sends_converted_meshes_as_obj(tmp_path, monkeypatch):
+def test_the_replay_sends_converted_meshes_as_obj(tmp_path):
     from qfb_drake.visualization import start_meshcat
 
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     stl_meshes(tmp_path / "meshes", ["base_link"] + [f"link{i}" for i in range(1, 7)])
     urdf = write(tmp_path / "arm.urdf", arm_urdf(visual=mesh_visual("meshes")))
     meshcat = start_meshcat()
