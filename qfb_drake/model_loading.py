@@ -282,8 +282,21 @@ def _material_signature(element: ET.Element) -> tuple:
     return tuple(sorted((child.tag, tuple(sorted(child.attrib.items()))) for child in element))
 
 
-def _process_urdf(text: str, source: str, resolve: _Resolver) -> tuple[str, list[str], dict]:
-    """The processed copy (see the module docstring), its notes, and the ``<limit effort>``."""
+@dataclass
+class _UrdfCopy:
+    text: str  # the processed URDF
+    notes: list  # what was changed or skipped
+    efforts: dict  # {joint: <limit effort>}
+    mimics: dict  # {follower: (leader, multiplier, offset)} from <mimic> elements
+
+
+def _link_of(joint: ET.Element, tag: str) -> str:
+    element = joint.find(tag)
+    return element.get("link", "?") if element is not None else "?"
+
+
+def _process_urdf(text: str, source: str, resolve: _Resolver) -> _UrdfCopy:
+    """The processed copy of a URDF (see the module docstring)."""
     try:
         root = ET.fromstring(text)
     except ET.ParseError as error:
@@ -294,8 +307,7 @@ def _process_urdf(text: str, source: str, resolve: _Resolver) -> tuple[str, list
     for joint in root.iter("joint"):  # Drake leaves a 'floating' joint's child free, silently
         if joint.get("type") in ("floating", "planar"):
             raise _free_joint_error(source, joint.get("name"), joint.get("type"),
-                                    joint.findtext("parent") or joint.find("parent").get("link"),
-                                    joint.find("child").get("link"))
+                                    _link_of(joint, "parent"), _link_of(joint, "child"))
     parents = {child: parent for parent in root.iter() for child in parent}
 
     collisions = [c for c in root.iter("collision")]
@@ -344,25 +356,19 @@ def _process_urdf(text: str, source: str, resolve: _Resolver) -> tuple[str, list
     if renamed:
         notes.append("material(s) defined twice with different colours renamed: " + ", ".join(renamed))
 
-    efforts = {}
+    efforts, mimics = {}, {}
     for joint in root.iter("joint"):
-        limit = joint.find("limit")
-        if joint.get("name") and limit is not None and limit.get("effort") is not None:
-            with contextlib.suppress(ValueError):
-                efforts[joint.get("name")] = float(limit.get("effort"))
-    return ET.tostring(root, encoding="unicode"), notes, efforts
-
-
-def _mimics(text: str) -> dict:
-    """{follower: (leader, multiplier, offset)} from a URDF's ``<mimic>`` elements."""
-    out = {}
-    with contextlib.suppress(ET.ParseError):
-        for joint in ET.fromstring(text).iter("joint"):
-            mimic = joint.find("mimic")
+        name, limit, mimic = joint.get("name"), joint.find("limit"), joint.find("mimic")
+        try:
+            if limit is not None and limit.get("effort") is not None:
+                efforts[name] = float(limit.get("effort"))
             if mimic is not None and mimic.get("joint"):
-                out[joint.get("name")] = (mimic.get("joint"), float(mimic.get("multiplier", 1.0)),
-                                          float(mimic.get("offset", 0.0)))
-    return out
+                mimics[name] = (mimic.get("joint"), float(mimic.get("multiplier", 1.0)),
+                                float(mimic.get("offset", 0.0)))
+        except ValueError:
+            raise ValueError(f"could not load arm model {source}: joint '{name}' has a <limit> or "
+                             "<mimic> attribute that is not a number") from None
+    return _UrdfCopy(ET.tostring(root, encoding="unicode"), notes, efforts, mimics)
 
 
 class _CollectDrakeWarnings(logging.Handler):
@@ -423,38 +429,25 @@ def load_model(plant: MultibodyPlant, url: str, options: LoadOptions | None = No
         try:
             if name.endswith(".xacro") or name.endswith(".urdf"):
                 text = _expand_xacro(path, package_map) if name.endswith(".xacro") else path.read_text()
-                processed, urdf_notes, efforts = _process_urdf(text, url, resolve)
-                notes += urdf_notes
-                mimics = _mimics(processed)
-                models = parser.AddModelsFromString(processed, "urdf")
+                copy = _process_urdf(text, url, resolve)
+                notes, efforts, mimics = copy.notes, copy.efforts, copy.mimics
+                models = parser.AddModelsFromString(copy.text, "urdf")
             else:
                 models = parser.AddModels(str(path))
-        except ValueError:
-            raise
-        except Exception as error:  # Drake reports parse errors as RuntimeError
+        except (RuntimeError, OSError) as error:  # Drake reports parse errors as RuntimeError
             message = str(error).replace("<literal-string>.urdf", str(path))
             raise ValueError(f"could not load arm model {url!r}: {message}") from error
     notes = resolve.notes + notes
     if len(models) != 1:
         raise ValueError(f"arm model {url!r} defines {len(models)} models; expected one")
     model = models[0]
-    surgery = _Surgery(plant, model, url, options)
-    surgery.refuse_free_joints()
-    ee = surgery.add_ee_frame()
-    root = surgery.weld_root()
-    notes += surgery.notes
-    chain = surgery.chain_to(ee, root)
-    locked, lock_notes = surgery.lock(chain, mimics,
-                                      [c for c in _constraint_ids(plant) if c not in constraints_before])
-    controlled = [j for j in chain if j not in locked and plant.GetJointByName(j, model).num_velocities() > 0]
-    if ee is not None and len(controlled) < MIN_CONTROLLED_JOINTS:
-        raise ValueError(
-            f"arm model {url}: the chain from '{root}' to the EE frame '{ee}' has "
-            f"{len(controlled)} controlled joint(s) {controlled}; the laws need at least "
-            f"{MIN_CONTROLLED_JOINTS}: choose an EE frame further out (config field 'ee_frame' "
-            "or 'ee_parent') or take joints out of 'locked_joints'")
-    notes += lock_notes
-    notes += surgery.add_actuators(controlled, efforts)
+    try:
+        root, ee, locked, controlled, surgery_notes = _cut(
+            plant, model, url, options, mimics,
+            [c for c in _constraint_ids(plant) if c not in constraints_before], efforts)
+    except RuntimeError as error:  # a Drake refusal the checks above did not foresee
+        raise ValueError(f"arm model {url}: {error}") from error
+    notes += surgery_notes
     joints = [plant.GetJointByName(j, model) for j in controlled]
     actuators = {a.joint().name(): a for a in _actuators(plant, model)}
     damping = np.array([float(j.default_damping_vector()[0]) for j in joints])
@@ -475,6 +468,25 @@ def load_model(plant: MultibodyPlant, url: str, options: LoadOptions | None = No
                             parser_warnings=tuple(m.replace("<literal-string>.urdf", path.name)
                                                   for m in captured.messages)),
     )
+
+
+def _cut(plant, model, url, options, mimics, constraints, efforts):
+    """Weld the root, add the TCP, lock the joints off the chain, add the actuators."""
+    surgery = _Surgery(plant, model, url, options)
+    surgery.refuse_free_joints()
+    ee = surgery.add_ee_frame()
+    root = surgery.weld_root()
+    chain = surgery.chain_to(ee, root)
+    locked, lock_notes = surgery.lock(chain, mimics, constraints)
+    controlled = [j for j in chain if j not in locked and plant.GetJointByName(j, model).num_velocities() > 0]
+    if ee is not None and len(controlled) < MIN_CONTROLLED_JOINTS:
+        raise ValueError(
+            f"arm model {url}: the chain from '{root}' to the EE frame '{ee}' has "
+            f"{len(controlled)} controlled joint(s) {controlled}; the laws need at least "
+            f"{MIN_CONTROLLED_JOINTS}: choose an EE frame further out (config field 'ee_frame' "
+            "or 'ee_parent') or take joints out of 'locked_joints'")
+    notes = surgery.notes + lock_notes + surgery.add_actuators(controlled, efforts)
+    return root, ee, locked, controlled, notes
 
 
 def _actuators(plant: MultibodyPlant, model: ModelInstanceIndex) -> list:

@@ -286,7 +286,7 @@ def test_a_material_defined_twice_with_different_colours_is_renamed(tmp_path):
 
 
 def test_parser_warnings_go_to_the_summary_not_the_terminal(tmp_path, capfd, caplog):
-    extra = '<safety_controller k_velocity="10"/><dynamics damping="0" friction="0.3"/>'
+    extra = '<safety_controller k_velocity="10"/><dynamics damping="0.2" friction="0.3"/>'
     urdf = write(tmp_path / "arm.urdf", arm_urdf(joint_extra=extra, transmissions=JOINTS))
     with caplog.at_level(logging.DEBUG):
         _, arm = loaded(urdf)
@@ -295,6 +295,8 @@ def test_parser_warnings_go_to_the_summary_not_the_terminal(tmp_path, capfd, cap
     assert sum("friction" in w for w in warnings) == 6
     assert "12 parser warning(s) ignored (safety_controller x6, friction x6)" in arm.summary.line()
     assert "safety_controller" not in capfd.readouterr().err and not caplog.records
+    np.testing.assert_array_equal(arm.damping, np.full(6, 0.2))  # kept in the plant, and said so
+    assert any(n.startswith("joint damping in the model") for n in arm.summary.notes)
 
 
 def test_root_not_named_base_is_welded_at_the_base_pose(tmp_path):
