@@ -97,10 +97,11 @@ def _resolve_q0(plant: MultibodyPlant, config: SimulationConfig, arm: ArmSpec,
             q[plant.GetJointByName(name, loaded.model).position_start()] = float(value)
         return q
     if len(q0) != len(names):
-        given = "no q0 is given and none is registered" if len(q0) == 0 else f"{len(q0)} entries"
+        given = (f"has {len(q0)} entries but the arm {arm.url} has" if config.q0 is not None
+                 else f"is not given and {arm.url} has no registered start; give one for its")
         raise ValueError(
-            f"config field 'q0' has {given} but the arm {arm.url} has {len(names)} controlled "
-            f"joints, in this order: {', '.join(names)} (or give q0 as {{joint: angle}})")
+            f"config field 'q0' {given} {len(names)} controlled joints, in this order: "
+            f"{', '.join(names)} (a list, or {{joint: angle}})")
     return np.asarray(q0, dtype=float)
 
 
