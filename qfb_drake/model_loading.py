@@ -11,13 +11,15 @@ with their names, limits and a :class:`LoadSummary` of everything that was chang
   ``package.xml`` says another ``<name>``), ``NAME`` is mapped to that folder and the summary
   says so. ``*.xacro`` files are expanded with the ``xacro`` package (``$(find pkg)`` uses the
   same package map).
-* A URDF is loaded from a processed copy: ``<collision>`` elements are dropped (the control
+* A URDF (or SDF) is loaded from a processed copy: ``<collision>`` elements are dropped (the control
   loop uses no contact, and Drake 1.51 rejects STL/DAE collision meshes); visual mesh files are
   rewritten to absolute ``file://`` URIs (a copy parsed from a string cannot resolve relative
   paths), and meshes meshcat cannot draw are converted to OBJ (:mod:`qfb_drake.meshes`); a
   ``<material>`` name defined again with a different colour is renamed in the copy. Drake's
   parser warnings (``safety_controller``, ``mechanicalReduction``, joint ``friction``, ...) go to
-  the summary instead of the terminal. Other formats (SDF, MJCF) are parsed as they are.
+  the summary instead of the terminal. SDF ``model://`` mesh URIs resolve like ``package://``;
+  an SDF copy cannot hold ``<include>`` of other files. Other formats (MJCF, .dmd.yaml) are
+  parsed as they are.
 * The root body (the one body that is no joint's child) is welded to the world, whatever its
   name, at ``base_position`` / ``base_rpy_deg``, or the frame ``base_frame`` is. A ``floating``
   or ``planar`` joint in the file is refused.
@@ -284,7 +286,7 @@ def _material_signature(element: ET.Element) -> tuple:
 
 @dataclass
 class _UrdfCopy:
-    text: str  # the processed URDF
+    text: str  # the processed URDF or SDF
     notes: list  # what was changed or skipped
     efforts: dict  # {joint: <limit effort>}
     mimics: dict  # {follower: (leader, multiplier, offset)} from <mimic> elements
@@ -295,16 +297,27 @@ def _link_of(joint: ET.Element, tag: str) -> str:
     return element.get("link", "?") if element is not None else "?"
 
 
-def _process_urdf(text: str, source: str, resolve: _Resolver) -> _UrdfCopy:
-    """The processed copy of a URDF (see the module docstring)."""
+def _mesh_uri(mesh: ET.Element, kind: str):
+    """(get, set) of a visual mesh's file reference: URDF ``filename=``, SDF ``<uri>``."""
+    if kind == "urdf":
+        return mesh.get("filename"), lambda value: mesh.set("filename", value)
+    uri = mesh.find("uri")
+    if uri is None:
+        return None, None
+    return (uri.text or "").strip(), lambda value: setattr(uri, "text", value)
+
+
+def _process_description(text: str, source: str, resolve: _Resolver, kind: str) -> _UrdfCopy:
+    """The processed copy of a URDF or SDF file (see the module docstring)."""
     try:
         root = ET.fromstring(text)
     except ET.ParseError as error:
         raise ValueError(f"could not load arm model {source}: not valid XML: {error}") from None
-    if root.tag != "robot":
-        raise ValueError(f"could not load arm model {source}: the root element is <{root.tag}>, not <robot>")
+    expected = "robot" if kind == "urdf" else "sdf"
+    if root.tag != expected:
+        raise ValueError(f"could not load arm model {source}: the root element is <{root.tag}>, not <{expected}>")
     notes: list[str] = []
-    for joint in root.iter("joint"):  # Drake leaves a 'floating' joint's child free, silently
+    for joint in root.iter("joint") if kind == "urdf" else ():  # Drake frees a 'floating' child silently
         if joint.get("type") in ("floating", "planar"):
             raise _free_joint_error(source, joint.get("name"), joint.get("type"),
                                     _link_of(joint, "parent"), _link_of(joint, "child"))
@@ -319,9 +332,11 @@ def _process_urdf(text: str, source: str, resolve: _Resolver) -> _UrdfCopy:
     converted, failed = {}, []
     for visual in list(root.iter("visual")):
         mesh = visual.find("geometry/mesh")
-        if mesh is None or not mesh.get("filename"):
+        uri, set_uri = _mesh_uri(mesh, kind) if mesh is not None else (None, None)
+        if not uri:
             continue
-        uri = mesh.get("filename")
+        if uri.startswith("model://"):  # SDF's form of package://
+            uri = "package://" + uri[len("model://"):]
         try:
             path = resolve(uri)
             drawable = meshes.for_meshcat(path)
@@ -331,11 +346,18 @@ def _process_urdf(text: str, source: str, resolve: _Resolver) -> _UrdfCopy:
             continue
         if drawable != path:
             converted.setdefault(path.suffix.lower().lstrip(".").upper(), set()).add(path)
-        mesh.set("filename", drawable.resolve().as_uri())
-    for kind, paths in converted.items():
-        notes.append(f"converted {len(paths)} {kind} visual mesh(es) to OBJ for meshcat")
+        set_uri(drawable.resolve().as_uri())
+    for suffix, paths in converted.items():
+        notes.append(f"converted {len(paths)} {suffix} visual mesh(es) to OBJ for meshcat")
     if failed:
         notes.append(f"{len(failed)} visual mesh(es) not shown: " + "; ".join(failed))
+    if kind == "sdf":
+        efforts = {}
+        for joint in root.iter("joint"):
+            effort = joint.findtext("axis/limit/effort")
+            with contextlib.suppress(TypeError, ValueError):
+                efforts[joint.get("name")] = float(effort)
+        return _UrdfCopy(ET.tostring(root, encoding="unicode"), notes, efforts, {})
 
     definitions: dict[str, tuple] = {}
     renamed = []
@@ -427,15 +449,16 @@ def load_model(plant: MultibodyPlant, url: str, options: LoadOptions | None = No
     constraints_before = set(_constraint_ids(plant))
     with _CollectDrakeWarnings() as captured:
         try:
-            if name.endswith(".xacro") or name.endswith(".urdf"):
+            if name.endswith((".xacro", ".urdf", ".sdf")):
+                kind = "sdf" if name.endswith(".sdf") else "urdf"
                 text = _expand_xacro(path, package_map) if name.endswith(".xacro") else path.read_text()
-                copy = _process_urdf(text, url, resolve)
+                copy = _process_description(text, url, resolve, kind)
                 notes, efforts, mimics = copy.notes, copy.efforts, copy.mimics
-                models = parser.AddModelsFromString(copy.text, "urdf")
+                models = parser.AddModelsFromString(copy.text, kind)
             else:
                 models = parser.AddModels(str(path))
         except (RuntimeError, OSError) as error:  # Drake reports parse errors as RuntimeError
-            message = str(error).replace("<literal-string>.urdf", str(path))
+            message = _name_the_file(str(error), path)
             raise ValueError(f"could not load arm model {url!r}: {message}") from error
     notes = resolve.notes + notes
     if len(models) != 1:
@@ -465,9 +488,14 @@ def load_model(plant: MultibodyPlant, url: str, options: LoadOptions | None = No
         continuous=tuple(bool(j.type_name() == "revolute" and np.isinf(lo) and np.isinf(up))
                          for j, lo, up in zip(joints, lower, upper)),
         summary=LoadSummary(source=str(path.name), notes=tuple(notes),
-                            parser_warnings=tuple(m.replace("<literal-string>.urdf", path.name)
+                            parser_warnings=tuple(_name_the_file(m, path.name)
                                                   for m in captured.messages)),
     )
+
+
+def _name_the_file(message: str, path) -> str:
+    """Drake names a model parsed from a string '<literal-string>.urdf': say which file it is."""
+    return re.sub(r"<literal-string>\.\w+", str(path), message)
 
 
 def _cut(plant, model, url, options, mimics, constraints, efforts):

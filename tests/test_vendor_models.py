@@ -266,6 +266,43 @@ def test_stl_collision_meshes_are_dropped_and_stl_visuals_converted_with_their_s
     run(urdf)
 
 
+def arm_sdf(mesh_uri: str) -> str:
+    """The same arm as SDF 1.9 (link poses relative to their parent link), with STL visuals and
+    collisions given as ``model://`` URIs."""
+    def sdf_link(name, parent, xyz, mass=4.0, length=0.3):
+        i_xx = mass * (3 * 0.05**2 + length**2) / 12
+        pose = f'<pose relative_to="{parent}">{xyz} 0 0 0</pose>' if parent else ""
+        mesh = f"<geometry><mesh><uri>{mesh_uri}/{name}.stl</uri></mesh></geometry>"
+        return (f'<link name="{name}">{pose}<inertial><pose>0 0 {length / 2} 0 0 0</pose><mass>{mass}</mass>'
+                f'<inertia><ixx>{i_xx:.6g}</ixx><iyy>{i_xx:.6g}</iyy><izz>{mass * 0.05**2 / 2:.6g}</izz>'
+                f'<ixy>0</ixy><ixz>0</ixz><iyz>0</iyz></inertia></inertial>'
+                f'<visual name="v">{mesh}</visual><collision name="c">{mesh}</collision></link>')
+    parts = ['<?xml version="1.0"?><sdf version="1.9"><model name="sdf_arm">',
+             sdf_link("base_link", None, "", mass=20.0, length=0.4)]
+    for joint, parent, child, xyz, axis, lo, up, effort, velocity in CHAIN:
+        parent = parent.format(root="base_link")
+        parts.append(sdf_link(child, parent, xyz))
+        parts.append(f'<joint name="{joint}" type="revolute"><parent>{parent}</parent><child>{child}</child>'
+                     f'<axis><xyz>{axis}</xyz><limit><lower>{lo}</lower><upper>{up}</upper>'
+                     f'<effort>{effort}</effort><velocity>{velocity}</velocity></limit></axis></joint>')
+    parts.append('<frame name="tool0" attached_to="link6"><pose>0 0 0.1 0 0 0</pose></frame></model></sdf>')
+    return "".join(parts)
+
+
+def test_sdf_with_stl_collisions_and_model_uris_loads(tmp_path):
+    package = tmp_path / "sdf_arm"
+    package_xml(package, "sdf_arm")
+    stl_meshes(package / "meshes", ["base_link"] + [f"link{i}" for i in range(1, 7)])
+    sdf = write(package / "models" / "arm.sdf", arm_sdf("model://sdf_arm/meshes"))
+    plant, arm = loaded(sdf)
+    assert "dropped 7 <collision> element(s) (the control loop uses no contact)" in arm.summary.notes
+    assert "converted 7 STL visual mesh(es) to OBJ for meshcat" in arm.summary.notes
+    np.testing.assert_array_equal(arm.effort_limit, [j[7] for j in CHAIN])
+    urdf = write(tmp_path / "arm.urdf", arm_urdf())  # the same arm: the same hand pose
+    assert pose(plant, "tool0", Q0).IsNearlyEqualTo(pose(loaded(urdf)[0], "tool0", Q0), 1e-12)
+    run(sdf, joint_level="computed_torque")
+
+
 def test_a_mesh_that_cannot_be_converted_is_dropped_and_reported(tmp_path):
     stl_meshes(tmp_path / "meshes", ["base_link"] + [f"link{i}" for i in range(1, 7)])
     (tmp_path / "meshes" / "link3.stl").write_text("solid broken\nthis is not an STL\n")
