@@ -542,7 +542,11 @@ class _Surgery:
         return [j.name() for j in self.joints() if j.num_velocities() > 0]
 
     def frame_names(self):
-        return sorted({self.plant.get_frame(f).name() for f in self.plant.GetFrameIndices(self.model)})
+        """The model's frames, without the joints' own frames (``joint1_parent``, ...)."""
+        joint_frames = {f.index() for j in self.joints() for f in (j.frame_on_parent(), j.frame_on_child())
+                        if f.name() != f.body().name()}
+        return sorted({self.plant.get_frame(f).name() for f in self.plant.GetFrameIndices(self.model)
+                       if f not in joint_frames})
 
     def refuse_free_joints(self) -> None:
         for joint in self.joints():
