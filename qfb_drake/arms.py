@@ -31,7 +31,12 @@ Example::
     loaded = load_arm(plant, arm.url)
     plant.Finalize()
     hand = plant.GetFrameByName(arm.ee_frame, loaded.model)
-    print(loaded.summary.line())  # what loading skipped (nothing, for the shipped arms)
+    loaded.summary.line()  # 't3_776.urdf: loaded as published, nothing skipped'
+
+Any other model (a vendor URDF, ``.urdf.xacro`` or SDF, as published) loads through the same
+``load_arm``: :mod:`qfb_drake.model_loading` resolves its ``package://`` URIs, drops collision
+geometry, converts visual meshes for meshcat, welds its root, locks the joints off the chain
+to the EE frame and adds actuators, and says what it did in ``loaded.summary``.
 """
 
 from __future__ import annotations
