@@ -39,6 +39,7 @@ A model that cannot be used raises ValueError naming the element and what to do.
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
 import math
 import os
@@ -198,19 +199,24 @@ def _add_packages_above(package_map: PackageMap, model_dir: Path) -> None:
 
 def _add_environment_packages(package_map: PackageMap) -> None:
     """ROS_PACKAGE_PATH (searched downward) and AMENT_PREFIX_PATH (share/<pkg>/package.xml)."""
-    for root in filter(None, os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep)):
+    found = _environment_packages(os.environ.get("ROS_PACKAGE_PATH", ""),
+                                  os.environ.get("AMENT_PREFIX_PATH", ""))
+    for name, folder in found:
+        _add_package(package_map, name, folder)
+
+
+@functools.lru_cache(maxsize=8)
+def _environment_packages(ros_package_path: str, ament_prefix_path: str) -> tuple:
+    """(name, folder) pairs, first first; cached, as a sweep loads the arm once per run."""
+    xmls = []
+    for root in filter(None, ros_package_path.split(os.pathsep)):
         if Path(root).is_dir():
-            for xml in sorted(Path(root).rglob("package.xml")):
-                name = _package_name(xml)
-                if name:
-                    _add_package(package_map, name, xml.parent)
-    for prefix in filter(None, os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)):
+            xmls += sorted(Path(root).rglob("package.xml"))
+    for prefix in filter(None, ament_prefix_path.split(os.pathsep)):
         share = Path(prefix) / "share"
         if share.is_dir():
-            for xml in sorted(share.glob("*/package.xml")):
-                name = _package_name(xml)
-                if name:
-                    _add_package(package_map, name, xml.parent)
+            xmls += sorted(share.glob("*/package.xml"))
+    return tuple((name, xml.parent) for xml in xmls if (name := _package_name(xml)))
 
 
 def _add_package(package_map: PackageMap, name: str, folder: Path) -> None:
