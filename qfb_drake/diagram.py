@@ -43,7 +43,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.geometry import SceneGraph
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
-from pydrake.multibody.tree import FrameIndex
 from pydrake.math import RigidTransform
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import DiagramBuilder
@@ -55,6 +54,7 @@ from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 from qfb_drake import paths
 from qfb_drake import quaternion as quat
 from qfb_drake.arms import FREE_HAND, ArmSpec, load_arm, resolve_arm
+from qfb_drake.model_loading import LoadedArm, LoadOptions
 from qfb_drake import zero_reference
 from qfb_drake.config import (
     Implementation, JointLevel, KinematicsBackend, Law, SimulationConfig, validate,
@@ -103,6 +103,7 @@ class BuiltDiagram:
     visualizer: object = None
     free_hand: FreeHand | None = None
     X_WE0: RigidTransform = None  # the hand's pose at q0 (the task's anchor)
+    loaded_arm: LoadedArm | None = None  # limits, locked joints, load summary (None: free hand)
 
     def set_gains(self, context, **gains) -> laws.LawGains:
         """Change the law's gains in ``context`` (a root context of ``diagram``); see
@@ -152,32 +153,30 @@ class BuiltDiagram:
             system.set_feedback(system.GetMyMutableContextFromRoot(context), form)
 
 
-def _resolve_q0(plant: MultibodyPlant, config: SimulationConfig, arm: ArmSpec) -> np.ndarray:
-    nq = plant.num_positions()
+def _resolve_q0(plant: MultibodyPlant, config: SimulationConfig, arm: ArmSpec,
+                loaded: LoadedArm) -> np.ndarray:
+    """q(0) of the controlled joints (plant order = ``loaded.joint_names``) from ``config.q0``
+    (a list, or {joint: angle} with the other joints at 0) or the arm's registered start."""
+    names = loaded.joint_names
     q0 = config.q0 if config.q0 is not None else list(arm.q0)
     if isinstance(q0, dict):
         q = plant.GetPositions(plant.CreateDefaultContext()).copy()
         for name, value in q0.items():
-            if not plant.HasJointNamed(name):
-                known = [plant.get_joint(j).name() for j in plant.GetJointIndices()]
-                raise ValueError(f"config field 'q0': no joint named '{name}' in {arm.url}; joints: {known}")
-            joint = plant.GetJointByName(name)
-            if joint.num_positions() != 1:
-                raise ValueError(f"config field 'q0': joint '{name}' is not a 1-DOF joint")
-            q[joint.position_start()] = float(value)
+            if name in loaded.locked:
+                continue  # its lock value (model_loading)
+            if name not in names:
+                raise ValueError(
+                    f"config field 'q0': no joint named '{name}' in {arm.url}; controlled joints: "
+                    f"{list(names)}" + (f", locked: {list(loaded.locked)}" if loaded.locked else ""))
+            q[plant.GetJointByName(name, loaded.model).position_start()] = float(value)
         return q
-    if len(q0) != nq:
+    if len(q0) != len(names):
+        given = (f"has {len(q0)} entries but the arm {arm.url} has" if config.q0 is not None
+                 else f"is not given and {arm.url} has no registered start; give one for its")
         raise ValueError(
-            f"config field 'q0' has {len(q0)} entries but the arm {arm.url} has {nq} positions"
-        )
+            f"config field 'q0' {given} {len(names)} controlled joints, in this order: "
+            f"{', '.join(names)} (a list, or {{joint: angle}})")
     return np.asarray(q0, dtype=float)
-
-
-def _hand_frame(plant: MultibodyPlant, name: str, url: str):
-    if not plant.HasFrameNamed(name):
-        frames = sorted({plant.get_frame(FrameIndex(i)).name() for i in range(plant.num_frames())})
-        raise ValueError(f"config field 'ee_frame': no frame named '{name}' in {url}; frames: {frames}")
-    return plant.GetFrameByName(name)
 
 
 def _hand_pose(plant, frame_E, q0: np.ndarray):
@@ -224,29 +223,32 @@ class _Hand:
     frame_E: object = None
     free_hand: FreeHand | None = None
     kinematics: object = None  # the system with the hand ports (set by _add_controller)
+    loaded: LoadedArm | None = None  # what loading the arm kept, locked and skipped
 
 
 def _add_arm(builder, config: SimulationConfig, arm: ArmSpec, needs_velocity: bool) -> _Hand:
-    """Plant (a subsystem only under computed torque), scene graph and the hand model."""
+    """Plant (a subsystem only under computed torque), scene graph and the hand model.
+
+    The arm is loaded as published (:mod:`qfb_drake.model_loading`): the plant holds only the
+    joints on the chain from the root to the EE frame, each with an actuator, in chain order.
+    """
     if config.joint_level is JointLevel.COMPUTED_TORQUE:
         plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
     else:
         scene_graph = builder.AddSystem(SceneGraph())
         plant = MultibodyPlant(time_step=0.0)
         plant.RegisterAsSourceForSceneGraph(scene_graph)
-    load_arm(plant, arm.url)
+    loaded = load_arm(plant, arm.url, LoadOptions.from_config(config, arm.ee_frame))
     plant.Finalize()
     plant.set_name("plant")
+    loaded.check_finalized(plant)
     nq, nv = plant.num_positions(), plant.num_velocities()
     if nq != nv:
         raise ValueError(f"arm {arm.url}: only revolute/prismatic chains are supported (nq == nv); got nq={nq}, nv={nv}")
-    frame_E = _hand_frame(plant, config.ee_frame or arm.ee_frame, arm.url)
-    q0 = _resolve_q0(plant, config, arm)
-    joint_names = tuple(
-        plant.get_joint(j).name() for j in plant.GetJointIndices() if plant.get_joint(j).num_positions() == 1
-    )
+    frame_E = plant.GetFrameByName(loaded.ee_frame, loaded.model)
+    q0 = _resolve_q0(plant, config, arm, loaded)
     return _Hand(_hand_model(config, plant, frame_E, arm), nv, _hand_pose(plant, frame_E, q0), plant,
-                 scene_graph, q0, joint_names, frame_E)
+                 scene_graph, q0, loaded.joint_names, frame_E, loaded=loaded)
 
 
 def _hand_model(config: SimulationConfig, plant, frame_E, arm: ArmSpec):
@@ -579,4 +581,5 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         q0=hand.q0, q_WD0=q_WD0, logger=logger, columns=columns, joint_names=hand.joint_names,
         trajectory=trajectory, kinematics=kinematics, error=error, law=law, servo=servo, zoh=zoh,
         visualizer=visualizer, free_hand=hand.free_hand, X_WE0=hand.X_WE0,
+        loaded_arm=hand.loaded,
     )
