@@ -78,7 +78,8 @@ sys.path.insert(0, str(HERE.parent))
 from models import generate  # noqa: E402
 from qfb_drake.arms import load_arm, resolve_arm  # noqa: E402
 from qfb_drake.config import SimulationConfig  # noqa: E402
-from qfb_drake.diagram import _desired_start, _hand_pose, build_diagram  # noqa: E402
+from qfb_drake.diagram import _hand_pose, build_diagram  # noqa: E402
+from qfb_drake.task import place_task  # noqa: E402
 from qfb_drake.simulate import initialize  # noqa: E402
 from qfb_drake.systems import DesiredTrajectory  # noqa: E402
 
@@ -152,7 +153,8 @@ def arm_setup(arm: str, q0=None):
     frame_E = plant.GetFrameByName(spec.ee_frame)
     q0 = np.asarray(q0 if q0 is not None else spec.q0, float)
     config = SimulationConfig(arm=arm, q0=list(q0))
-    q_WD0, circle = _desired_start(_hand_pose(plant, frame_E, q0), config)
+    task = place_task(_hand_pose(plant, frame_E, q0), config)
+    q_WD0, circle = task.q_WD0, task.circle
     return plant, frame_E, q0, q_WD0, circle
 
 

@@ -46,10 +46,9 @@ from pydrake.systems.primitives import (
 )
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 
-from qfb_drake import paths
-from qfb_drake import quaternion as quat
 from qfb_drake.arms import FREE_HAND, ArmSpec, load_arm, resolve_arm
 from qfb_drake import zero_reference
+from qfb_drake.task import place_task
 from qfb_drake.config import (
     Implementation, JointLevel, KinematicsBackend, Law, SimulationConfig, validate,
 )
@@ -112,30 +111,6 @@ def _hand_pose(plant, frame_E, q0: np.ndarray):
     return plant.CalcRelativeTransform(context, plant.world_frame(), frame_E)
 
 
-def _desired_start(X_WE0: RigidTransform, config: SimulationConfig):
-    """Initial desired quaternion and the position path, both anchored at the hand's start.
-
-    The hand starts rotated by ``offset_angle_deg`` about ``offset_axis`` (in W) from the desired
-    orientation, ``q_WE(0) = rot ⊗ q_WD(0)``, and displaced by ``position_offset`` from p_d(0).
-    """
-    q_WE0 = quat.from_rotation_matrix(X_WE0.rotation().matrix())
-    offset = quat.from_axis_angle(config.offset_axis, np.radians(config.offset_angle_deg))
-    q_WD0 = quat.multiply(quat.conjugate(offset), q_WE0)
-    if config.flip_desired_quaternion:
-        q_WD0 = -q_WD0
-    c = config.circle
-    phase = np.radians(c.start_phase_deg)
-    template = paths.Circle(np.zeros(3), c.radius, np.asarray(c.normal, float), c.speed, phase,
-                            tuple(c.first_direction))
-    if c.centre is None:
-        p_d0 = X_WE0.translation() - np.asarray(config.position_offset, float)
-        centre = p_d0 - template.point_at_phase(phase)
-    else:
-        centre = np.asarray(c.centre, float)
-    circle = paths.Circle(centre, c.radius, template.normal, c.speed, phase, tuple(c.first_direction))
-    return q_WD0, circle
-
-
 @dataclass
 class _Hand:
     """The moving side of the loop: an arm model with its kinematics system, or a FreeHand."""
@@ -196,9 +171,9 @@ def _add_free_hand(builder, config: SimulationConfig) -> _Hand:
 
 def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_velocity: bool):
     """Trajectory (eq. 23), quaternion error (eqs. 13/27/30) and the law (eq. 20 or 34), wired."""
-    q_WD0, circle = _desired_start(hand.X_WE0, config)
+    task = place_task(hand.X_WE0, config)  # the task in W, anchored at the hand (task_frame)
+    q_WD0, circle, w_d = task.q_WD0, task.circle, task.w_WD_W
     period = config.control_period
-    w_d = np.asarray(config.desired_angular_velocity, float)
     if angular_velocity is None and np.any(w_d != 0.0):
         angular_velocity = constant_angular_velocity(w_d)
     trajectory = builder.AddSystem(
