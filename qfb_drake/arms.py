@@ -21,8 +21,8 @@ desired hand orientation is constant, tool pointing down::
     R_WH_desired = [n s a] = [[-1, 0, 0], [0, 1, 0], [0, 0, -1]]   (= RotY(pi))
 
 and at q0 the hand is at p0 with ``R_WH(q0) = RotZ(+90 deg) @ R_WH_desired`` (n = -y, s = -x,
-a = -z): a 90 deg orientation error about the world vertical.  ``models/find_start_pose.py``
-finds q0 and reports cond(J) along the path; models/README.md lists the numbers.
+a = -z): a 90 deg orientation error about the world vertical.  ``qfb pose --arm NAME``
+(qfb_drake.start_pose) reports cond(J) along the task from q0; models/README.md lists the numbers.
 
 Example::
 
@@ -65,7 +65,7 @@ ARMS: dict[str, ArmSpec] = {
         name="t3_776",
         url="package://qfb_drake/t3_776.urdf",
         ee_frame="hand",
-        # models/find_start_pose.py; max cond(J) 5.541 over the yaw path and the circle.
+        # found by the former models/find_start_pose.py; max cond(J) 5.541 over the yaw path and the circle.
         q0=(
             0.1651486774146261,
             0.4649646073697106,
@@ -84,7 +84,7 @@ ARMS: dict[str, ArmSpec] = {
         name="t3_776_offset",
         url="package://qfb_drake/t3_776_offset.urdf",
         ee_frame="hand",
-        # models/find_start_pose.py; max cond(J) 4.552 over the yaw path and the circle.
+        # found by the former models/find_start_pose.py; max cond(J) 4.552 over the yaw path and the circle.
         q0=(
             0.11032155059018524,
             0.4626178610015335,
@@ -103,7 +103,7 @@ ARMS: dict[str, ArmSpec] = {
         name="srs7",
         url="package://qfb_drake/srs7.urdf",
         ee_frame="hand",
-        # models/find_start_pose.py; max cond(J) (6x7) 7.89 over the yaw path and the circle.
+        # found by the former models/find_start_pose.py; max cond(J) (6x7) 7.89 over the yaw path and the circle.
         q0=(
             1.1080581747084515,
             0.6310789064576038,
