@@ -223,8 +223,8 @@ class ArmKinematics:
             miss = max(np.linalg.norm(X.translation() - X_WT.translation()), angle)
         else:
             a_W = X.rotation().matrix() @ axis_E
-            miss = max(np.linalg.norm(X.translation() - p_WT),
-                       math.acos(min(1.0, float(a_W @ direction_W))))
+            angle = math.atan2(np.linalg.norm(np.cross(a_W, direction_W)), float(a_W @ direction_W))
+            miss = max(np.linalg.norm(X.translation() - p_WT), angle)
         return q_sol if miss <= POSE_TOLERANCE else None
 
 
