@@ -489,6 +489,7 @@ def check_start_pose(config: SimulationConfig, q0=None, plant=None, frame_E=None
     ``q0``, else the arm's registered one."""
     from qfb_drake.diagram import _resolve_q0
 
+    cfg.validate(config)
     validate_search(cond_bound, 1)
     if plant is None:
         plant, frame_E = plant_for(config)
