@@ -50,7 +50,9 @@ The search
     (default 1988): deterministic. Each seed gives a start solution (continuous joints wrapped
     into (−π, π], duplicates dropped); each is screened along the coarsely sampled task; the one
     with the smallest maximum cond(J) among the feasible ones (near-ties, 1e-3, to the smaller
-    ‖q0‖) is checked again on the fine samples and returned.
+    ‖q0‖) is checked again on the fine samples (if it fails there, the next feasible one) and
+    returned. Cost: about 1 ms per sample (SNOPT), e.g. 1–3 s for the 40 s section-V task.
+    The check is kinematic: the run's own self-motion (n > 6) and dynamics may differ.
 
 Only the joints on the chain from the world to E (less ``locked_joints``) move; any other joint
 (gripper fingers) stays at its default position.
