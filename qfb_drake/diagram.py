@@ -142,9 +142,8 @@ class BuiltDiagram:
                          "nullspace_damping")})
         if self.error is not law:
             self.error.set_feedback(self.error.GetMyMutableContextFromRoot(context), config.feedback)
-        q_WD0, circle = _desired_start(self.X_WE0, config)
-        _, built_circle = _desired_start(self.X_WE0, built_for)
-        self.set_task(context, q_WD0, circle.centre - built_circle.centre)
+        task, built_task = place_task(self.X_WE0, config), place_task(self.X_WE0, built_for)
+        self.set_task(context, task.q_WD0, task.circle.centre - built_task.circle.centre)
 
     def set_feedback(self, context, form) -> None:
         """Switch the feedback form (δq or 2 δη δq) everywhere it is used, in ``context``."""
@@ -155,8 +154,15 @@ class BuiltDiagram:
 def _resolve_q0(plant: MultibodyPlant, config: SimulationConfig, arm: ArmSpec,
                 loaded: LoadedArm) -> np.ndarray:
     """q(0) of the controlled joints (plant order = ``loaded.joint_names``) from ``config.q0``
-    (a list, or {joint: angle} with the other joints at 0) or the arm's registered start."""
+    (a list, or {joint: angle} with the other joints at 0), the arm's registered start, or, for
+    a model with neither, a start found along the whole task by
+    :func:`qfb_drake.start_pose.start_pose_for` (Drake's InverseKinematics)."""
     names = loaded.joint_names
+    if config.q0 is None and not arm.q0:
+        from qfb_drake.start_pose import start_pose_for
+
+        frame_E = plant.GetFrameByName(loaded.ee_frame, loaded.model)
+        return np.asarray(start_pose_for(config, plant, frame_E), dtype=float)
     q0 = config.q0 if config.q0 is not None else list(arm.q0)
     if isinstance(q0, dict):
         q = plant.GetPositions(plant.CreateDefaultContext()).copy()
@@ -170,11 +176,9 @@ def _resolve_q0(plant: MultibodyPlant, config: SimulationConfig, arm: ArmSpec,
             q[plant.GetJointByName(name, loaded.model).position_start()] = float(value)
         return q
     if len(q0) != len(names):
-        given = (f"has {len(q0)} entries but the arm {arm.url} has" if config.q0 is not None
-                 else f"is not given and {arm.url} has no registered start; give one for its")
         raise ValueError(
-            f"config field 'q0' {given} {len(names)} controlled joints, in this order: "
-            f"{', '.join(names)} (a list, or {{joint: angle}})")
+            f"config field 'q0' has {len(q0)} entries but the arm {arm.url} has {len(names)} "
+            f"controlled joints, in this order: {', '.join(names)} (a list, or {{joint: angle}})")
     return np.asarray(q0, dtype=float)
 
 

@@ -458,17 +458,19 @@ def _finite_min(x: np.ndarray) -> float:
     return float(finite.min()) if finite.size else math.inf
 
 
-def plant_for(config: SimulationConfig) -> tuple[MultibodyPlant, object]:
-    """A finalized plant of the configuration's arm and its hand frame E."""
-    from qfb_drake.diagram import _hand_frame
+def plant_for(config: SimulationConfig):
+    """``(plant, frame E, LoadedArm)``: the configuration's arm loaded as the run loads it (the
+    same packages, base pose, TCP and locked joints; :mod:`qfb_drake.model_loading`)."""
+    from qfb_drake.model_loading import LoadOptions
 
     arm = resolve_arm(config.arm)
     if arm is FREE_HAND:
         raise ValueError("config field 'arm': the free hand has no joints; a start pose needs an arm model")
     plant = MultibodyPlant(0.0)
-    load_arm(plant, arm.url)
+    loaded = load_arm(plant, arm.url, LoadOptions.from_config(config, arm.ee_frame))
     plant.Finalize()
-    return plant, _hand_frame(plant, config.ee_frame or arm.ee_frame, arm.url)
+    loaded.check_finalized(plant)
+    return plant, plant.GetFrameByName(loaded.ee_frame, loaded.model), loaded
 
 
 def _samples(config: SimulationConfig, X_WE0: RigidTransform, steps, fractions) -> TaskSamples:
@@ -493,16 +495,19 @@ def check_start_pose(config: SimulationConfig, q0=None, plant=None, frame_E=None
 
     cfg.validate(config)
     validate_search(cond_bound, 1)
+    loaded = None
     if plant is None:
-        plant, frame_E = plant_for(config)
+        plant, frame_E, loaded = plant_for(config)
     kin = ArmKinematics(plant, frame_E, config.locked_joints)
     arm = resolve_arm(config.arm)
+    if q0 is None and loaded is None and (config.q0 is not None or arm.q0):
+        _, _, loaded = plant_for(config)  # the joint order the configuration's q0 refers to
     if q0 is not None:
         source = "given"
     elif config.q0 is not None:
-        q0, source = _resolve_q0(plant, config, arm), "given"
+        q0, source = _resolve_q0(plant, config, arm, loaded), "given"
     elif arm.q0:
-        q0, source = _resolve_q0(plant, config, arm), "registered"
+        q0, source = _resolve_q0(plant, config, arm, loaded), "registered"
     else:
         raise ValueError(f"arm {config.arm}: no q0 given and none registered; search for one "
                          "(qfb pose without --q0)")
@@ -535,7 +540,7 @@ def find_start_pose(config: SimulationConfig, plant=None, frame_E=None, *,
     validate_search(cond_bound, seeds)
     axis_E, direction_W = _unit3(tool_axis, "tool axis"), _unit3(tool_direction, "tool direction")
     if plant is None:
-        plant, frame_E = plant_for(config)
+        plant, frame_E, _ = plant_for(config)
     kin = ArmKinematics(plant, frame_E, config.locked_joints)
     p_WE0, how = start_position(config, kin, start_position_W, reach_fraction)
 

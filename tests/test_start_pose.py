@@ -203,16 +203,18 @@ def test_qfb_pose_prints_saves_a_config_and_rejects_bad_input(user_arm, tmp_path
 
 
 def test_joints_off_the_chain_stay_at_their_defaults(tmp_path):
-    """A finger joint on the wrist: not searched, not in cond(J) (its column would be zero)."""
+    """A finger joint on the wrist: locked by the loader at 0 (as the run locks it), so not
+    searched and not in cond(J) (its column would be zero)."""
     path = tmp_path / "user6_finger.urdf"
     path.write_text(user_urdf(finger=True))
     found = find_start_pose(user_config(path, duration=2.0), seeds=4)
     assert found.feasible, found.table()
-    plant, frame_E = user_plant(path)
+    plant, frame_E = user_plant(path)  # the file as written: 7 positions, the finger free
     finger = plant.GetJointByName("finger_joint").position_start()
     assert found.joint_names == ("j1", "j2", "j3", "j4", "j5", "j6")
-    assert found.q0_plant[finger] == 0.0 and found.q0_plant.shape == (7,)
-    X, _ = pose_and_cond(plant, frame_E, found.q0_plant)
+    assert found.q0_plant.shape == (6,)  # the run's plant: the finger welded at 0
+    q_full = np.insert(found.q0_plant, finger, 0.0) if finger < 6 else np.append(found.q0_plant, 0.0)
+    X, _ = pose_and_cond(plant, frame_E, q_full)
     np.testing.assert_allclose(X.rotation().matrix()[:, 2], [0.0, 0.0, -1.0], rtol=0, atol=1e-9)
 
 
@@ -303,3 +305,15 @@ def test_shipped_section_v_start_is_unchanged(arm):
     assert checked.source == "registered" and checked.feasible, checked.table()
     assert tuple(checked.q0_plant) == spec.q0
     assert checked.check.max_cond < COND_BOUND
+
+
+def test_a_run_without_q0_on_a_model_without_a_registered_start_finds_one(user_arm):
+    """No q0 and no registered start: the run searches (start_pose_for, the same defaults as
+    ``qfb pose``) and starts where ``qfb pose`` says: the same q0, so the same run."""
+    path, config, found = user_arm
+    result = simulate(user_config(path, duration=1.0))
+    assert result.completed, result.message
+    default_search = find_start_pose(user_config(path, duration=1.0))
+    np.testing.assert_allclose(result.joint_positions()[0], default_search.q0_plant, rtol=0, atol=1e-12)
+    assert np.max(np.linalg.norm(result.vectors("e_p") - result.vectors("e_p")[0] *
+                                 np.exp(-result.t)[:, None], axis=1)) < 1e-7
