@@ -6,7 +6,7 @@ numpy (plus Drake's Eigen inverse in :class:`ResolvedInverse`). Spatial vectors 
 
 from __future__ import annotations
 
-from enum import Enum
+from enum import StrEnum
 
 import math
 
@@ -16,7 +16,7 @@ from pydrake.math import inv as _inverse
 from qfb_drake.quaternion import error_rate_floats
 
 
-class FeedbackForm(str, Enum):
+class FeedbackForm(StrEnum):
     """Which orientation feedback ``e0`` the laws use (section III)."""
 
     QUATERNION = "quaternion"  # eq. 28: e0 = δq

@@ -1,29 +1,31 @@
 """Writing a run's results: logs as .npz and .csv, the configuration as YAML."""
 
-from __future__ import annotations
-
 import csv
-import json
 from pathlib import Path
 
 import numpy as np
-import yaml
 
-from qfb_drake.config import to_dict
+from qfb_drake.config import RunStatus, save_run_yaml, to_yaml
 from qfb_drake.simulate import SimulationResult
 
 
-def save_logs(result: SimulationResult, folder, stem: str) -> dict[str, Path]:
-    """Write ``stem.npz``, ``stem.csv`` and ``stem.yaml`` (the config) into ``folder``.
+def save_logs(result: SimulationResult, folder, stem: str) -> dict:
+    """Write ``stem.npz``, ``stem.csv`` and ``stem.yaml`` into ``folder``.
+
+    ``stem.yaml`` is a run record (:func:`qfb_drake.config.save_run_yaml`): ``config:`` loads
+    back with ``qfb --config stem.yaml`` and reruns the same numbers, ``run:`` says how the run
+    ended, ``versions:`` what it ran on.
 
     The CSV has one row per logged sample; its columns start with
     ``t, dq_norm, deta, dq_W_x, dq_W_y, dq_W_z, phi, V, e_p_x, e_p_y, e_p_z, roll_err,
     pitch_err, yaw_err, K0_used`` and the joint positions ``q_<joint>``; angles in rad, lengths
-    in m. The npz holds the same columns as arrays plus ``completed`` and ``message``.
+    in m. The npz holds the same columns as arrays plus ``completed``, ``message`` and
+    ``config_yaml``. A run that stopped before its first sample (e.g. singular at t = 0) has
+    only the raw columns, with no rows.
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    names = result.ordered_names()
+    names = [n for n in result.ordered_names() if n in result.columns]  # none derived if empty
     files = {
         "npz": folder / f"{stem}.npz",
         "csv": folder / f"{stem}.csv",
@@ -32,16 +34,15 @@ def save_logs(result: SimulationResult, folder, stem: str) -> dict[str, Path]:
     np.savez_compressed(
         files["npz"], **{n: result.columns[n] for n in names},
         completed=result.completed, message=result.message,
-        config_json=json.dumps(to_dict(result.config)),
+        config_yaml=to_yaml(result.config),
     )
     table = np.stack([result.columns[n] for n in names], axis=1) if len(result.t) else np.zeros((0, len(names)))
     with open(files["csv"], "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(names)
         writer.writerows([[f"{x:.10g}" for x in row] for row in table])
-    status = {"completed": result.completed, "message": result.message,
-              "wall_time_s": result.wall_time, "simulated_time_s": result.simulated_time}
-    files["yaml"].write_text(yaml.safe_dump({"config": to_dict(result.config), "run": status}, sort_keys=False))
+    save_run_yaml(files["yaml"], result.config,
+                  RunStatus(result.completed, result.message, result.wall_time, result.simulated_time))
     return files
 
 

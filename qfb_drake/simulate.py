@@ -11,7 +11,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import EventStatus
 
 from qfb_drake.config import JointLevel, Law, SimulationConfig
@@ -147,21 +147,29 @@ def simulate(
     meshcat=None,
     record: bool = False,
     progress: bool = False,
-    realtime_rate: float = 0.0,
+    realtime_rate: float | None = None,
     path=None,
     angular_velocity=None,
 ) -> SimulationResult:
     """Build and run ``config``; return the logs (also when the run stops early).
 
     ``meshcat``: draw into this ``pydrake.geometry.Meshcat``; ``record``: keep a replay of the
-    run in it (``meshcat.StaticHtml()`` then holds the animation). ``path``/``angular_velocity``
+    run in it (``meshcat.StaticHtml()`` then holds the animation). ``realtime_rate``: None runs
+    at ``config.simulator.target_realtime_rate``. ``path``/``angular_velocity``
     override the configured trajectory (see :func:`qfb_drake.diagram.build_diagram`).
     """
     built = build_diagram(config, meshcat=meshcat, path=path, angular_velocity=angular_velocity)
     simulator = Simulator(built.diagram)
-    simulator.set_target_realtime_rate(realtime_rate)
+    # ApplySimulatorConfig replaces the integrator, whose first step size target is then unset
+    # (RK3 would start from max_step_size/10): keep the Simulator's own default start (1e-4 s),
+    # so that the default SimulatorConfig integrates exactly as Simulator's defaults do.
+    initial_step = simulator.get_integrator().get_initial_step_size_target()
+    ApplySimulatorConfig(config.simulator, simulator)
     integrator = simulator.get_mutable_integrator()
-    integrator.set_target_accuracy(config.integrator_accuracy)
+    if not integrator.get_fixed_step_mode():  # an error-controlled integrator
+        integrator.request_initial_step_size_target(initial_step)
+    if realtime_rate is not None:
+        simulator.set_target_realtime_rate(realtime_rate)
     context = simulator.get_mutable_context()
     monitor = _Monitor(config.duration, progress)
     simulator.set_monitor(monitor)
@@ -189,7 +197,7 @@ def simulate(
     log = built.logger.FindLog(context)
     raw = dict(zip(built.columns, log.data()))
     raw["t"] = log.sample_times().copy()
-    columns = {**raw, **derived_columns(raw)} if len(raw["t"]) else raw
+    columns = {**raw, **derived_columns(raw, config)} if len(raw["t"]) else raw
     return SimulationResult(
         config=config, columns=columns, joint_names=built.joint_names, completed=completed,
         message=message, wall_time=wall_time, simulated_time=context.get_time(),

@@ -35,7 +35,7 @@ from qfb_drake.paths import Circle
         ({"circle": {"centre": [1.0, "a", 0.0]}}, "circle.centre"),
         ({"Kp_typo": 1.0}, "unknown config field(s) Kp_typo"),
         ({"circle": {"radius": 0.2, "colour": "red"}}, "unknown config field(s) circle.colour"),
-        ({"start_at_rest": "yes"}, "'start_at_rest' must be true or false"),
+        ({"start_at_rest": "yes"}, "config field 'start_at_rest': Expected a <class 'bool'>"),
     ],
 )
 def test_bad_configuration_is_rejected_naming_the_field(fields, message):
@@ -89,7 +89,7 @@ def test_yaml_file_errors(tmp_path):
     good = tmp_path / "good.yaml"
     good.write_text("law: acceleration\nKp: [1, 2, 3]\nK0: 1.0\ncircle: {radius: 0.1}\n")
     config = load_yaml(good)
-    assert config.law.value == "acceleration" and config.Kp == [1, 2, 3] and config.circle.radius == 0.1
+    assert config.law.value == "acceleration" and config.Kp.tolist() == [1, 2, 3] and config.circle.radius == 0.1
 
 
 def test_log_file_with_nan_is_rejected(tmp_path):

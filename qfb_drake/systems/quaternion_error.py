@@ -45,7 +45,7 @@ The memory (last measured quaternion, h and the switch count) is updated every
 
 from __future__ import annotations
 
-from enum import Enum
+from enum import StrEnum
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -56,7 +56,7 @@ from qfb_drake import quaternion as quat
 from qfb_drake.control_terms import FeedbackForm, feedback_vector
 
 
-class SignPolicy(str, Enum):
+class SignPolicy(StrEnum):
     """How the double cover q ≡ −q is resolved in the error (module docstring)."""
 
     SHORTEST = "shortest"
