@@ -54,7 +54,6 @@ from qfb_drake.config import FeedbackForm, SimulationConfig
 from qfb_drake.plots import plt, save_figure
 from qfb_drake.runner import run_to_folder
 from qfb_drake.simulate import SimulationResult
-from qfb_drake.visualization import start_meshcat
 
 ARM = "t3_776_offset"
 WRIST = ("joint4", "joint5", "joint6")
@@ -270,18 +269,17 @@ def run(out, short: bool = False, ik_period: float = 0.2, replay: bool = True,
         progress: bool = True) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    meshcat = start_meshcat() if replay else None
     duration = SHORT_SECTION_V_DURATION if short else SECTION_V_DURATION
     runs: dict[str, SimulationResult] = {}
     for form in (FeedbackForm.QUATERNION, FeedbackForm.EULER_ROTATION):
         stem = f"section_v_{form.value}"
         title = f"Offset continuous-roll wrist, section V — e0 = {'δq' if form is FeedbackForm.QUATERNION else '2δη δq'}"
         runs[stem] = run_to_folder(section_v_config(form, duration), out, stem, title,
-                                   meshcat=meshcat, replay=replay, progress=progress)
+                                   replay=replay, progress=progress)
     turns = SHORT_TURNS if short else TURNS
     runs["spin"] = run_to_folder(spin_config(turns), out, "spin",
                                  f"Offset wrist, desired orientation spinning at ω_d = {SPIN_RATE:g} rad/s about z",
-                                 meshcat=meshcat, replay=replay, progress=progress)
+                                 replay=replay, progress=progress)
     for stem, result in runs.items():
         if not result.completed:
             print(f"{stem}: {result.message}", file=sys.stderr)

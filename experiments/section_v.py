@@ -25,7 +25,6 @@ import numpy as np
 from qfb_drake.config import FeedbackForm, SimulationConfig
 from qfb_drake.plots import plot_comparison
 from qfb_drake.runner import fixed_axis_closed_form, run_to_folder
-from qfb_drake.visualization import start_meshcat
 
 FIGURES = {
     FeedbackForm.QUATERNION: ("fig4_quaternion", "Fig. 4: e0 = δq (eq. 28)"),
@@ -38,7 +37,6 @@ def run(out, duration: float = 40.0, arm: str = "t3_776", replay: bool = True,
         progress: bool = True, control_period: float = 1e-3) -> dict:
     """Run both feedback forms; return ``{"results": ..., "table": rows}``."""
     out = Path(out)
-    meshcat = start_meshcat() if replay else None
     results, rows = {}, []
     for form, (stem, title) in FIGURES.items():
         config = SimulationConfig(arm=arm, feedback=form, duration=duration,
@@ -46,7 +44,7 @@ def run(out, duration: float = 40.0, arm: str = "t3_776", replay: bool = True,
         if progress:
             print(f"{stem}: {form.value} feedback, {duration:g} s simulated", file=sys.stderr)
         result = run_to_folder(config, out, stem, f"T3-776-like arm, section V — {title}",
-                               meshcat=meshcat, replay=replay, progress=progress)
+                               replay=replay, progress=progress)
         if not result.completed:
             print(f"{stem}: {result.message}", file=sys.stderr)
         results[form] = result

@@ -196,8 +196,8 @@ def lyapunov_rates(result) -> dict[str, np.ndarray]:
     Resolved rate (V of eq. 25, logged as ``V``):
     ``eq29 = −δqᵀ K0 δq`` (e0 = δq), ``eq32 = −2 δη δqᵀ K0 δq`` (e0 = 2 δη δq).
     Resolved acceleration (V of eq. 37, logged as ``V_eq37``), Δω = ω − ω_d:
-    ``eq38 = −Δωᵀ Kω Δω + Δωᵀ (δq − K0 e0)`` (always), ``eq41 = −Δωᵀ Kω Δω`` (when K0 e0 = δq,
-    i.e. eq. 40 with k0 = 1, or eq. 44 while |δη| ≥ δη_min).
+    ``eq38 = −Δωᵀ Kω Δω + Δωᵀ (k0 δq − K0 e0)`` (always), ``eq41 = −Δωᵀ Kω Δω`` (when
+    K0 e0 = k0 δq, i.e. eq. 40, or eq. 44 while |δη| ≥ δη_min).
     Returns ``{"V": the logged V, name: V̇}`` with the names that apply.
     """
     from qfb_drake.config import Law
@@ -218,7 +218,8 @@ def lyapunov_rates(result) -> dict[str, np.ndarray]:
     damping = -np.einsum("ni,ij,nj->n", dw, Kw, dw)
     e0 = result.vectors("e0_W")
     K0e0 = np.einsum("nij,nj->ni", K0, e0)
-    return {"V": result["V_eq37"], "eq38": damping + np.sum(dw * (dq - K0e0), axis=1),
+    k0 = float(np.ravel(config.resolved_K0())[0])  # V_eq37 = k0 V + ½‖Δω‖²
+    return {"V": result["V_eq37"], "eq38": damping + np.sum(dw * (k0 * dq - K0e0), axis=1),
             "eq41": damping}
 
 

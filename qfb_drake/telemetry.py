@@ -55,14 +55,20 @@ def add_logger(builder, signals: list[Signal], period: float):
     return logger, columns
 
 
-def derived_columns(columns: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """Columns computed from the raw log (all in W; angles in rad).
+def derived_columns(columns: dict[str, np.ndarray], config) -> dict[str, np.ndarray]:
+    """Columns computed from the raw log of a run of ``config`` (all in W; angles in rad).
 
     * ``dq_norm`` = ‖δq‖; ``roll_err, pitch_err, yaw_err``: roll/pitch/yaw of the error
       rotation expressed in W, ``R_WE R_WDᵀ`` (a yaw error is about the world vertical);
     * ``K0_used``: the largest eigenvalue of the 3×3 gain applied to e0 (= the gain itself for
       the isotropic gains of the paper);
-    * ``V_eq37``: eq. 37, ``V + ½‖ω − ω_d‖²`` (when the measured twist was logged).
+    * ``V_eq37`` (acceleration law): eq. 37's Lyapunov function ``k0 V + ½‖ω − ω_d‖²`` with
+      V of eq. 25 and the configured k0. Along the error dynamics of eq. 34,
+      ``Δω̇ = −Kω Δω − K0 e0``, with ``V̇ = δqᵀ Δω`` (eq. 26),
+      ``d/dt V_eq37 = −Δωᵀ Kω Δω + Δωᵀ (k0 δq − K0 e0)``, which is ``−Δωᵀ Kω Δω ≤ 0`` when
+      K0 e0 = k0 δq: eq. 40 (K0 = k0 I, e0 = δq) and eq. 44 (K0 = k0 (2δη)⁻¹ I, e0 = 2δη δq)
+      while |δη| ≥ δη_min. Weighting V by 1 instead of k0 leaves ``(1 − k0) Δωᵀ δq``, which
+      takes either sign.
     """
     n = len(columns["t"])
     q_WE = np.stack([columns[f"q_WE_{c}"] for c in WXYZ], axis=1)
@@ -80,8 +86,11 @@ def derived_columns(columns: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         "yaw_err": rpy[:, 2],
         "K0_used": np.linalg.eigvalsh(0.5 * (K0 + K0.transpose(0, 2, 1)))[:, -1],
     }
-    if "w_WE_W_x" in columns:  # the measured twist is logged when the law reads it
+    from qfb_drake.config import Law
+
+    if config.law is Law.ACCELERATION:  # the measured twist is logged: the law reads it
+        k0 = float(np.ravel(config.resolved_K0())[0])  # a scalar for this law (config.validate)
         w = np.stack([columns[f"w_WE_W_{c}"] for c in XYZ], axis=1)
         w_d = np.stack([columns[f"w_WD_W_{c}"] for c in XYZ], axis=1)
-        derived["V_eq37"] = columns["V"] + 0.5 * np.sum((w - w_d) ** 2, axis=1)
+        derived["V_eq37"] = k0 * columns["V"] + 0.5 * np.sum((w - w_d) ** 2, axis=1)
     return derived
