@@ -132,7 +132,7 @@ def qfb_case(name: str, config: SimulationConfig) -> Case:
 
     def prepare():
         simulator = Simulator(built.diagram)
-        simulator.get_mutable_integrator().set_target_accuracy(config.integrator_accuracy)
+        simulator.get_mutable_integrator().set_target_accuracy(config.simulator.accuracy)
         context = simulator.get_mutable_context()
         initialize(built, context)
         simulator.Initialize()
@@ -230,7 +230,7 @@ def idc_case(name: str, arm: str, reference: PiecewisePolynomial, config: Simula
 
     def prepare():
         simulator = Simulator(diagram)
-        simulator.get_mutable_integrator().set_target_accuracy(config.integrator_accuracy)
+        simulator.get_mutable_integrator().set_target_accuracy(config.simulator.accuracy)
         context = simulator.get_mutable_context()
         plant_context = plant.GetMyMutableContextFromRoot(context)
         plant.SetPositions(plant_context, x0)

@@ -49,6 +49,8 @@ from pathlib import Path
 import numpy as np
 
 from qfb_drake.plots import save_figure
+from pydrake.systems.analysis import SimulatorConfig
+
 from qfb_drake import SimulationConfig, simulate
 from qfb_drake import analysis as an
 from qfb_drake.control_terms import FeedbackForm
@@ -70,7 +72,8 @@ def make_config(law: str, form: FeedbackForm, angle: float, duration: float,
     config = SimulationConfig(
         arm="srs7", law=law, feedback=form, offset_axis=list(AXIS), offset_angle_deg=angle,
         K0=0.5 if law == "rate" else 1.0, Kw=2.0, duration=duration,
-        control_period=control_period, log_period=log_period, integrator_accuracy=accuracy,
+        control_period=control_period, log_period=log_period,
+        simulator=SimulatorConfig(accuracy=accuracy),
     )
     config.circle.speed = 0.0
     return config
@@ -105,7 +108,7 @@ def run(out, short: bool = False, progress: bool = True) -> dict:
     for label, law, form, angle, formulas in CASES:
         config = make_config(law, form, angle, duration)
         result = sim(f"{label}|continuous", config)
-        refined = sim(f"{label}|refined", replace(config, integrator_accuracy=1e-10,
+        refined = sim(f"{label}|refined", replace(config, simulator=SimulatorConfig(accuracy=1e-10),
                                                   circle=replace(config.circle)))
         held = {}
         if angle < 179.0:

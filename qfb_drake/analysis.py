@@ -271,7 +271,7 @@ def _residual(result, formula: str, stride: int = 1):
 def integration_contribution(result, refined, formula: str, stride: int = 1) -> float:
     """The integrator error's share of the V̇ discrepancy of ``result``.
 
-    ``refined`` is the same configuration run at a (much) tighter ``integrator_accuracy``.
+    ``refined`` is the same configuration run at a (much) tighter ``simulator.accuracy``.
     The residual (central difference − formula) of both runs has the same truncation and
     rounding parts, which cancel in the difference; what is left is the integration error of
     ``result`` (that of ``refined`` being much smaller). Returns its maximum over the samples.

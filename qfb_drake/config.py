@@ -370,16 +370,23 @@ def _from_yaml_text(text: str) -> SimulationConfig:
     return _load(yaml_load(data=text), None, "configuration")
 
 
+def _schema_fields(schema) -> dict:
+    """Field name → type of a dataclass or a Drake-bound struct (``__fields__``), else {}."""
+    if dataclasses.is_dataclass(schema):
+        return {f.name: f.type for f in dataclasses.fields(schema)}
+    return {f.name: f.type for f in getattr(schema, "__fields__", ())}
+
+
 def _first_rejected(schema, data: dict, prefix: str = "") -> str:
     """The dotted name of a field of ``data`` that Drake's loader rejects (for the message)."""
-    types = {f.name: f.type for f in dataclasses.fields(schema)}
+    types = _schema_fields(schema)
     for key, value in data.items():
         if key not in types:
             return prefix + key
         try:
             yaml_load_typed(schema=schema, data=yaml_dump(_schema_form({key: value})))
         except Exception:  # noqa: BLE001 - any rejection: look inside a nested mapping
-            if dataclasses.is_dataclass(types[key]) and isinstance(value, dict):
+            if _schema_fields(types[key]) and isinstance(value, dict):
                 return _first_rejected(types[key], value, f"{prefix}{key}.")
             return prefix + key
     return ""

@@ -63,11 +63,13 @@ def run_to_folder(
     """Simulate ``config``; write ``stem``.npz/.csv/.yaml, ``stem``.png and ``stem``_replay.html.
 
     ``meshcat``: a live view to draw into (and record the replay in). Without one, a replay
-    is recorded in a private loopback Meshcat released when the run ends. A run without
+    is recorded in a loopback Meshcat of this run alone
+    (:func:`qfb_drake.visualization.replay_meshcat`). A run without
     geometry (the free hand) writes no replay and needs no Meshcat. A run that stopped before
     its first sample writes its (empty) logs and no figure.
     """
     folder = Path(folder)
+    replay_url = None
     record = replay and has_geometry(config)
     if not has_geometry(config):
         meshcat = None
@@ -77,14 +79,15 @@ def run_to_folder(
             meshcat.DeleteRecording()
         elif record:
             meshcat = stack.enter_context(replay_meshcat())
+            replay_url = meshcat.web_url()
         result = simulate(config, meshcat=meshcat, record=record, progress=progress,
                           realtime_rate=realtime_rate)
         files = save_logs(result, folder, stem)
         if record:
             files["html"] = save_replay(meshcat, folder / f"{stem}_replay.html")
-        meshcat = None  # a replay-only server goes with the block
     if len(result.t):
         closed = fixed_axis_closed_form(config, result.t)
         files["png"] = plot_orientation_response(result, folder / f"{stem}.png", title, closed)
     result.extras["files"] = files
+    result.extras["replay_meshcat_url"] = replay_url  # the recorder's address, if one was used
     return result
