@@ -29,7 +29,7 @@ round. Memory: ``rss_growth_MB`` is the resident set size after minus before one
 (Python allocations only).
 
 Then: µs per tick against the number of joints (6, 7 and a 12-joint chain written by
-``models/generate.py``'s URDF writer into a temporary folder), wall time against simulated
+``tools/generate.py``'s URDF writer into a temporary folder), wall time against simulated
 duration, resident memory through a 10-minute simulated run (logging every 10 ms and every 1 s),
 the cost of logging (every 1 ms, 10 ms, 100 ms, never), and the continuous-time option
 (``control_period: 0``: error-controlled steps, no fixed rate).
@@ -75,7 +75,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
-from models import generate  # noqa: E402
+from tools import generate  # noqa: E402
 from qfb_drake.arms import load_arm, resolve_arm  # noqa: E402
 from qfb_drake.config import SimulationConfig  # noqa: E402
 from qfb_drake.diagram import _desired_start, _hand_pose, build_diagram  # noqa: E402
@@ -93,7 +93,7 @@ CHAIN12_Q0 = (0.2, 0.5, 0.3, 0.4, -0.3, 0.5, 0.2, 0.4, -0.2, 0.5, 0.3, 0.4)
 
 
 def chain12_urdf(folder: Path) -> str:
-    """Write the 12-joint chain with ``models/generate.py``'s writer; return its path."""
+    """Write the 12-joint chain with ``tools/generate.py``'s writer; return its path."""
     axes = [(0, 0, 1), (0, 1, 0), (1, 0, 0), (0, 1, 0)]
     joints, links = [], [(generate.Cylinder((0, 0, -0.1), (0, 0, 0), 0.08, "qfb_grey", 5.0),)]
     for i in range(12):

@@ -15,4 +15,6 @@ __all__ = [
     "CircleConfig", "FeedbackForm", "JointLevel", "Law", "SignPolicy", "SimulationConfig",
     "SimulationResult", "build_diagram", "load_yaml", "simulate",
 ]
-__version__ = "0.1.0"
+from qfb_drake.config import distribution_version  # noqa: E402
+
+__version__ = distribution_version("qfb_drake")

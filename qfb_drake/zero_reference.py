@@ -35,7 +35,7 @@ point r'_i, which is fixed in link i − 1:
 Pure numpy (pydrake only in :func:`from_plant`'s argument and, imported on use, in
 :func:`describe_arm`).
 Data files ``models/<arm>.zrp.yaml`` hold the description of each shipped arm; write or check
-them with ``python models/write_zero_reference.py [--check]``.
+them with ``python tools/write_zero_reference.py [--check]``.
 """
 
 from __future__ import annotations
@@ -366,7 +366,7 @@ def load(path) -> ZeroReferenceDescription:
 
 
 # --------------------------------------------------------------------------------------------
-# The shipped data files (python models/write_zero_reference.py [--check])
+# The shipped data files (python tools/write_zero_reference.py [--check])
 # --------------------------------------------------------------------------------------------
 
 
@@ -392,7 +392,7 @@ def describe_arm(arm: str) -> ZeroReferenceDescription:
 
 def data_file_text(arm: str) -> str:
     spec_comment = (f"{arm}: read off {arm}.urdf at q = 0 (hand frame 'hand') by\n"
-                    "`python models/write_zero_reference.py`; do not edit by hand.")
+                    "`python tools/write_zero_reference.py`; do not edit by hand.")
     return dumps(describe_arm(arm), spec_comment)
 
 

@@ -98,7 +98,7 @@ def test_start_pose_is_tool_down_and_well_conditioned(name):
 
 
 def test_generated_urdfs_are_up_to_date():
-    result = subprocess.run([sys.executable, str(REPO / "models" / "generate.py"), "--check"],
+    result = subprocess.run([sys.executable, str(REPO / "tools" / "generate.py"), "--check"],
                             capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
 

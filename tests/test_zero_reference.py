@@ -119,7 +119,7 @@ def test_data_file_round_trip(arms, name, tmp_path):
 
 def test_shipped_data_files_are_up_to_date():
     assert zr.stale_data_files() == []
-    result = subprocess.run([sys.executable, str(REPO / "models" / "write_zero_reference.py"), "--check"],
+    result = subprocess.run([sys.executable, str(REPO / "tools" / "write_zero_reference.py"), "--check"],
                             capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
 

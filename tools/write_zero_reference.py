@@ -3,8 +3,8 @@
 Each file is read off the arm's URDF at q = 0 by ``qfb_drake.zero_reference.from_plant`` and
 written by ``dumps`` (shortest round-trip floats; entries below 1e-14 written as 0).
 
-    python models/write_zero_reference.py          # rewrite the files
-    python models/write_zero_reference.py --check  # exit 1 if a file on disk is out of date
+    python tools/write_zero_reference.py          # rewrite the files
+    python tools/write_zero_reference.py --check  # exit 1 if a file on disk is out of date
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.check:
         stale = zr.stale_data_files()
         if stale:
-            print("out of date (run python models/write_zero_reference.py): " + ", ".join(stale))
+            print("out of date (run python tools/write_zero_reference.py): " + ", ".join(stale))
         return 1 if stale else 0
     for arm in ARMS:
         path = zr.data_file(arm)
