@@ -350,7 +350,9 @@ def _plugins() -> dict:
     return found
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``qfb`` parser. A plugin subcommand's module is imported only when ``command`` is it
+    (its summary is listed without importing it)."""
     parser = argparse.ArgumentParser(
         prog="qfb", description="Yuan's quaternion-feedback control in Drake.",
         epilog="Without a subcommand, qfb runs `qfb run` (see `qfb run --help` for its flags).")
@@ -363,14 +365,15 @@ def build_parser() -> argparse.ArgumentParser:
         configure(sub)
         sub.set_defaults(handler=run)
     for name, (module_name, summary) in _plugins().items():
-        module = importlib.import_module(module_name)
         sub = subparsers.add_parser(name, help=summary, description=summary)
-        module.configure_parser(sub)
-        sub.set_defaults(handler=module.run)
+        if name == command:
+            module = importlib.import_module(module_name)
+            module.configure_parser(sub)
+            sub.set_defaults(handler=module.run)
     return parser
 
 
-def _with_default_command(argv: list[str], parser: argparse.ArgumentParser) -> list[str]:
+def _with_default_command(argv: list[str]) -> list[str]:
     commands = set(COMMANDS) | set(_plugins())
     if argv and (argv[0] in commands or argv[0] in ("-h", "--help", "--version")):
         return argv
@@ -379,8 +382,12 @@ def _with_default_command(argv: list[str], parser: argparse.ArgumentParser) -> l
 
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser()
-    args = parser.parse_args(_with_default_command(argv, parser))
+    if argv and argv[0] in PLUGIN_COMMANDS and argv[0] not in _plugins():
+        print(f"qfb: `qfb {argv[0]}` needs {PLUGIN_COMMANDS[argv[0]][0]}, which is not installed",
+              file=sys.stderr)
+        return 2
+    argv = _with_default_command(argv)
+    args = build_parser(argv[0]).parse_args(argv)
     try:
         return int(args.handler(args) or 0)
     except ValueError as e:  # bad input: named, before any simulation step

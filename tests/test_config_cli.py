@@ -300,3 +300,27 @@ def test_version_arms_and_experiments(capsys):
     listed = {line.split()[0] for line in capsys.readouterr().out.splitlines()}
     on_disk = {p.stem for p in (REPO / "experiments").glob("*.py") if not p.stem.startswith("_")}
     assert listed == on_disk == set(experiments())
+
+
+def test_plugin_subcommands_get_the_config_flags(tmp_path, monkeypatch, capsys):
+    """A subcommand module (configure_parser, run) is found, imported only when asked for, and
+    reads the same configuration flags; a missing module is no subcommand at all."""
+    from qfb_drake import cli
+
+    (tmp_path / "qfb_demo_plugin.py").write_text(
+        "from qfb_drake.cli import add_config_arguments, config_from_args\n"
+        "def configure_parser(parser):\n"
+        "    add_config_arguments(parser)\n"
+        "def run(args):\n"
+        "    print('demo', config_from_args(args).circle.radius)\n"
+        "    return 0\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setitem(cli.PLUGIN_COMMANDS, "demo", ("qfb_demo_plugin", "a demo"))
+    monkeypatch.setitem(cli.PLUGIN_COMMANDS, "ghost", ("qfb_drake.no_such_module", "absent"))
+    assert main(["demo", "--set", "circle.radius=0.3"]) == 0
+    assert capsys.readouterr().out.strip() == "demo 0.3"
+    assert "ghost" not in cli._plugins()
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    listing = capsys.readouterr().out
+    assert "demo" in listing and "ghost" not in listing
