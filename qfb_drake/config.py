@@ -244,8 +244,7 @@ class SimulationConfig:
     base_position: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # m, in W
     base_rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # base orientation
     locked_joints: list[str] = field(default_factory=list)  # besides those off the root→EE chain
-    # rad; list in plant order or {joint name: angle}; None: the arm's registered start pose
-    q0: Optional[Union[list[float], dict[str, float]]] = _Converted(_joint_positions, None)
+    q0: Optional[Union[list[float], dict[str, float]]] = _Converted(_joint_positions, None)  # rad; plant order or {joint: angle}; none: the arm's start pose
     law: str = _enum_field(Law, Law.RATE)  # rate: eq. 20; acceleration: eq. 34
     feedback: str = _enum_field(FeedbackForm, FeedbackForm.QUATERNION)  # e0 = δq or 2 δη δq
     sign_policy: str = _enum_field(SignPolicy, SignPolicy.SHORTEST)  # the q ≡ −q choice

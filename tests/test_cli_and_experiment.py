@@ -68,6 +68,7 @@ def _load_section_v():
     return module
 
 
+@pytest.mark.slow
 def test_section_v_short_mode(tmp_path):
     """Short mode: 12 s of each form at the paper's 1 ms rate. A zero-order hold of period h
     makes eq. 22 a forward-Euler map with relative error O(k h) per unit k t, here

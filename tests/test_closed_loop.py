@@ -53,7 +53,7 @@ def assert_follows_eq22(result, tolerance=1e-7):
     np.testing.assert_allclose(e_p, np.outer(np.exp(-result.t), e_p[0]), rtol=0, atol=tolerance)
 
 
-@pytest.mark.parametrize("joint_level", ["kinematic", "computed_torque"])
+@pytest.mark.parametrize("joint_level", ["kinematic", pytest.param("computed_torque", marks=pytest.mark.slow)])
 @pytest.mark.parametrize("arm,seed", [("t3_776", 1), ("t3_776", 2), ("srs7", 3)])
 def test_rate_law_quaternion_feedback_follows_closed_form(arm, seed, joint_level):
     result = simulate(rate_config(arm, joint_level, seed))
@@ -62,7 +62,7 @@ def test_rate_law_quaternion_feedback_follows_closed_form(arm, seed, joint_level
     assert result["dq_norm"][-1] < 0.4 * result["dq_norm"][0]
 
 
-@pytest.mark.parametrize("joint_level", ["kinematic", "computed_torque"])
+@pytest.mark.parametrize("joint_level", ["kinematic", pytest.param("computed_torque", marks=pytest.mark.slow)])
 def test_rate_law_euler_feedback_follows_closed_form(joint_level):
     result = simulate(rate_config("t3_776", joint_level, 4, FeedbackForm.EULER_ROTATION))
     assert_follows_eq22(result)
@@ -129,6 +129,7 @@ def test_the_unslipped_section_v_start_passes_the_same_check():
     assert_follows_eq22(simulate(config))
 
 
+@pytest.mark.slow
 def test_orientation_spin_with_desired_angular_velocity():
     """ω_d ≠ 0 (desired frame spinning about the world vertical, eq. 23 on line): the error
     still decays as the closed form, since the error obeys the same ODE in the moving frame

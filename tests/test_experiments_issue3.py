@@ -43,6 +43,7 @@ def near_180(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow  # its module fixture runs the experiment (~20 s)
 def test_near_180_rate_law(near_180):
     rows = {(r["feedback"], r["phi0_deg"]): r for r in read_table(near_180 / "rate.csv")}
     k, T = 2.0, 3.0
@@ -67,6 +68,7 @@ def test_near_180_rate_law(near_180):
     assert all(str(r["completed"]) == "True" for r in rows.values())
 
 
+@pytest.mark.slow  # shares the near_180 fixture
 def test_near_180_acceleration_law_and_eq44_bound(near_180):
     rows = {(r["feedback"], r["phi0_deg"]): r for r in read_table(near_180 / "acceleration.csv")}
     deta_min, k0 = 1e-3, 1.0
@@ -87,6 +89,7 @@ def test_near_180_acceleration_law_and_eq44_bound(near_180):
     assert gain[180.0]["K0e0_over_dq_0"] < 1e-12
 
 
+@pytest.mark.slow
 def test_unwinding(tmp_path):
     out = tmp_path / "unwinding"
     assert load("unwinding").main(["--short", "--out", str(out), "--quiet"]) == 0
@@ -127,6 +130,7 @@ def test_noise_near_180(tmp_path):
     assert np.mean([r["t_leave_s"] for r in shortest]) > noiseless + 0.01
 
 
+@pytest.mark.slow
 def test_lyapunov(tmp_path):
     out = tmp_path / "lyapunov"
     assert load("lyapunov").main(["--short", "--out", str(out), "--quiet"]) == 0

@@ -31,6 +31,7 @@ def first_pass(tmp_path_factory):
     return out, rows
 
 
+@pytest.mark.slow
 def test_resume_runs_only_what_is_missing_and_matches_a_fresh_run(first_pass, tmp_path):
     out, first = first_pass
     assert len(first) == 12  # 2 laws × 2 forms × 3 policies, one draw each

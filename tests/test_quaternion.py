@@ -451,6 +451,7 @@ def test_propagate_matches_closed_form_single_step():
     np.testing.assert_allclose(qm.propagate(q, np.zeros(3), 0.01), q, rtol=0, atol=4 * EPS)
 
 
+@pytest.mark.slow
 def test_propagate_million_steps_norm_and_closed_form():
     N, h = 1_000_000, 1e-3
     axis = np.array([1.0, -2.0, 3.0]) / np.sqrt(14.0)

@@ -337,6 +337,7 @@ def _load_experiment():
     return module
 
 
+@pytest.mark.slow
 def test_continuous_roll_wrist_short_mode(tmp_path, capsys):
     """Short mode: 4 s of section V per form, one full spin turn, IK every 0.5 s."""
     experiment = _load_experiment()
