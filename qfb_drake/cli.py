@@ -167,7 +167,8 @@ def config_from_args(args) -> cfg.SimulationConfig:
             value = _dotted(value, "--package")
             if any(isinstance(v, dict) for v in value.values()):
                 raise ValueError("flag --package: a package name has no dots")
-            value = {k: str(v) for k, v in value.items()}
+            # absolute, so that the run.yaml reruns from any folder
+            value = {k: str(Path(str(v)).expanduser().resolve()) for k, v in value.items()}
         elif f.name in _GAINS and len(value) == 1:
             value = value[0]
         overrides[f.name] = value

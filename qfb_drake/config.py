@@ -8,7 +8,8 @@ naming the field. Fields that need the arm model (the end-effector frame, joint 
 ``q0``) are checked when the diagram is built, still before any simulation step.
 :func:`validate` only reads the configuration.
 
-Friendly forms (:data:`FRIENDLY_FORMS`, the one place that converts them):
+Friendly forms, converted in one place (the "friendly forms" section below: :func:`_schema_form`
+on the YAML side, the :class:`_Converted` fields on assignment):
 
 * gains (``Kp``, ``K0``, ``Kv``, ``Kw``): a scalar, 3 diagonal entries, 9 numbers (row-major)
   or a nested 3×3, symmetric positive definite, acting on vectors in W; held as the numpy
@@ -18,7 +19,8 @@ Friendly forms (:data:`FRIENDLY_FORMS`, the one place that converts them):
   ``config.law is Law.RATE`` holds however the value was given.
 
 A field whose assignment needs converting is a :class:`_Converted` descriptor: the constructor,
-Drake's loader and user code all go through the same conversion.
+Drake's loader and user code all go through the same conversion. Gains read back as numpy
+arrays (``config.Kp.tolist()``), in the shape they were given.
 
 A run's ``run.yaml`` (:func:`save_run_yaml`) holds ``config:`` (this schema), ``run:`` (how it
 ended) and ``versions:``; :func:`load_yaml` reads a bare configuration file or the ``config:``
@@ -182,10 +184,6 @@ def _schema_form(data: dict) -> dict:
     if isinstance(q0, dict) and "_tag" not in q0:
         data["q0"] = {**q0, "_tag": "!dict"}
     return data
-
-
-#: The friendly forms and where they are converted: the loader side and the assignment side.
-FRIENDLY_FORMS = (_schema_form, _gain, _joint_positions, _enum_field)
 
 
 # ----------------------------------------------------------------------------- the schema

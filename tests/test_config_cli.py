@@ -96,6 +96,31 @@ def test_simulator_config_defaults_are_drakes_with_the_old_accuracy():
         assert getattr(ours, f.name) == expected, f.name
 
 
+def test_default_simulator_config_integrates_exactly_as_the_simulator_defaults():
+    """ApplySimulatorConfig replaces the integrator; with the default SimulatorConfig the run is
+    bit-for-bit the one of a plain Simulator with set_target_accuracy(1e-8) (the setup before).
+    Continuous control under computed torque, where the step sequence shows (without keeping
+    the first step target, the logs differ by ~1e-9)."""
+    from pydrake.systems.analysis import Simulator
+
+    from qfb_drake.diagram import build_diagram
+    from qfb_drake.simulate import initialize
+
+    config = SimulationConfig(joint_level="computed_torque", control_period=0.0, duration=1.0)
+    built = build_diagram(config)
+    simulator = Simulator(built.diagram)
+    simulator.get_mutable_integrator().set_target_accuracy(1e-8)
+    context = simulator.get_mutable_context()
+    initialize(built, context)
+    simulator.Initialize()
+    simulator.AdvanceTo(config.duration)
+    log = built.logger.FindLog(context)
+    result = simulate(config)
+    np.testing.assert_array_equal(result.t, log.sample_times())
+    for name, row in zip(built.columns, log.data()):
+        np.testing.assert_array_equal(result[name], row, err_msg=name)
+
+
 def test_bad_simulator_fields_are_named():
     with pytest.raises(ValueError, match="'simulator.integration_scheme' must be one of"):
         from_dict({"simulator": {"integration_scheme": "leapfrog"}})
