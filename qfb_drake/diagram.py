@@ -124,10 +124,11 @@ class BuiltDiagram:
         validate(config)
         context_fields = {"Kp", "K0", "Kv", "Kw", "feedback", "deta_min", "nullspace_gain",
                           "nullspace_damping", "offset_axis", "offset_angle_deg",
-                          "flip_desired_quaternion", "position_offset", "duration", "log_period"}
+                          "flip_desired_quaternion", "position_offset", "duration", "log_period",
+                          "simulator", "health"}  # the last two are read by simulate(), not built
         built_for = self.config
         for name in built_for.__dataclass_fields__:
-            if name not in context_fields and getattr(config, name) != getattr(built_for, name):
+            if name not in context_fields and not _same(getattr(config, name), getattr(built_for, name)):
                 raise ValueError(
                     f"config field '{name}' differs from the built diagram's ({getattr(config, name)!r} "
                     f"vs {getattr(built_for, name)!r}); build a new diagram for it")
@@ -149,6 +150,13 @@ class BuiltDiagram:
         """Switch the feedback form (δq or 2 δη δq) everywhere it is used, in ``context``."""
         for system in {id(self.law): self.law, id(self.error): self.error}.values():
             system.set_feedback(system.GetMyMutableContextFromRoot(context), form)
+
+
+def _same(a, b) -> bool:
+    """Field equality that also holds for numpy arrays (gains, vectors)."""
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.shape(a) == np.shape(b) and bool(np.array_equal(a, b))
+    return a == b
 
 
 def _resolve_q0(plant: MultibodyPlant, config: SimulationConfig, arm: ArmSpec,

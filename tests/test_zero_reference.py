@@ -119,7 +119,7 @@ def test_data_file_round_trip(arms, name, tmp_path):
 
 def test_shipped_data_files_are_up_to_date():
     assert zr.stale_data_files() == []
-    result = subprocess.run([sys.executable, str(REPO / "models" / "write_zero_reference.py"), "--check"],
+    result = subprocess.run([sys.executable, str(REPO / "tools" / "write_zero_reference.py"), "--check"],
                             capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
 
@@ -341,6 +341,7 @@ def _load_experiment():
     return module
 
 
+@pytest.mark.slow
 def test_continuous_roll_wrist_short_mode(tmp_path, capsys):
     """Short mode: 4 s of section V per form, one full spin turn, IK every 0.5 s."""
     experiment = _load_experiment()
