@@ -43,7 +43,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.geometry import SceneGraph
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
-from pydrake.multibody.tree import FrameIndex
 from pydrake.math import RigidTransform
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import DiagramBuilder
@@ -52,10 +51,10 @@ from pydrake.systems.primitives import (
 )
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 
-from qfb_drake import paths
-from qfb_drake import quaternion as quat
 from qfb_drake.arms import FREE_HAND, ArmSpec, load_arm, resolve_arm
+from qfb_drake.model_loading import LoadedArm, LoadOptions
 from qfb_drake import zero_reference
+from qfb_drake.task import place_task
 from qfb_drake.config import (
     Implementation, JointLevel, KinematicsBackend, Law, SimulationConfig, validate,
 )
@@ -102,11 +101,50 @@ class BuiltDiagram:
     zoh: object = None
     visualizer: object = None
     free_hand: FreeHand | None = None
+    X_WE0: RigidTransform = None  # the hand's pose at q0 (the task's anchor)
+    loaded_arm: LoadedArm | None = None  # limits, locked joints, load summary (None: free hand)
 
     def set_gains(self, context, **gains) -> laws.LawGains:
         """Change the law's gains in ``context`` (a root context of ``diagram``); see
         :meth:`qfb_drake.systems.resolved_motion.ResolvedMotionLaw.set_gains`."""
         return self.law.set_gains(self.law.GetMyMutableContextFromRoot(context), **gains)
+
+    def set_task(self, context, q_WD0=None, path_offset=None) -> None:
+        """Set the initial desired quaternion and/or an offset (W, m) added to the desired path,
+        in ``context``, wherever the desired motion is computed."""
+        systems = [self.trajectory] + ([self.law] if getattr(self.law, "_task", None) is not None else [])
+        for system in systems:
+            system.set_task(system.GetMyMutableContextFromRoot(context), q_WD0, path_offset)
+
+    def reconfigure(self, context, config: SimulationConfig) -> None:
+        """Apply to ``context`` what ``config`` changes that lives in the Context: the gains, the
+        initial desired orientation (offset axis, angle, flip) and the desired path's position
+        (position offset); ``built.q0`` is read by :func:`qfb_drake.simulate.initialize`.
+        Everything else must equal what the diagram was built for (ValueError names it)."""
+        validate(config)
+        context_fields = {"Kp", "K0", "Kv", "Kw", "feedback", "deta_min", "nullspace_gain",
+                          "nullspace_damping", "offset_axis", "offset_angle_deg",
+                          "flip_desired_quaternion", "position_offset", "duration", "log_period",
+                          "simulator", "health"}  # the last two are read by simulate(), not built
+        built_for = self.config
+        for name in built_for.__dataclass_fields__:
+            if name not in context_fields and not _same(getattr(config, name), getattr(built_for, name)):
+                raise ValueError(
+                    f"config field '{name}' differs from the built diagram's ({getattr(config, name)!r} "
+                    f"vs {getattr(built_for, name)!r}); build a new diagram for it")
+        if config.nullspace_gain > 0.0 and built_for.nullspace_gain == 0.0:
+            raise ValueError("config field 'nullspace_gain': the diagram was built without the null-space term")
+        law = self.law
+        gains = law_gains(config)
+        law.set_gains(law.GetMyMutableContextFromRoot(context), **{
+            name: getattr(gains, name) if name not in ("Kp", "K0", "Kv", "Kw")
+            else np.reshape(getattr(gains, name), (3, 3))
+            for name in ("Kp", "K0", "Kv", "Kw", "feedback", "deta_min", "nullspace_gain",
+                         "nullspace_damping")})
+        if self.error is not law:
+            self.error.set_feedback(self.error.GetMyMutableContextFromRoot(context), config.feedback)
+        task, built_task = place_task(self.X_WE0, config), place_task(self.X_WE0, built_for)
+        self.set_task(context, task.q_WD0, task.circle.centre - built_task.circle.centre)
 
     def set_feedback(self, context, form) -> None:
         """Switch the feedback form (δq or 2 δη δq) everywhere it is used, in ``context``."""
@@ -114,62 +152,48 @@ class BuiltDiagram:
             system.set_feedback(system.GetMyMutableContextFromRoot(context), form)
 
 
-def _resolve_q0(plant: MultibodyPlant, config: SimulationConfig, arm: ArmSpec) -> np.ndarray:
-    nq = plant.num_positions()
+def _same(a, b) -> bool:
+    """Field equality that also holds for numpy arrays (gains, vectors)."""
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.shape(a) == np.shape(b) and bool(np.array_equal(a, b))
+    return a == b
+
+
+def _resolve_q0(plant: MultibodyPlant, config: SimulationConfig, arm: ArmSpec,
+                loaded: LoadedArm) -> np.ndarray:
+    """q(0) of the controlled joints (plant order = ``loaded.joint_names``) from ``config.q0``
+    (a list, or {joint: angle} with the other joints at 0), the arm's registered start, or, for
+    a model with neither, a start found along the whole task by
+    :func:`qfb_drake.start_pose.start_pose_for` (Drake's InverseKinematics)."""
+    names = loaded.joint_names
+    if config.q0 is None and not arm.q0:
+        from qfb_drake.start_pose import start_pose_for
+
+        frame_E = plant.GetFrameByName(loaded.ee_frame, loaded.model)
+        return np.asarray(start_pose_for(config, plant, frame_E), dtype=float)
     q0 = config.q0 if config.q0 is not None else list(arm.q0)
     if isinstance(q0, dict):
         q = plant.GetPositions(plant.CreateDefaultContext()).copy()
         for name, value in q0.items():
-            if not plant.HasJointNamed(name):
-                known = [plant.get_joint(j).name() for j in plant.GetJointIndices()]
-                raise ValueError(f"config field 'q0': no joint named '{name}' in {arm.url}; joints: {known}")
-            joint = plant.GetJointByName(name)
-            if joint.num_positions() != 1:
-                raise ValueError(f"config field 'q0': joint '{name}' is not a 1-DOF joint")
-            q[joint.position_start()] = float(value)
+            if name in loaded.locked:
+                continue  # its lock value (model_loading)
+            if name not in names:
+                raise ValueError(
+                    f"config field 'q0': no joint named '{name}' in {arm.url}; controlled joints: "
+                    f"{list(names)}" + (f", locked: {list(loaded.locked)}" if loaded.locked else ""))
+            q[plant.GetJointByName(name, loaded.model).position_start()] = float(value)
         return q
-    if len(q0) != nq:
+    if len(q0) != len(names):
         raise ValueError(
-            f"config field 'q0' has {len(q0)} entries but the arm {arm.url} has {nq} positions"
-        )
+            f"config field 'q0' has {len(q0)} entries but the arm {arm.url} has {len(names)} "
+            f"controlled joints, in this order: {', '.join(names)} (a list, or {{joint: angle}})")
     return np.asarray(q0, dtype=float)
-
-
-def _hand_frame(plant: MultibodyPlant, name: str, url: str):
-    if not plant.HasFrameNamed(name):
-        frames = sorted({plant.get_frame(FrameIndex(i)).name() for i in range(plant.num_frames())})
-        raise ValueError(f"config field 'ee_frame': no frame named '{name}' in {url}; frames: {frames}")
-    return plant.GetFrameByName(name)
 
 
 def _hand_pose(plant, frame_E, q0: np.ndarray):
     context = plant.CreateDefaultContext()
     plant.SetPositions(context, q0)
     return plant.CalcRelativeTransform(context, plant.world_frame(), frame_E)
-
-
-def _desired_start(X_WE0: RigidTransform, config: SimulationConfig):
-    """Initial desired quaternion and the position path, both anchored at the hand's start.
-
-    The hand starts rotated by ``offset_angle_deg`` about ``offset_axis`` (in W) from the desired
-    orientation, ``q_WE(0) = rot ⊗ q_WD(0)``, and displaced by ``position_offset`` from p_d(0).
-    """
-    q_WE0 = quat.from_rotation_matrix(X_WE0.rotation().matrix())
-    offset = quat.from_axis_angle(config.offset_axis, np.radians(config.offset_angle_deg))
-    q_WD0 = quat.multiply(quat.conjugate(offset), q_WE0)
-    if config.flip_desired_quaternion:
-        q_WD0 = -q_WD0
-    c = config.circle
-    phase = np.radians(c.start_phase_deg)
-    template = paths.Circle(np.zeros(3), c.radius, np.asarray(c.normal, float), c.speed, phase,
-                            tuple(c.first_direction))
-    if c.centre is None:
-        p_d0 = X_WE0.translation() - np.asarray(config.position_offset, float)
-        centre = p_d0 - template.point_at_phase(phase)
-    else:
-        centre = np.asarray(c.centre, float)
-    circle = paths.Circle(centre, c.radius, template.normal, c.speed, phase, tuple(c.first_direction))
-    return q_WD0, circle
 
 
 @dataclass
@@ -186,29 +210,32 @@ class _Hand:
     frame_E: object = None
     free_hand: FreeHand | None = None
     kinematics: object = None  # the system with the hand ports (set by _add_controller)
+    loaded: LoadedArm | None = None  # what loading the arm kept, locked and skipped
 
 
 def _add_arm(builder, config: SimulationConfig, arm: ArmSpec, needs_velocity: bool) -> _Hand:
-    """Plant (a subsystem only under computed torque), scene graph and the hand model."""
+    """Plant (a subsystem only under computed torque), scene graph and the hand model.
+
+    The arm is loaded as published (:mod:`qfb_drake.model_loading`): the plant holds only the
+    joints on the chain from the root to the EE frame, each with an actuator, in chain order.
+    """
     if config.joint_level is JointLevel.COMPUTED_TORQUE:
         plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
     else:
         scene_graph = builder.AddSystem(SceneGraph())
         plant = MultibodyPlant(time_step=0.0)
         plant.RegisterAsSourceForSceneGraph(scene_graph)
-    load_arm(plant, arm.url)
+    loaded = load_arm(plant, arm.url, LoadOptions.from_config(config, arm.ee_frame))
     plant.Finalize()
     plant.set_name("plant")
+    loaded.check_finalized(plant)
     nq, nv = plant.num_positions(), plant.num_velocities()
     if nq != nv:
         raise ValueError(f"arm {arm.url}: only revolute/prismatic chains are supported (nq == nv); got nq={nq}, nv={nv}")
-    frame_E = _hand_frame(plant, config.ee_frame or arm.ee_frame, arm.url)
-    q0 = _resolve_q0(plant, config, arm)
-    joint_names = tuple(
-        plant.get_joint(j).name() for j in plant.GetJointIndices() if plant.get_joint(j).num_positions() == 1
-    )
+    frame_E = plant.GetFrameByName(loaded.ee_frame, loaded.model)
+    q0 = _resolve_q0(plant, config, arm, loaded)
     return _Hand(_hand_model(config, plant, frame_E, arm), nv, _hand_pose(plant, frame_E, q0), plant,
-                 scene_graph, q0, joint_names, frame_E)
+                 scene_graph, q0, loaded.joint_names, frame_E, loaded=loaded)
 
 
 def _hand_model(config: SimulationConfig, plant, frame_E, arm: ArmSpec):
@@ -266,9 +293,9 @@ def _track_switches(config: SimulationConfig) -> bool:
 
 def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_velocity: bool):
     """Trajectory (eq. 23), quaternion error (eqs. 13/27/30) and the law (eq. 20 or 34), wired."""
-    q_WD0, circle = _desired_start(hand.X_WE0, config)
+    task = place_task(hand.X_WE0, config)  # the task in W, anchored at the hand (task_frame)
+    q_WD0, circle, w_d = task.q_WD0, task.circle, task.w_WD_W
     period = config.control_period
-    w_d = np.asarray(config.desired_angular_velocity, float)
     if angular_velocity is None and np.any(w_d != 0.0):
         angular_velocity = constant_angular_velocity(w_d)
     trajectory = builder.AddSystem(
@@ -541,5 +568,6 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         config=config, diagram=diagram, plant=hand.plant, scene_graph=hand.scene_graph, arm=arm,
         q0=hand.q0, q_WD0=q_WD0, logger=logger, columns=columns, joint_names=hand.joint_names,
         trajectory=trajectory, kinematics=kinematics, error=error, law=law, servo=servo, zoh=zoh,
-        visualizer=visualizer, free_hand=hand.free_hand,
+        visualizer=visualizer, free_hand=hand.free_hand, X_WE0=hand.X_WE0,
+        loaded_arm=hand.loaded,
     )
