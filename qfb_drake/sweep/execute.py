@@ -180,11 +180,10 @@ def run_sweep(spec: SweepSpec, store_path, workers: int = 0, scheduler: str | No
 
 
 def _run_here(spec, tasks, executor, store, report) -> None:
-    in_flight = sum(len(t) for t in tasks)
-    for task in tasks:
-        for record in run_task(spec.source, task, executor):
-            in_flight -= 1
-            store.write(record, running=in_flight)
+    for k, task in enumerate(tasks):
+        records = run_task(spec.source, task, executor)
+        for record in records:  # after this task, the next one is in flight
+            store.write(record, running=0 if k + 1 == len(tasks) else len(tasks[k + 1]))
             report.update(record)
 
 
@@ -208,7 +207,10 @@ def _run_dask(spec, tasks, executor, store, report, workers, scheduler, client) 
                                    key=f"{prefix}-{task[0]}-{len(task)}-{time.time_ns()}")
             futures[future] = task
         in_flight = sum(len(t) for t in tasks)
+        slots, asked = 0, 0.0
         for future in as_completed(list(futures)):
+            if time.monotonic() - asked > 5.0:  # worker threads, i.e. runs that can run at once
+                slots, asked = sum(client.nthreads().values()), time.monotonic()
             task = futures.pop(future)
             try:
                 records = future.result()
@@ -218,7 +220,7 @@ def _run_dask(spec, tasks, executor, store, report, workers, scheduler, client) 
             future.release()
             for record in records:
                 in_flight -= 1
-                store.write(record, running=in_flight)
+                store.write(record, running=min(in_flight, slots * len(task)))
                 report.update(record)
     finally:
         if own_client is not None:
