@@ -68,6 +68,7 @@ def cluster(tmp_path):
             p.wait(timeout=30)
 
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_run_has_its_run_redone_elsewhere(cluster, tmp_path):
     spec = from_dict(_spec(draws=4, duration=20.0))  # 8 runs of ~0.5 s
     store = tmp_path / "runs.sqlite"

@@ -16,6 +16,7 @@ import threading
 import time
 from pathlib import Path
 
+import pytest
 import yaml
 
 from qfb_drake.sweep import from_dict, read_records, run_sweep, status
@@ -56,6 +57,7 @@ def _check_intact(store: Path, planned: int) -> int:
     return len(rows)
 
 
+@pytest.mark.slow
 def test_sigkill_at_any_instant_then_resume_is_bit_identical(tmp_path):
     spec_file = tmp_path / "kill.yaml"
     spec_file.write_text(yaml.safe_dump(SPEC, sort_keys=False))
