@@ -194,8 +194,12 @@ def _add_free_hand(builder, config: SimulationConfig) -> _Hand:
     return _Hand(hand, 6, RigidTransform())
 
 
-def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_velocity: bool):
-    """Trajectory (eq. 23), quaternion error (eqs. 13/27/30) and the law (eq. 20 or 34), wired."""
+def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_velocity: bool,
+                    q_WD_source=None):
+    """Trajectory (eq. 23), quaternion error (eqs. 13/27/30) and the law (eq. 20 or 34), wired.
+
+    ``q_WD_source``: an output port giving q_WD in place of the trajectory's (modular only).
+    """
     q_WD0, circle = _desired_start(hand.X_WE0, config)
     period = config.control_period
     w_d = np.asarray(config.desired_angular_velocity, float)
@@ -206,6 +210,8 @@ def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_
     )
     trajectory.set_name("desired_trajectory")
     if config.implementation is Implementation.FUSED:
+        if q_WD_source is not None:
+            raise ValueError("config field 'implementation': a desired-orientation source needs modular")
         # A constant desired orientation: the law calls the same path itself (the trajectory
         # system stays for the logs); a rotating one comes through the ports.
         inline = (path or circle, q_WD0) if angular_velocity is None else (None, None)
@@ -241,7 +247,9 @@ def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_
         connect(noise.get_output_port(), error.GetInputPort("X_WE"))
     else:
         connect(kinematics.GetOutputPort("X_WE"), error.GetInputPort("X_WE"))
-    connect(trajectory.GetOutputPort("quaternion_desired"), error.GetInputPort("quaternion_desired"))
+    if q_WD_source is None:
+        q_WD_source = trajectory.GetOutputPort("quaternion_desired")
+    connect(q_WD_source, error.GetInputPort("quaternion_desired"))
     for name in ("X_WE", "Jv_V_WE_W") + (("V_WE_W", "AsBias_WE_W") if needs_velocity else ()):
         connect(kinematics.GetOutputPort(name), law.GetInputPort(name))
     for name in ("X_WE_desired", "V_WE_desired", "A_WE_desired"):
@@ -358,12 +366,16 @@ def _add_joint_level(builder, config, hand: _Hand, law):
     return servo, state_port
 
 
-def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_velocity=None) -> BuiltDiagram:
+def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_velocity=None,
+                  desired_orientation=None) -> BuiltDiagram:
     """Assemble the closed loop described by ``config`` (validated first).
 
     ``path`` (a :mod:`qfb_drake.paths` callable) and ``angular_velocity`` (``t -> (w, ẇ)``)
     override the configuration's circle and constant ω_d, for users with their own trajectories.
-    ``meshcat``: a ``pydrake.geometry.Meshcat`` to draw into, or None.
+    ``desired_orientation``: a System with one output, q_WD (4), used instead of eq. 23's
+    orientation (the live view's sliders; ``implementation: modular``).
+    ``meshcat``: a ``pydrake.geometry.Meshcat`` to draw into, or None; the task overlays
+    (:mod:`qfb_drake.overlays`) are drawn with the arm.
     """
     validate(config)
     arm = resolve_arm(config.arm)
@@ -371,8 +383,13 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
     needs_velocity = config.joint_level is JointLevel.COMPUTED_TORQUE or config.law is Law.ACCELERATION
     free = arm is FREE_HAND
     hand = _add_free_hand(builder, config) if free else _add_arm(builder, config, arm, needs_velocity)
+    q_WD_source = None
+    if desired_orientation is not None:
+        q_WD_source = builder.AddSystem(desired_orientation).get_output_port()
     q_WD0, trajectory, error, law = _add_controller(
-        builder, config, hand, path, angular_velocity, needs_velocity)
+        builder, config, hand, path, angular_velocity, needs_velocity, q_WD_source)
+    if q_WD_source is None:
+        q_WD_source = trajectory.GetOutputPort("quaternion_desired")
     if free:
         command = "desired_acceleration" if config.law is Law.ACCELERATION else "velocity_command"
         builder.Connect(_held(builder, law.GetOutputPort(command), config.control_period),
@@ -401,7 +418,7 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         error_signals = [signal(error.GetOutputPort("error_telemetry"),
                                 [c for s in error_signals for c in s.columns])]
     signals = error_signals + [
-        signal(trajectory.GetOutputPort("quaternion_desired"), named("q_WD", WXYZ)),
+        signal(q_WD_source, named("q_WD", WXYZ)),
         signal(law.GetOutputPort("e_p_W"), named("e_p", XYZ)),
         signal(law.GetOutputPort("K0_used"), named("K0", range(9))),
         signal(kinematics.GetOutputPort("p_WE_W"), named("p_WE", XYZ)),
@@ -421,6 +438,13 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         params = MeshcatVisualizerParams()
         params.publish_period = max(config.log_period, 1.0 / 32.0)
         systems["visualizer"] = MeshcatVisualizer.AddToBuilder(builder, hand.scene_graph, meshcat, params)
+        from qfb_drake.overlays import add_task_overlay
+
+        systems["overlay"] = add_task_overlay(
+            builder, meshcat, kinematics.GetOutputPort("X_WE"), q_WD_source,
+            trajectory.GetOutputPort("X_WE_desired"), error.GetOutputPort("dq_W"), config.visual,
+            params.publish_period, None if desired_orientation is not None else config.duration,
+            path_source=trajectory)
 
     diagram = builder.Build()
     diagram.set_name("qfb_closed_loop")
