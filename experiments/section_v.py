@@ -6,8 +6,9 @@ down); K_p = I, K0 = 0.2 I; kinematic control (ideal rate servos, 1 ms control p
 eq. 20. Fig. 4 uses e0 = δq, Fig. 5 e0 = 2 δη δq.
 
 Writes into ``--out``: ``fig4_quaternion.*`` and ``fig5_euler.*`` (npz, csv, yaml, png, and
-``*_replay.html``, a meshcat replay that opens offline), ``comparison.png`` and
-``table.csv``/``table.md``; prints the table of ‖δq‖ at 10, 20, 30 s beside the closed form
+``*_replay.html``, a meshcat replay that opens offline, and ``*.html``, each run's report
+page), ``comparison.png``, ``table.csv``/``table.md`` and ``index.html`` (the experiment's
+report page: the table, the figures, both replays); prints the table of ‖δq‖ at 10, 20, 30 s beside the closed form
 (:mod:`qfb_drake.closed_form`, derivation in its docstring).
 
     python experiments/section_v.py --out results/section_v
@@ -24,6 +25,7 @@ import numpy as np
 
 from qfb_drake.config import FeedbackForm, SimulationConfig
 from qfb_drake.plots import plot_comparison
+from qfb_drake.report import write_experiment_report
 from qfb_drake.runner import fixed_axis_closed_form, run_to_folder
 from qfb_drake.visualization import start_meshcat
 
@@ -46,7 +48,8 @@ def run(out, duration: float = 40.0, arm: str = "t3_776", replay: bool = True,
         if progress:
             print(f"{stem}: {form.value} feedback, {duration:g} s simulated", file=sys.stderr)
         result = run_to_folder(config, out, stem, f"T3-776-like arm, section V — {title}",
-                               meshcat=meshcat, replay=replay, progress=progress)
+                               meshcat=meshcat, replay=replay, progress=progress,
+                               report_page=f"{stem}.html")
         if not result.completed:
             print(f"{stem}: {result.message}", file=sys.stderr)
         results[form] = result
@@ -60,6 +63,13 @@ def run(out, duration: float = 40.0, arm: str = "t3_776", replay: bool = True,
                      for f, r in results.items()}, out / "comparison.png",
                     "Section V: convergence of ‖δq‖ (eqs. 29 and 32)")
     write_table(rows, out)
+    files = [r.extras["files"] for r in results.values()]
+    write_experiment_report(
+        out, "Section V of Yuan (1988): Figs. 4 and 5 against eq. 22", {"‖δq‖ simulated and in "
+        "closed form (eq. 22)": rows}, [f["png"] for f in files] + [out / "comparison.png"],
+        [f["html"] for f in files if "html" in f], __doc__.split("\n\n")[0] + "\n\n"
+        + __doc__.split("\n\n")[1], links=[f["report"] for f in files],
+        formats={"relative_difference": "+.2e", "dq_norm_sim": ".6f", "dq_norm_closed_form": ".6f"})
     return {"results": results, "table": rows}
 
 

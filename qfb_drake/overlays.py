@@ -139,7 +139,7 @@ class TaskOverlay(LeafSystem):
 
     def __init__(self, meshcat, visual: VisualConfig | None = None, publish_period: float = 1 / 32,
                  path_points=None, trail_period: float | None = None, trail_segments: int = 400,
-                 frame_length: float = 0.12, arrow_length: float = 0.3, prefix: str = PREFIX):
+                 frame_length: float = 0.12, arrow_length: float = 0.4, prefix: str = PREFIX):
         LeafSystem.__init__(self)
         if not (math.isfinite(publish_period) and publish_period > 0.0):
             raise ValueError(f"overlay publish_period must be > 0; got {publish_period}")
@@ -184,7 +184,7 @@ class TaskOverlay(LeafSystem):
             set_triad(m, self.path("desired_frame"), 1.4 * self._frame_length, 0.003, 0.45)
             set_triad(m, self.path("hand_frame"), self._frame_length, 0.005)
         if v.show_error_axis:
-            set_arrow(m, self.path("error_axis"), self._arrow_length, 0.012, ERROR_AXIS_RGBA,
+            set_arrow(m, self.path("error_axis"), self._arrow_length, 0.02, ERROR_AXIS_RGBA,
                       tail=0.6 * self._arrow_length)
         if v.show_trail:
             unit = np.array([[0.0, 1.0], [0.0, 0.0], [0.0, 0.0]])

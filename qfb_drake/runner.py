@@ -10,6 +10,7 @@ from qfb_drake.closed_form import dq_norm as closed_form_dq_norm
 from qfb_drake.config import Law, SimulationConfig
 from qfb_drake.output import save_logs
 from qfb_drake.plots import plot_orientation_response
+from qfb_drake.report import write_run_report
 from qfb_drake.simulate import SimulationResult, simulate
 from qfb_drake.visualization import save_replay
 
@@ -36,10 +37,12 @@ def run_to_folder(
     replay: bool = True,
     progress: bool = True,
     realtime_rate: float = 0.0,
+    report_page: str | None = "index.html",
 ) -> SimulationResult:
     """Simulate ``config``; write ``stem``.npz/.csv/.yaml, ``stem``.png and ``stem``_replay.html.
 
-    The replay needs ``meshcat``; without one no replay is written.
+    The replay needs ``meshcat``; without one no replay is written. ``report_page``: the run's
+    report page (:func:`qfb_drake.report.write_run_report`) in ``folder``, or None for none.
     """
     folder = Path(folder)
     if meshcat is not None:
@@ -52,5 +55,7 @@ def run_to_folder(
     files["png"] = plot_orientation_response(result, folder / f"{stem}.png", title, closed)
     if replay and meshcat is not None:
         files["html"] = save_replay(meshcat, folder / f"{stem}_replay.html")
+    if report_page is not None:
+        files["report"] = write_run_report(folder, result, stem, title, dict(files), page=report_page)
     result.extras["files"] = files
     return result

@@ -122,6 +122,7 @@ class Browser:
         self.width, self.height, self.timeout = width, height, timeout
         self.console: list[dict] = []  # {"level", "text"} of every console/log message
         self.exceptions: list[str] = []
+        self.contexts: list[dict] = []  # JavaScript execution contexts (one per frame and world)
         self._id = 0
 
     def __enter__(self) -> "Browser":
@@ -170,6 +171,10 @@ class Browser:
         elif method == "Runtime.exceptionThrown":
             details = params["exceptionDetails"]
             self.exceptions.append(details.get("exception", {}).get("description", details["text"]))
+        elif method == "Runtime.executionContextCreated":
+            self.contexts.append(params["context"])
+        elif method == "Runtime.executionContextsCleared":
+            self.contexts = []
         elif method == "Log.entryAdded":
             entry = params["entry"]
             self.console.append({"level": entry["level"], "text": f"{entry.get('url', '')}: {entry['text']}"})
@@ -206,21 +211,38 @@ class Browser:
     def open(self, path: Path) -> None:
         """Load a local file and wait for its load event."""
         self._events = []
+        self.contexts = []
         self.call("Page.navigate", url=Path(path).resolve().as_uri())
         self.wait_for_event("Page.loadEventFired")
 
-    def evaluate(self, expression: str, await_promise: bool = False):
-        """The value of a JavaScript expression in the page (exceptions raise RuntimeError)."""
+    def frame_context(self, timeout: float = 30.0) -> int:
+        """The id of the JavaScript context of the page's (first) iframe, once it exists."""
+        main = self.call("Page.getFrameTree")["frameTree"]["frame"]["id"]
+        deadline = time.monotonic() + timeout
+        while True:
+            self.evaluate("0")  # lets pending events in
+            for c in self.contexts:
+                aux = c.get("auxData", {})
+                if aux.get("isDefault") and aux.get("frameId") != main:
+                    return c["id"]
+            if time.monotonic() > deadline:
+                raise TimeoutError("no iframe context")
+            time.sleep(0.1)
+
+    def evaluate(self, expression: str, await_promise: bool = False, context: int | None = None):
+        """The value of a JavaScript expression in the page, or in the execution context
+        ``context`` (see :meth:`frame_context`); exceptions raise RuntimeError."""
+        extra = {} if context is None else {"contextId": context}
         result = self.call("Runtime.evaluate", expression=expression, returnByValue=True,
-                           awaitPromise=await_promise)
+                           awaitPromise=await_promise, **extra)
         if "exceptionDetails" in result:
             raise RuntimeError(f"{expression!r}: {result['exceptionDetails']}")
         return result["result"].get("value")
 
-    def wait_until(self, expression: str, timeout: float = 30.0) -> None:
+    def wait_until(self, expression: str, timeout: float = 30.0, context: int | None = None) -> None:
         """Poll a JavaScript condition until it is true."""
         deadline = time.monotonic() + timeout
-        while not self.evaluate(expression):
+        while not self.evaluate(expression, context=context):
             if time.monotonic() > deadline:
                 raise TimeoutError(expression)
             time.sleep(0.1)

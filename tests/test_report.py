@@ -1,0 +1,126 @@
+"""The report pages: offline, complete, and drawn in headless Chromium (arm, overlays, animation).
+
+The browser part needs Debian's ``chromium`` (CI installs it) and skips without it. Colours:
+the arm's orange link is the model's ``0.95 0.45 0.08`` (models/t3_776.urdf); the overlays use
+:mod:`qfb_drake.overlays`' colours. Lit surfaces change brightness, not hue, so pixels are told
+apart by hue bands rather than exact values.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qfb_drake import SimulationConfig
+from qfb_drake.report import write_experiment_report
+from qfb_drake.runner import run_to_folder
+from qfb_drake.visualization import start_meshcat
+
+from browser import Browser, chromium_available, decode_png
+
+DURATION = 3.0
+
+
+class _Links(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.links: list[str] = []
+
+    def handle_starttag(self, tag, attrs):
+        for name, value in attrs:
+            if name in ("src", "href") and value:
+                self.links.append(value)
+
+
+def links(page: Path) -> list[str]:
+    parser = _Links()
+    parser.feed(page.read_text())
+    return parser.links
+
+
+@pytest.fixture(scope="module")
+def run_folder(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("run")
+    result = run_to_folder(SimulationConfig(duration=DURATION), folder, "run", "section V, 3 s",
+                           meshcat=start_meshcat(), progress=False)
+    assert result.completed
+    return folder, result
+
+
+def test_run_page_has_every_part_and_no_network_resource(run_folder):
+    folder, result = run_folder
+    page = folder / "index.html"
+    assert result.extras["files"]["report"] == page
+    text = page.read_text()
+    for needed in ("run_replay.html", "run.png", "Final and peak values", "Configuration",
+                   "Health", "offset_angle_deg: 90.0"):
+        assert needed in text, needed
+    for link in links(page):  # every resource is a file beside the page
+        assert not re.match(r"^[a-z]+:|^//", link), link
+        assert (folder / link).exists(), link
+    # The table's final ‖δq‖ is the log's last sample.
+    assert f"{result['dq_norm'][-1]:.4g}" in text
+    # The replay page loads nothing from outside either (its scripts are inline).
+    replay = (folder / "run_replay.html").read_text()
+    assert not re.search(r"<(script|link|img)[^>]+(src|href)=\"(https?:)?//", replay)
+
+
+def test_experiment_page(tmp_path):
+    (tmp_path / "a.png").write_bytes(b"\x89PNG\r\n\x1a\n")
+    page = write_experiment_report(tmp_path, "An experiment", {"results": [
+        {"case": "x", "value": 1.23456789, "inf": float("inf")}]}, [tmp_path / "a.png"],
+        text="First paragraph.\n\nSecond.")
+    text = page.read_text()
+    assert "<img src=\"a.png\"" in text and "1.235" in text and "∞" in text
+    assert text.count("<p>") == 2
+    with pytest.raises(ValueError, match="not inside"):
+        write_experiment_report(tmp_path, "x", {}, [Path("/elsewhere.png")])
+
+
+def _fraction(image: np.ndarray, test) -> float:
+    r, g, b = (image[..., i].astype(int) for i in range(3))
+    return float(np.mean(test(r, g, b)))
+
+
+ORANGE_ARM = lambda r, g, b: (r > 120) & (r - g > 60) & (g - b > 20)  # noqa: E731
+MAGENTA_PATH = lambda r, g, b: (r > 100) & (b > 100) & (r - g > 60) & (b - g > 60)  # noqa: E731
+YELLOW_ARROW = lambda r, g, b: (r > 120) & (g > 0.8 * r) & (g < 1.02 * r) & (b < 0.35 * r)  # noqa: E731
+
+
+@pytest.mark.skipif(not chromium_available(), reason="needs Debian's chromium (/usr/bin/chromium)")
+def test_report_page_renders_the_arm_overlays_and_animation(run_folder):
+    folder, _ = run_folder
+    with Browser(width=1000, height=900) as browser:
+        browser.open(folder / "index.html")
+        frame = browser.frame_context()
+        browser.wait_until("typeof viewer !== 'undefined' && viewer.animator.duration > 0",
+                           context=frame)
+        assert browser.evaluate("viewer.animator.duration", context=frame) == pytest.approx(
+            DURATION, abs=1 / 32)
+        browser.evaluate("document.querySelector('iframe').scrollIntoView(); 0")
+        box = browser.evaluate("(() => { const r = document.querySelector('iframe')"
+                               ".getBoundingClientRect(); return [r.left, r.top, r.right, r.bottom]; })()")
+        x0, y0, x1, y1 = (int(round(v)) for v in box)
+        shots = {}
+        for t in (0.0, DURATION):  # drive the time slider (Animations > default > time)
+            browser.evaluate(f"viewer.animator.pause(); viewer.animator.time_scrubber.setValue({t}); 0",
+                             context=frame)
+            assert browser.evaluate("viewer.animator.time", context=frame) == pytest.approx(t)
+            time.sleep(0.5)
+            shots[t] = decode_png(browser.screenshot())[y0 + 2:y1 - 2, x0 + 2:x1 - 2]
+        errors = browser.errors()
+    assert not errors, errors
+    start, end = shots[0.0], shots[DURATION]
+    assert _fraction(start, ORANGE_ARM) > 0.01  # the arm's orange links
+    assert _fraction(start, MAGENTA_PATH) > 5e-5  # the desired path (a 1-pixel line)
+    assert _fraction(start, YELLOW_ARROW) > 1e-4  # the error arrow, ‖δq‖ = 0.71 at t = 0
+    # The arm moves between the two times: the orange pixels are not the same ones.
+    orange0, orange1 = ORANGE_ARM(*(start[..., i].astype(int) for i in range(3))), \
+        ORANGE_ARM(*(end[..., i].astype(int) for i in range(3)))
+    assert np.mean(orange0 != orange1) > 0.005
+    assert np.mean(np.any(start != end, axis=2)) > 0.01
