@@ -37,7 +37,7 @@ fixed-axis ODE φ̈ = −Kω φ̇ − |K0 e0|(φ) integrated by RK4
 
 Writes into ``--out``: ``rate.csv/.md``, ``acceleration.csv/.md``, ``gain.csv/.md`` (the
 eq. 44 sweep 179°, 179.9°, 179.99°, 180°), ``runs.npz`` (t, φ, δη, V, K0_used, … of every
-run) and ``near_180.png``; prints the three tables.
+run), ``near_180.png`` and ``index.html`` (the report page); prints the three tables.
 
     python experiments/near_180.py --out results/near_180
 """
@@ -51,6 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from qfb_drake.plots import save_figure
+from qfb_drake.report import write_experiment_report
 from qfb_drake import SimulationConfig, simulate
 from qfb_drake import analysis as an
 from qfb_drake import closed_form
@@ -171,7 +172,11 @@ def run(out, short: bool = False, control_period: float = 1e-3, progress: bool =
                "eq44_gain_0": ".4g"}
     texts = {name: an.write_table(rows, out, name, formats) for name, rows in tables.items()}
     an.save_runs(runs, out / "runs.npz")
-    plot(runs, out / "near_180.png", sweep, sweep_axis)
+    figure = plot(runs, out / "near_180.png", sweep, sweep_axis)
+    write_experiment_report(out, "At and near 180°: δq and Euler-rotation feedback",
+                            {f"resolved {name}" if name != "gain" else "eq. 44 gain near 180°": rows
+                             for name, rows in tables.items()}, [figure], formats=formats,
+                            text=__doc__.split("\n\n")[0] + "\n\n" + __doc__.split("\n\n")[1])
     return {**tables, "runs": runs, "texts": texts}
 
 

@@ -21,8 +21,15 @@ applied sign at the 1 ms updates; HYBRID: jumps of h), the time of the last swit
 time after which the *true* error (recomputed from the logged joint angles, without noise) stays
 below 170°, beside the noiseless closed form (2/k) ln(tan 45° / tan 42.5°) = 0.350 s.
 
+Also per run the rotation the (true) hand travelled, Σ of the angles between successive logged
+orientations (:func:`qfb_drake.analysis.total_rotation`): chattering shows as travel beyond the
+180° − φ(T) that closing the error needs.
+
 Writes into ``--out``: ``runs.csv/.md`` (one row per run), ``table.csv/.md`` (per noise level
-and policy, over the seeds), ``runs.npz`` and ``noise_near_180.png``; prints the summary table.
+and policy, over the seeds), ``runs.npz``, ``noise_near_180.png`` (seed 0 of the first noise
+level: per policy δη used and measured, the hysteresis band ±δ or the switching line δη = 0,
+every sign switch marked), ``rotation_travelled.png`` (bars per policy and noise level over the
+seeds) and ``index.html`` (the report page); prints the summary table.
 
     python experiments/noise_near_180.py --out results/noise_near_180
 """
@@ -35,7 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
-from qfb_drake.plots import save_figure
+from qfb_drake.figures_180 import plot_rotation_travelled, plot_sign_switches, switch_times
+from qfb_drake.report import write_experiment_report
 from qfb_drake import SimulationConfig, simulate
 from qfb_drake import analysis as an
 from qfb_drake import closed_form
@@ -77,7 +85,9 @@ def measure(result, label: str, sigma_deg: float, seed: int) -> dict:
         "t_leave_s": an.time_to_leave(t, np.degrees(phi_true), LEVEL_DEG),
         "noise_rms_deg": float(np.degrees(np.sqrt(np.mean(noise**2)))),
         "max_deta_noise": float(np.max(deta_noise)),
-        "phiT_true_deg": float(np.degrees(phi_true[-1])), "completed": result.completed,
+        "phiT_true_deg": float(np.degrees(phi_true[-1])),
+        "rotation_deg": float(np.degrees(an.total_rotation(q_true))),
+        "completed": result.completed,
     }
 
 
@@ -100,6 +110,7 @@ def summarize(rows: list[dict], k0: float) -> list[dict]:
                 "t_leave_min_s": float(leave.min()), "t_leave_mean_s": float(leave.mean()),
                 "t_leave_max_s": float(leave.max()), "t_leave_noiseless_s": expected,
                 "max_deta_noise": max(r["max_deta_noise"] for r in group),
+                "rotation_mean_deg": float(np.mean([r["rotation_deg"] for r in group])),
                 "sin_sigma_half": float(np.sin(np.radians(sigma) / 2.0)),
             })
     return out
@@ -111,7 +122,7 @@ def run(out, short: bool = False, seeds: int = 8, sigmas=(1.0, 3.0), k0: float =
     out = Path(out)
     policies = POLICIES
     if short:
-        seeds, sigmas, duration, policies = 3, (1.0,), 1.0, POLICIES[:2]
+        seeds, sigmas, duration, policies = 3, (1.0,), 1.0, (POLICIES[0], POLICIES[1], POLICIES[3])
     rows, runs = [], {}
     for sigma in sigmas:
         for label, policy, delta in policies:
@@ -129,44 +140,47 @@ def run(out, short: bool = False, seeds: int = 8, sigmas=(1.0, 3.0), k0: float =
     text = an.write_table(table, out, "table", {"max_deta_noise": ".3g", "sin_sigma_half": ".3g",
                                                  "switches_mean": ".1f"})
     an.save_runs(runs, out / "runs.npz")
-    plot(runs, out / "noise_near_180.png")
+    figures = plot(runs, rows, out)
+    write_experiment_report(out, "Orientation noise at 180°: shortest, hybrid and continuous signs",
+                            {"per noise level and policy": table, "every run": rows}, figures,
+                            text=__doc__.split("\n\n")[0] + "\n\n" + __doc__.split("\n\n")[1])
     return {"rows": rows, "table": table, "runs": runs, "text": text}
 
 
-def plot(runs: dict, path: Path) -> Path:
-    """Seed 0 of the first noise level: δη used, the sign h and the switch count per policy."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def plot(runs: dict, rows: list[dict], out: Path) -> list[Path]:
+    """``noise_near_180.png``: seed 0 of the first noise level, δη with the band and the switches
+    per policy; ``rotation_travelled.png``: the travel per policy and noise level (all seeds)."""
     sigma = next(iter(runs)).split("|")[0]
-    fig, axes = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
-    for i, (label, _, _) in enumerate(POLICIES):
-        result = runs.get(f"{sigma}|{label}|0")
-        if result is None:
-            continue
-        style = dict(color=f"C{i}", lw=1.0, label=label)
-        axes[0].plot(result.t, result["deta"], **style)
-        axes[1].plot(result.t, result["h"] + 0.05 * i, drawstyle="steps-post", **style)
-        axes[2].plot(result.t, result["switch_count"], drawstyle="steps-post", **style)
-    axes[0].set_ylabel("δη used by the law")
-    axes[1].set_ylabel("sign h (offset for legibility)")
-    axes[2].set_ylabel("switch count")
-    axes[2].set_xlabel("time (s)")
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
-    axes[0].set_title(f"start at 180°, {sigma}° rms orientation noise redrawn every 1 ms (seed 0)")
-    axes[0].set_xlim(0.0, 0.6)
-    return save_figure(fig, path)
+    seed0 = {label: runs[f"{sigma}|{label}|0"] for label, _, _ in POLICIES
+             if f"{sigma}|{label}|0" in runs}
+    last = max((float(switch_times(r)[-1]) for r in seed0.values() if len(switch_times(r))),
+               default=0.0)
+    t_end = min(r.t[-1] for r in seed0.values())
+    sign_figure = plot_sign_switches(
+        seed0, out / "noise_near_180.png",
+        f"start at 180°, {sigma}° rms orientation noise redrawn every 1 ms (seed 0): "
+        "the sign the law applies", t_max=min(t_end, max(0.6, 1.2 * last)))
+    sigmas = sorted({r["sigma_deg"] for r in rows})
+    travel, needed = {}, {}
+    for s in sigmas:
+        for label, _, _ in POLICIES:
+            group = [r for r in rows if r["sigma_deg"] == s and r["policy"] == label]
+            if group:
+                name = f"{label}\nσ = {s:g}°" if len(sigmas) > 1 else label
+                travel[name] = [r["rotation_deg"] for r in group]
+                needed[name] = 180.0 - float(np.mean([r["phiT_true_deg"] for r in group]))
+    travel_figure = plot_rotation_travelled(
+        travel, out / "rotation_travelled.png",
+        "rotation travelled by the true hand from 180° (all seeds)", needed,
+        "error closed, 180° − φ(T)")
+    return [sign_figure, travel_figure]
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="results/noise_near_180", help="output folder")
     parser.add_argument("--short", action="store_true",
-                        help="σ = 1°, 3 seeds, shortest and hybrid δ = 0.2, 1 s runs (tests)")
+                        help="σ = 1°, 3 seeds, shortest, hybrid δ = 0.2 and continuous, 1 s runs (tests)")
     parser.add_argument("--seeds", type=int, default=8)
     parser.add_argument("--sigma", type=float, nargs="+", default=[1.0, 3.0], help="rms, deg")
     parser.add_argument("--quiet", action="store_true")

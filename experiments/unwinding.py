@@ -21,7 +21,9 @@ travel must be φ(0) − φ(T) of the fixed-axis references: the closed form for
 (:func:`qfb_drake.closed_form.error_angle`, valid up to φ0 < 360°), the RK4 solution of
 φ̈ = −Kω φ̇ − sin(φ/2) for the acceleration law (:func:`~qfb_drake.analysis.acceleration_law_angle`).
 
-Writes into ``--out``: ``table.csv/.md``, ``runs.npz`` and ``unwinding.png``; prints the table.
+Writes into ``--out``: ``table.csv/.md``, ``runs.npz``, ``unwinding.png``, ``rotation_travelled.png``
+(bars of the rotation travelled per law and policy, marked with the 30° − φ(T) closed) and
+``index.html`` (the report page); prints the table.
 
     python experiments/unwinding.py --out results/unwinding
 """
@@ -34,7 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
+from qfb_drake.figures_180 import plot_rotation_travelled
 from qfb_drake.plots import save_figure
+from qfb_drake.report import write_experiment_report
 from qfb_drake import SimulationConfig, simulate
 from qfb_drake import analysis as an
 from qfb_drake import closed_form
@@ -96,8 +100,21 @@ def run(out, short: bool = False, control_period: float = 1e-3, progress: bool =
                                                 "rotation_deg": ".2f", "rotation_ref_deg": ".2f",
                                                 "phiT_deg": ".3g", "phiT_ref_deg": ".3g"})
     an.save_runs(runs, out / "runs.npz")
-    plot(runs, out / "unwinding.png")
+    figures = [plot(runs, out / "unwinding.png"), plot_travel(rows, out / "rotation_travelled.png")]
+    write_experiment_report(out, "Unwinding: a 30° error with δη(0) < 0 under each sign policy",
+                            {"per law and policy": rows}, figures,
+                            text=__doc__.split("\n\n")[0] + "\n\n" + __doc__.split("\n\n")[1])
     return {"table": rows, "runs": runs, "text": text}
+
+
+def plot_travel(rows: list[dict], path: Path) -> Path:
+    """Bars: the rotation travelled per law and policy, marked with the 30° − φ(T) closed."""
+    several = len({r["law"] for r in rows}) > 1
+    name = lambda r: f"{r['law']}\n{r['policy']}" if several else r["policy"]  # noqa: E731
+    return plot_rotation_travelled(
+        {name(r): [r["rotation_deg"]] for r in rows}, path,
+        "rotation travelled by the hand for a 30° error (δη(0) = −0.966)",
+        {name(r): 30.0 - r["physical_error_T_deg"] for r in rows}, "error closed, 30° − φ(T)")
 
 
 def plot(runs: dict, path: Path) -> Path:

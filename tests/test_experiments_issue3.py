@@ -104,6 +104,8 @@ def test_unwinding(tmp_path):
         assert rows[policy]["rotation_deg"] == pytest.approx(30.0, abs=0.05)
         assert rows[policy]["h_0"] == -1.0
     assert (out / "unwinding.png").stat().st_size > 10_000
+    assert (out / "rotation_travelled.png").stat().st_size > 10_000
+    assert "rotation_travelled.png" in (out / "index.html").read_text()
     assert np.load(out / "runs.npz")["rate|continuous/q_WE"].shape[1] == 4
 
 
@@ -125,6 +127,16 @@ def test_noise_near_180(tmp_path):
         assert r["switches"] >= 1
         assert r["t_leave_s"] >= noiseless - 2e-3  # no policy leaves faster than full speed
     assert np.mean([r["t_leave_s"] for r in shortest]) > noiseless + 0.01
+    # The true hand travels at least the error it closed, 180° − φ(T); the hybrid sign adds only
+    # the noise's jitter: per 2 ms log step at most K0 · 2 ms · 3σ/2 (a 3σ draw moves δq by
+    # ≤ sin(3σ/2)), 500 steps: ≤ 0.5 · 0.002 · 1.5° · 500 = 0.75°.
+    for r in runs:
+        assert r["rotation_deg"] >= 180.0 - r["phiT_true_deg"] - 1e-6
+    for r in hybrid:
+        assert r["rotation_deg"] - (180.0 - r["phiT_true_deg"]) <= 0.75
+    assert {r["policy"] for r in runs} == {"shortest", "hybrid δ=0.2", "continuous"}
+    page = (out / "index.html").read_text()
+    assert "noise_near_180.png" in page and "rotation_travelled.png" in page
 
 
 def test_lyapunov(tmp_path):
