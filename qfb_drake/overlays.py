@@ -16,7 +16,8 @@ It draws, under ``/drake/task``:
   X_WE; the desired one is longer and half transparent;
 * ``error_axis``: an arrow through the hand along δq_W = sin(φ/2) r_W (the error rotation axis
   r_W in W, eq. 27; its shaft starts behind the hand so that it shows when the axis points into
-  the arm), scaled by ‖δq_W‖ = sin(φ/2): it shrinks to nothing as the error closes;
+  the arm), its length scaled by ‖δq_W‖ = sin(φ/2) and its thickness by √‖δq_W‖ (so that a
+  small error stays visible beside the triads): it shrinks to nothing as the error closes;
 * ``trail``: the hand's path so far, as line segments.
 
 Meshcat records ``SetTransform`` and ``SetProperty`` with a recording time into the replay's
@@ -50,6 +51,12 @@ TRAIL_RGBA = Rgba(0.0, 0.75, 0.75, 1.0)  # cyan
 AXIS_RGB = ((0.9, 0.1, 0.1), (0.1, 0.75, 0.1), (0.1, 0.2, 0.95))
 #: Below this scale the arrow is drawn at this scale (a zero scale makes a singular matrix).
 MIN_ARROW_SCALE = 1e-4
+
+
+def arrow_scale(dq_norm: float) -> list[float]:
+    """The error arrow's ``scale``: √‖δq‖ across, ‖δq‖ along (at least MIN_ARROW_SCALE)."""
+    s = max(float(dq_norm), MIN_ARROW_SCALE)
+    return [math.sqrt(s), math.sqrt(s), s]
 
 
 def _aligning_rotation(axis, direction) -> RotationMatrix:
@@ -211,7 +218,7 @@ class TaskOverlay(LeafSystem):
             norm = float(np.linalg.norm(dq_W))
             R = _aligning_rotation([0.0, 0.0, 1.0], dq_W) if norm > 0.0 else RotationMatrix()
             m.SetTransform(self.path("error_axis"), RigidTransform(R, X_WE.translation()), t)
-            m.SetProperty(self.path("error_axis"), "scale", [max(norm, MIN_ARROW_SCALE)] * 3, t)
+            m.SetProperty(self.path("error_axis"), "scale", arrow_scale(norm), t)
         return EventStatus.Succeeded()
 
     def _publish_trail(self, context) -> EventStatus:

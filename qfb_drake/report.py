@@ -12,6 +12,7 @@ so they open offline (the replay page carries meshcat's JavaScript itself).
 from __future__ import annotations
 
 import html
+import json
 from pathlib import Path
 
 import numpy as np
@@ -114,12 +115,27 @@ def run_summary(result) -> list[dict]:
 
 
 def _health_section(health) -> list[str]:
+    """The health record: its summary line (coloured by status), its warnings, its columns."""
     if health is None:
         return ["<h2>Health</h2>\n<p>No health record for this run.</p>"]
-    body = ["<h2>Health</h2>", f"<p>{html.escape(health.summary_line())}</p>"]
-    record = health.to_dict()
-    body.append("<pre>" + html.escape(yaml.safe_dump(record, sort_keys=False, allow_unicode=True))
-                + "</pre>")
+    record = dict(health.to_dict())
+    status = str(record.get("status", ""))
+    kind = ("ok" if status == "completed" else "warn" if status.startswith("completed")
+            else "fail" if status else "")
+    body = ["<h2>Health</h2>",
+            f"<p class=\"{kind}\"><b>{html.escape(health.summary_line())}</b></p>"]
+    warnings = record.get("warnings", "[]")
+    try:
+        warnings = json.loads(warnings) if isinstance(warnings, str) else list(warnings)
+    except ValueError:
+        warnings = [warnings]
+    if warnings:
+        body.append("<ul>" + "".join(f"<li class=\"warn\">{html.escape(str(w))}</li>"
+                                     for w in warnings) + "</ul>")
+    rows = [{"field": k, "value": v if isinstance(v, (int, float, bool)) else str(v)}
+            for k, v in record.items() if k not in ("status", "warnings")]
+    body.append("<details><summary>every field of the record</summary>"
+                + html_table(rows) + "</details>")
     return body
 
 

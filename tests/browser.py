@@ -208,11 +208,13 @@ class Browser:
 
     # ------------------------------------------------------------------ page
 
-    def open(self, path: Path) -> None:
-        """Load a local file and wait for its load event."""
+    def open(self, path) -> None:
+        """Load a local file (a Path) or a URL (a str starting with http://) and wait for its
+        load event."""
         self._events = []
         self.contexts = []
-        self.call("Page.navigate", url=Path(path).resolve().as_uri())
+        url = path if isinstance(path, str) and path.startswith("http") else Path(path).resolve().as_uri()
+        self.call("Page.navigate", url=url)
         self.wait_for_event("Page.loadEventFired")
 
     def frame_context(self, timeout: float = 30.0) -> int:

@@ -13,6 +13,8 @@ bound (with a factor 2 for margin). The simulator is stepped by hand (no real-ti
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from pydrake.common.eigen_geometry import Quaternion
@@ -23,6 +25,8 @@ from qfb_drake import analysis as an
 from qfb_drake.control_terms import FeedbackForm
 from qfb_drake.live import FEEDBACK, K0_SLIDER, KP_SLIDER, PITCH, ROLL, STOP, YAW, LiveView
 from qfb_drake.visualization import start_meshcat
+
+from browser import Browser, chromium_available
 
 H, STEP = 1e-3, 0.1
 
@@ -103,3 +107,23 @@ def test_stop_button(view):
     view.meshcat.SetSliderValue(YAW, view.meshcat.GetSliderValue(YAW))  # no change: nothing applied
     assert not view.apply_controls()
     assert STOP in view.meshcat.GetButtonNames()
+
+
+@pytest.mark.skipif(not chromium_available(), reason="needs Debian's chromium (/usr/bin/chromium)")
+def test_live_page_shows_the_controls_and_its_stop_button_stops(view):
+    assert view.advance(STEP)
+    with Browser() as browser:
+        browser.open(view.meshcat.web_url())
+        names = "[...document.querySelectorAll('.dg li.cr')].map(e => e.textContent.trim())"
+        browser.wait_until(f"{names}.includes('Stop')")
+        shown = browser.evaluate(names)
+        for name in (ROLL, PITCH, YAW, KP_SLIDER, K0_SLIDER, FEEDBACK, STOP):
+            assert name in shown, name
+        assert not view.stop_requested()
+        browser.evaluate("[...document.querySelectorAll('.dg li.cr.function')].find("
+                         "e => e.textContent.trim() == 'Stop').querySelector('.property-name').click(); 0")
+        deadline = time.monotonic() + 10.0
+        while not view.stop_requested() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert view.stop_requested()
+        assert not browser.errors(), browser.errors()

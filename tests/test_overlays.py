@@ -61,10 +61,10 @@ def test_error_arrow_shrinks_with_dq_as_eq22_says(recorded):
     arrow = tracks[f"{PREFIX}/error_axis"]
     frames = np.array([f for f, _ in arrow[".scale"]])
     scale = np.array([v for _, v in arrow[".scale"]])
-    assert np.allclose(scale, scale[:, :1])  # uniform
     expected = closed_form.dq_norm(frames / fps, np.pi / 2, K0, "quaternion")
-    np.testing.assert_allclose(scale[:, 0], expected, atol=K0**2 * H * T)
-    assert np.all(np.diff(scale[:, 0]) < 0.0)  # shrinks monotonically as the error closes
+    np.testing.assert_allclose(scale[:, 2], expected, atol=K0**2 * H * T)  # length ∝ ‖δq‖
+    np.testing.assert_allclose(scale[:, :2], np.sqrt(scale[:, 2:]) * [1, 1], rtol=1e-12)
+    assert np.all(np.diff(scale[:, 2]) < 0.0)  # shrinks monotonically as the error closes
     # the arrow's +z is the error axis, the world vertical, all along
     for _, value in arrow[".quaternion"]:
         assert rotation(value)[:, 2] @ np.array([0.0, 0.0, 1.0]) > 1.0 - 1e-9

@@ -124,3 +124,35 @@ def test_report_page_renders_the_arm_overlays_and_animation(run_folder):
         ORANGE_ARM(*(end[..., i].astype(int) for i in range(3)))
     assert np.mean(orange0 != orange1) > 0.005
     assert np.mean(np.any(start != end, axis=2)) > 0.01
+
+
+class _Health:
+    """The interface of qfb_drake.health.RunHealth that the page reads."""
+
+    def __init__(self, status, warnings):
+        self.status, self._warnings = status, warnings
+
+    def summary_line(self):
+        return f"{self.status} | peak ‖e_p‖ 0.02 m"
+
+    def to_dict(self):
+        import json
+
+        return {"status": self.status, "warnings": json.dumps(self._warnings), "ticks": 3000,
+                "peak_position_error": 0.02}
+
+
+def test_run_page_shows_a_health_record(run_folder):
+    from qfb_drake.report import write_run_report
+
+    folder, result = run_folder
+    page = write_run_report(folder, result, "run", "t", health=_Health(
+        "completed with warnings: joint 1 past its limit", ["joint 1 past its limit by 0.1 rad"]),
+        page="health.html")
+    text = page.read_text()
+    assert "<p class=\"warn\"><b>completed with warnings: joint 1 past its limit | peak" in text
+    assert "<li class=\"warn\">joint 1 past its limit by 0.1 rad</li>" in text
+    assert "<td class=\"name\">peak_position_error</td><td>0.02</td>" in text
+    ok = write_run_report(folder, result, "run", "t", health=_Health("completed", []),
+                          page="ok.html").read_text()
+    assert "<p class=\"ok\">" in ok and "<li" not in ok.split("Health")[1].split("Replay")[0]
