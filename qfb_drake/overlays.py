@@ -241,7 +241,7 @@ class TaskOverlay(LeafSystem):
 def add_task_overlay(builder, meshcat, X_WE, quaternion_desired, X_WE_desired, dq_W,
                      visual: VisualConfig | None = None, publish_period: float = 1 / 32,
                      duration: float | None = None, path_source=None,
-                     max_trail_segments: int = 400) -> TaskOverlay:
+                     max_trail_segments: int = 200) -> TaskOverlay:
     """Add a :class:`TaskOverlay` to ``builder``, wire it to the given output ports, frame the
     camera on the task and return it.
 
