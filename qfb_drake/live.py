@@ -14,9 +14,10 @@ The desired position is held where the hand starts (the configuration's circle s
 parameter in the Context) the loop sets from the sliders, through ``build_diagram``'s
 ``desired_orientation`` argument, so the diagram is the same closed loop as ``qfb`` runs. The
 loop reads the controls, then advances the simulator by ``--step`` seconds at real time,
-until Stop. Gains and the feedback form are changed in the law's and the error's Context when
-they offer ``set_gains`` / ``set_feedback``; otherwise (before those land) by setting the
-systems' gain and form attributes and invalidating the Context's caches.
+until Stop. Gains and the feedback form are numeric parameters in the law's (and the error's)
+Context (:meth:`qfb_drake.diagram.BuiltDiagram.set_gains` / ``set_feedback``). A change takes
+effect at the next control tick (the held command applies until then, as on a digital
+controller).
 """
 
 from __future__ import annotations
@@ -27,12 +28,12 @@ import sys
 import numpy as np
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RollPitchYaw, RotationMatrix
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import InitializeParams, Simulator
 from pydrake.systems.primitives import ConstantVectorSource
 
 from qfb_drake import quaternion as quat
-from qfb_drake.config import FeedbackForm, Implementation, Law, SimulationConfig, validate
-from qfb_drake.control_terms import ControlFailure, gain_matrix
+from qfb_drake.config import FeedbackForm, SimulationConfig, validate
+from qfb_drake.control_terms import ControlFailure
 
 ROLL, PITCH, YAW = "roll (deg)", "pitch (deg)", "yaw (deg)"
 KP_SLIDER, K0_SLIDER, FEEDBACK, STOP = "Kp", "K0", "feedback (0 = δq, 1 = 2δη δq)", "Stop"
@@ -40,12 +41,11 @@ FORMS = (FeedbackForm.QUATERNION, FeedbackForm.EULER_ROTATION)
 
 
 def live_config(config: SimulationConfig) -> SimulationConfig:
-    """``config`` for the live view: position held (circle speed 0), modular systems."""
+    """``config`` for the live view: position held (circle speed 0), no desired rotation rate."""
     import copy
 
     config = copy.deepcopy(config)
     config.circle.speed = 0.0
-    config.implementation = Implementation.MODULAR
     config.desired_angular_velocity = [0.0, 0.0, 0.0]
     validate(config)
     return config
@@ -74,7 +74,7 @@ class LiveView:
         self._source_context = self.source.GetMyMutableContextFromRoot(self.context)
         self.set_desired(self.built.q_WD0)
         initialize(self.built, self.context)
-        self.simulator.Initialize()
+        self.simulator.Initialize(InitializeParams(suppress_initialization_events=True))
         rpy = np.degrees(RollPitchYaw(RotationMatrix(Quaternion(self.built.q_WD0))).vector())
         K0 = float(np.ravel(self.config.resolved_K0())[0])
         Kp = float(np.ravel(self.config.Kp)[0])
@@ -105,27 +105,10 @@ class LiveView:
             -q if q @ previous < 0.0 else q)
 
     def set_gains(self, Kp: float, K0: float) -> None:
-        law = self.built.systems["law"]
-        law_context = law.GetMyMutableContextFromRoot(self.context)
-        if hasattr(law, "set_gains"):
-            law.set_gains(law_context, Kp=Kp, K0=K0)
-            return
-        law._Kp = gain_matrix(Kp, "Kp")
-        if self.config.law is Law.RATE:
-            law._K0 = gain_matrix(K0, "K0")
-        else:
-            law._k0 = float(K0)
-        self.context.get_mutable_continuous_state_vector()  # invalidates what depends on it
+        self.built.set_gains(self.context, Kp=Kp, K0=K0)
 
     def set_feedback(self, form: FeedbackForm) -> None:
-        form = FeedbackForm(form)
-        for name in ("error", "law"):
-            system = self.built.systems[name]
-            if hasattr(system, "set_feedback"):
-                system.set_feedback(system.GetMyMutableContextFromRoot(self.context), form)
-            else:
-                system._feedback = form
-        self.context.get_mutable_continuous_state_vector()
+        self.built.set_feedback(self.context, FeedbackForm(form))
 
     def apply_controls(self) -> bool:
         """Read the sliders; apply what changed since the last read. Returns True if any did."""
@@ -159,10 +142,6 @@ class LiveView:
             self.message = f"stopped at t = {self.context.get_time():.6g} s: {e}"
             return False
         return True
-
-    def hand_quaternion(self) -> np.ndarray:
-        error = self.built.systems["error"]
-        return error.GetOutputPort("quaternion_measured").Eval(error.GetMyContextFromRoot(self.context))
 
     def close(self) -> None:
         self.meshcat.DeleteAddedControls()

@@ -195,11 +195,10 @@ class TaskOverlay(LeafSystem):
                       tail=0.6 * self._arrow_length)
         if v.show_trail:
             unit = np.array([[0.0, 1.0], [0.0, 0.0], [0.0, 0.0]])
-            t = context.get_time()
             for k in range(self._trail_segments):
                 segment = self.path(f"trail/{k}")
                 m.SetLine(segment, unit, 2.0, TRAIL_RGBA)
-                m.SetProperty(segment, "visible", False, t)
+                m.SetProperty(segment, "visible", False)
             self._trail_last = None
             self._trail_next = 0
         self._publish(context)
@@ -224,9 +223,13 @@ class TaskOverlay(LeafSystem):
     def _publish_trail(self, context) -> EventStatus:
         p = self._X_WE.Eval(context).translation().copy()
         last, self._trail_last = self._trail_last, p
-        if last is None:
-            return EventStatus.Succeeded()
         t = context.get_time()
+        if last is None:
+            # The first tick (a recording, if any, has started by now; the initialization event
+            # may come before it): every segment hidden from this time on.
+            for k in range(self._trail_segments):
+                self._meshcat.SetProperty(self.path(f"trail/{k}"), "visible", False, t)
+            return EventStatus.Succeeded()
         segment = self.path(f"trail/{self._trail_next % self._trail_segments}")
         self._trail_next += 1
         d = p - last

@@ -34,7 +34,7 @@ H, STEP = 1e-3, 0.1
 def hand_quaternion(view: LiveView) -> np.ndarray:
     """q_WE from the servo's joint angles through the plant (not through the loop's systems)."""
     built = view.built
-    servo = built.systems["servo"]
+    servo = built.servo
     q = servo.get_output_port().Eval(servo.GetMyContextFromRoot(view.context))
     plant_context = built.plant.CreateDefaultContext()
     built.plant.SetPositions(plant_context, q)
@@ -91,13 +91,11 @@ def test_sliders_steer_the_hand_as_the_closed_form_says(view):
     meshcat.SetSliderValue(FEEDBACK, 1.0)
     meshcat.SetSliderValue(K0_SLIDER, 1.5)
     view.apply_controls()
-    assert view.built.systems["error"].feedback is FeedbackForm.EULER_ROTATION or hasattr(
-        view.built.systems["error"], "set_feedback")
     phi0, phi = track(view, view.desired(), 1.5, FeedbackForm.EULER_ROTATION, 1.5)
     assert phi0 > np.radians(30.0) and phi < 0.2 * phi0
     # The position was held: only the hold's O(h) drift, the held θ̇ missing the change of J
     # over a tick (≈ h |J̇ θ̇|, |J̇ θ̇| ≲ |ω|² × the hand's lever ~ 0.1 m/s² here), corrected at Kp.
-    law = view.built.systems["law"]
+    law = view.built.law
     e_p = law.GetOutputPort("e_p_W").Eval(law.GetMyContextFromRoot(view.context))
     assert np.linalg.norm(e_p) < H * 0.1
 
