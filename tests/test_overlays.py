@@ -105,3 +105,18 @@ def test_overlay_elements_can_be_switched_off():
     assert any(p.startswith(f"{PREFIX}/hand_frame") for p in paths)
     for name in ("path", "trail", "error_axis"):
         assert not any(p.startswith(f"{PREFIX}/{name}") for p in paths), name
+
+
+def test_camera_is_framed_on_the_task(recorded):
+    """The page's camera target is on the task: within the circle's radius of the hand's start
+    (the path is anchored there), and the camera a task-sized distance from it."""
+    result, html = recorded
+    commands = meshcat_commands(html)
+    (target,) = [c["value"] for c in commands if c["type"] == "set_target"]
+    (camera,) = [c["value"] for c in commands if c.get("path") == "/Cameras/default/rotated/<object>"
+                 and c.get("property") == "position"]
+    to_drake = lambda v: np.array([v[0], -v[2], v[1]])  # noqa: E731  (three.js is y-up)
+    p_WE0 = np.array([result[f"p_WE_{c}"][0] for c in "xyz"])
+    radius = result.config.circle.radius
+    assert np.linalg.norm(to_drake(target) - p_WE0) < radius
+    assert 0.5 < np.linalg.norm(to_drake(camera) - to_drake(target)) < 3.0
