@@ -108,7 +108,14 @@ class LiveView:
         self.built.set_gains(self.context, Kp=Kp, K0=K0)
 
     def set_feedback(self, form: FeedbackForm) -> None:
-        self.built.set_feedback(self.context, FeedbackForm(form))
+        # The law's form is one of its gains (fused and modular); a modular QuaternionError
+        # has its own. (BuiltDiagram.set_feedback calls law.set_feedback, which the modular
+        # laws do not have.)
+        form = FeedbackForm(form)
+        built = self.built
+        built.set_gains(self.context, feedback=form)
+        if built.error is not built.law:
+            built.error.set_feedback(built.error.GetMyMutableContextFromRoot(self.context), form)
 
     def apply_controls(self) -> bool:
         """Read the sliders; apply what changed since the last read. Returns True if any did."""

@@ -58,16 +58,22 @@ def track(view: LiveView, q_WD: np.ndarray, k: float, form: FeedbackForm, durati
     return phi0, phi
 
 
+def make_view(implementation: str = "fused") -> LiveView:
+    config = SimulationConfig(offset_angle_deg=0.0, K0=0.5, control_period=H, log_period=0.05,
+                              implementation=implementation)
+    return LiveView(config, start_meshcat())
+
+
 @pytest.fixture
 def view():
-    meshcat = start_meshcat()
-    config = SimulationConfig(offset_angle_deg=0.0, K0=0.5, control_period=H, log_period=0.05)
-    view = LiveView(config, meshcat)
+    view = make_view()
     yield view
     view.close()
 
 
-def test_sliders_steer_the_hand_as_the_closed_form_says(view):
+@pytest.mark.parametrize("implementation", ["fused", "modular"])
+def test_sliders_steer_the_hand_as_the_closed_form_says(implementation):
+    view = make_view(implementation)
     meshcat = view.meshcat
     start = [meshcat.GetSliderValue(n) for n in (ROLL, PITCH, YAW)]
     # the sliders start at the configuration's desired orientation, i.e. the hand's
