@@ -9,12 +9,12 @@ and the laws in :mod:`qfb_drake.laws`. Spatial vectors are in Drake's order
 
 from __future__ import annotations
 
-from enum import Enum
+from enum import StrEnum
 
 import numpy as np
 
 
-class FeedbackForm(str, Enum):
+class FeedbackForm(StrEnum):
     """Which orientation feedback ``e0`` the laws use (section III)."""
 
     QUATERNION = "quaternion"  # eq. 28: e0 = δq

@@ -28,7 +28,7 @@ import sys
 import numpy as np
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RollPitchYaw, RotationMatrix
-from pydrake.systems.analysis import InitializeParams, Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, InitializeParams, Simulator
 from pydrake.systems.primitives import ConstantVectorSource
 
 from qfb_drake import quaternion as quat
@@ -69,7 +69,11 @@ class LiveView:
         self.source.set_name("slider_orientation")
         self.built = build_diagram(self.config, meshcat=meshcat, desired_orientation=self.source)
         self.simulator = Simulator(self.built.diagram)
-        self.simulator.get_mutable_integrator().set_target_accuracy(self.config.integrator_accuracy)
+        # The configured integrator, as simulate() sets it up (the same first step target).
+        initial_step = self.simulator.get_integrator().get_initial_step_size_target()
+        ApplySimulatorConfig(self.config.simulator, self.simulator)
+        if not self.simulator.get_integrator().get_fixed_step_mode():
+            self.simulator.get_mutable_integrator().request_initial_step_size_target(initial_step)
         self.context = self.simulator.get_mutable_context()
         self._source_context = self.source.GetMyMutableContextFromRoot(self.context)
         self.set_desired(self.built.q_WD0)
@@ -207,7 +211,8 @@ def run(args) -> int:
         return 2
     print(f"meshcat: open {meshcat.web_url()} ; sliders under Open Controls; press Stop "
           "(or Escape in the page, or Ctrl-C here) to end", file=sys.stderr)
-    view.simulator.set_target_realtime_rate(1.0)
+    # real time unless the configuration asks for another rate (--realtime-rate)
+    view.simulator.set_target_realtime_rate(view.config.simulator.target_realtime_rate or 1.0)
     import time
 
     try:

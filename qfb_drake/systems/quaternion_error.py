@@ -54,7 +54,7 @@ numeric parameter (:meth:`set_feedback`), so a built diagram can switch it.
 
 from __future__ import annotations
 
-from enum import Enum
+from enum import StrEnum
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -68,7 +68,7 @@ from qfb_drake.control_terms import FeedbackForm
 _FORMS = (FeedbackForm.QUATERNION, FeedbackForm.EULER_ROTATION)
 
 
-class SignPolicy(str, Enum):
+class SignPolicy(StrEnum):
     """How the double cover q ≡ −q is resolved in the error (module docstring)."""
 
     SHORTEST = "shortest"
