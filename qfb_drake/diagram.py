@@ -27,7 +27,10 @@ level it holds its command itself (no ``control_zoh``). With a constant desired 
 evaluates the same path itself; ``desired_trajectory`` stays for the logs.
 
 With ``control_period > 0`` the joint-level command (θ̇_C, θ̈_C or the torque) is sampled and held
-(ZeroOrderHold), as a digital controller does; with 0 the control is continuous in time.
+(ZeroOrderHold), as a digital controller does; with 0 the control is continuous in time. Under
+computed torque ``computed_torque_hold`` chooses what is held: ``torque`` (the inverse dynamics'
+output, a realistic digital torque loop) or ``acceleration`` (θ̈_C held, the inverse dynamics
+evaluated continuously on the current state; docs/computed_torque_hold.md has the numbers).
 """
 
 from __future__ import annotations
@@ -51,7 +54,7 @@ from qfb_drake import quaternion as quat
 from qfb_drake.arms import FREE_HAND, ArmSpec, load_arm, resolve_arm
 from qfb_drake import zero_reference
 from qfb_drake.config import (
-    Implementation, JointLevel, KinematicsBackend, Law, SimulationConfig, validate,
+    HeldSignal, Implementation, JointLevel, KinematicsBackend, Law, SimulationConfig, validate,
 )
 from qfb_drake.systems import (
     DesiredTrajectory, FreeHand, FusedResolvedAcceleration, FusedResolvedRate, HandKinematics, JointVelocityServo, OrientationNoise, QuaternionError,
@@ -59,6 +62,8 @@ from qfb_drake.systems import (
     constant_angular_velocity,
 )
 from qfb_drake.telemetry import WXYZ, XYZ, add_logger, named, signal
+from qfb_drake.health import JointLimits, closed_form_reference
+from qfb_drake.systems.health_monitor import add_health_monitor
 
 
 @dataclass
@@ -76,6 +81,7 @@ class BuiltDiagram:
     columns: tuple[str, ...]
     joint_names: tuple[str, ...]
     systems: dict = field(default_factory=dict)
+    health_monitor: object = None  # qfb_drake.systems.health_monitor.HealthMonitor
 
 
 def _resolve_q0(plant: MultibodyPlant, config: SimulationConfig, arm: ArmSpec) -> np.ndarray:
@@ -315,14 +321,19 @@ def _add_joint_level(builder, config, hand: _Hand, law):
             acceleration = velocity_servo.GetOutputPort("desired_acceleration")
         else:
             acceleration = law.GetOutputPort("desired_acceleration")
-        connect(acceleration, inverse_dynamics.get_input_port_desired_acceleration())
+        # computed_torque_hold: hold the torque (a digital torque loop), or hold θ̈_C and let the
+        # inverse dynamics act on the current state (the paper's idealised loop at a fixed rate).
+        hold_acceleration = config.computed_torque_hold is HeldSignal.ACCELERATION
+        connect(_held(builder, acceleration, period) if hold_acceleration else acceleration,
+                inverse_dynamics.get_input_port_desired_acceleration())
         B = plant.MakeActuationMatrix()
         if B.shape != (nv, nv) or not np.array_equal(B, np.eye(nv)):
             raise ValueError(
                 f"arm model: computed torque needs one actuator per joint, declared in joint "
                 f"order (actuation matrix = identity); got a {B.shape} actuation matrix"
             )
-        connect(_held(builder, inverse_dynamics.get_output_port_generalized_force(), period),
+        torque = inverse_dynamics.get_output_port_generalized_force()
+        connect(torque if hold_acceleration else _held(builder, torque, period),
                 plant.get_actuation_input_port())
         return inverse_dynamics, state_port
     if config.law is Law.RATE:
@@ -383,6 +394,14 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
     else:
         servo, state_port = _add_joint_level(builder, config, hand, law)
         state_columns = named("q", hand.joint_names) + named("v", hand.joint_names)
+    health_monitor = add_health_monitor(  # per-tick health peaks (qfb_drake.health)
+        builder, None if free else JointLimits.from_plant(hand.plant), config.control_period,
+        config.health.min_sigma_ratio, law.GetOutputPort("e_p_W"), error.GetOutputPort("phi"),
+        estimated_state=None if free else state_port,
+        Jv_V_WE_W=None if free else hand.kinematics.GetOutputPort("Jv_V_WE_W"),
+        generalized_force=servo.get_output_port_generalized_force()
+        if config.joint_level is JointLevel.COMPUTED_TORQUE else None,
+        reference=closed_form_reference(config) if angular_velocity is None else None)
 
     kinematics = hand.kinematics
     twist = lambda frame: named(f"w_W{frame}_W", XYZ) + named(f"v_W{frame}_W", XYZ)  # noqa: E731
@@ -428,5 +447,5 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
     return BuiltDiagram(
         config=config, diagram=diagram, plant=hand.plant, scene_graph=hand.scene_graph, arm=arm,
         q0=hand.q0, q_WD0=q_WD0, logger=logger, columns=columns, joint_names=hand.joint_names,
-        systems=systems,
+        systems=systems, health_monitor=health_monitor,
     )

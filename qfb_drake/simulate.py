@@ -17,6 +17,7 @@ from pydrake.systems.framework import EventStatus
 from qfb_drake.config import JointLevel, Law, SimulationConfig
 from qfb_drake.control_terms import ControlFailure, solve_resolved
 from qfb_drake.diagram import BuiltDiagram, build_diagram
+from qfb_drake.health import RunHealth, integrator_statistics
 from qfb_drake.systems import FreeHand
 from qfb_drake.telemetry import derived_columns
 
@@ -40,6 +41,7 @@ class SimulationResult:
     simulated_time: float
     q_WD0: np.ndarray
     extras: dict = field(default_factory=dict)
+    health: RunHealth | None = None  # the per-tick health record (qfb_drake.health)
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
@@ -186,6 +188,10 @@ def simulate(
     if record and visualizer is not None:
         visualizer.StopRecording()
         visualizer.PublishRecording()
+    built.health_monitor.record_final(context)
+    health = built.health_monitor.run_health(
+        context, completed, message, config.health, context.get_time(),
+        integrator_statistics(simulator), getattr(built, "loading_warnings", ()))
     log = built.logger.FindLog(context)
     raw = dict(zip(built.columns, log.data()))
     raw["t"] = log.sample_times().copy()
@@ -193,5 +199,5 @@ def simulate(
     return SimulationResult(
         config=config, columns=columns, joint_names=built.joint_names, completed=completed,
         message=message, wall_time=wall_time, simulated_time=context.get_time(),
-        q_WD0=built.q_WD0, extras={"arm_url": built.arm.url},
+        q_WD0=built.q_WD0, extras={"arm_url": built.arm.url}, health=health,
     )
