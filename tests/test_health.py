@@ -1,0 +1,276 @@
+"""Run health (qfb_drake.health, HealthMonitor): every rule flags a deliberately bad run and
+stays quiet on the section-V run; peaks are taken per control tick; the singularity-between-
+ticks detector; the record's flat rows; computed_torque_hold.
+
+Independent references: analytic joint motion (a hand carried round the base axis turns joint 1
+at exactly ω), the URDF's own numbers, Drake's plant Jacobian along the logged path, a synthetic
+signal whose only spike falls between two log samples, and the ideal acceleration servos.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import sqlite3
+
+import numpy as np
+import pytest
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource, VectorLogSink
+from pydrake.trajectories import PiecewisePolynomial
+
+from qfb_drake import SimulationConfig, simulate
+from qfb_drake.arms import ARMS, load_arm, models_dir
+from qfb_drake.config import HealthRules, from_dict, to_dict
+from qfb_drake.health import (
+    EXIT_WARNINGS, Crossing, JointLimits, RunHealth, jacobian_tick, singularity_between_ticks,
+)
+from qfb_drake.systems.health_monitor import add_health_monitor
+
+T3_Q0 = np.array(ARMS["t3_776"].q0)
+
+
+def t3_plant():
+    plant = MultibodyPlant(0.0)
+    load_arm(plant, ARMS["t3_776"].url)
+    plant.Finalize()
+    return plant, plant.GetFrameByName("hand"), plant.CreateDefaultContext()
+
+
+def jacobian(plant, frame, context, q):
+    plant.SetPositions(context, q)
+    return plant.CalcJacobianSpatialVelocity(context, JacobianWrtVariable.kV, frame, np.zeros(3),
+                                             plant.world_frame(), plant.world_frame())
+
+
+def kinds(health: RunHealth) -> str:
+    return " | ".join(health.warnings())
+
+
+# ----------------------------------------------------------------------------- healthy run
+
+
+@pytest.fixture(scope="module")
+def section_v():
+    return simulate(SimulationConfig(duration=3.0, implementation="fused"))
+
+
+def test_section_v_run_is_healthy(section_v):
+    h = section_v.health
+    assert h.completed and h.warnings() == [] and h.status == "completed"
+    assert h.exit_code(strict=True) == 0
+    assert h.closed_form  # rate law, constant orientation, isotropic K0
+    assert h.ticks == 3001  # one reading per 1 ms tick, t = 0 … 3 s
+    # The per-tick peaks include every logged sample (the log is a subset of the ticks).
+    ep_log = np.linalg.norm(section_v.vectors("e_p"), axis=1).max()
+    v_log = np.abs(np.stack([section_v[f"v_{n}"] for n in section_v.joint_names], axis=1)).max(axis=0)
+    assert h.peak_position_error >= ep_log
+    assert np.all(np.array(h.peak_speeds) >= v_log)
+    # The URDF's limits reached the record.
+    assert h.speed_limits == (1.5, 1.5, 1.5, 3.0, 3.0, 3.0)
+    assert h.effort_limits == (3000.0, 5000.0, 2500.0, 300.0, 200.0, 100.0)
+
+
+# ----------------------------------------------------------------------------- each rule
+
+
+def test_exploding_gain_with_a_10ms_hold_is_flagged():
+    # Kp h = 2.5 > 2: the sampled position loop e_{k+1} = (1 − Kp h) e_k diverges.
+    h = simulate(SimulationConfig(Kp=250.0, control_period=0.01, duration=1.0,
+                                  implementation="fused")).health
+    text = kinds(h)
+    assert h.completed and h.status.startswith("completed with warnings: ")
+    assert "peak ‖e_p‖" in text and "× its velocity limit" in text
+    assert h.peak_speed_ratio > 1.0
+    assert h.exit_code(strict=False) == 0 and h.exit_code(strict=True) == EXIT_WARNINGS
+
+
+def test_joint_driven_past_its_limit():
+    """The hand is carried round the base axis at ω = 1 rad/s with a constant orientation: on this
+    arm (no shoulder offset, tool down) joint 1 then turns at exactly ω, q1(t) = q1(0) + ω t, and
+    crosses its 150° limit at t* = (upper − q1(0))/ω."""
+    plant, frame, context = t3_plant()
+    plant.SetPositions(context, T3_Q0)
+    p = plant.CalcRelativeTransform(context, plant.world_frame(), frame).translation()
+    radius, omega, duration = math.hypot(p[0], p[1]), 1.0, 3.0
+    config = from_dict(to_dict(SimulationConfig(
+        offset_angle_deg=0.0, duration=duration, implementation="fused",
+        circle={"centre": [0.0, 0.0, p[2]], "radius": radius, "normal": [0.0, 0.0, 1.0],
+                "first_direction": [p[0], p[1], 0.0], "speed": radius * omega})))
+    h = simulate(config).health
+    upper = plant.GetJointByName("joint1").position_upper_limits()[0]
+    t_star = (upper - T3_Q0[0]) / omega
+    tick = config.control_period
+    assert h.first_breach_times[0] == pytest.approx(t_star, abs=tick)
+    assert h.limit_excess[0] == pytest.approx(T3_Q0[0] + omega * duration - upper, abs=omega * tick)
+    assert h.limit_excess_times[0] == pytest.approx(duration)
+    assert all(e == 0.0 for e in h.limit_excess[1:])
+    assert "joint joint1" in kinds(h) and "past its limit" in kinds(h)
+    # A margin larger than the breach silences the rule.
+    h.rules = HealthRules(joint_limit_margin=1.0)
+    assert "past its limit" not in kinds(h)
+
+
+def test_torque_saturation_with_tiny_effort_limits(tmp_path):
+    text = (models_dir() / "srs7.urdf").read_text()
+    efforts = [float(x) for x in re.findall(r'effort="([0-9.]+)"', text)]
+    weak = re.sub(r'effort="([0-9.]+)"', lambda m: f'effort="{0.01 * float(m.group(1)):g}"', text)
+    path = tmp_path / "srs7_weak.urdf"
+    path.write_text(weak)
+    common = dict(q0=list(ARMS["srs7"].q0), law="acceleration", joint_level="computed_torque",
+                  duration=0.3, implementation="fused")
+    h = simulate(SimulationConfig(arm=str(path), **common)).health
+    assert h.effort_limits == pytest.approx([0.01 * e for e in efforts])
+    assert h.first_saturation_time == 0.0  # gravity alone needs more than 1 % of the effort
+    assert "torque saturated" in kinds(h)
+    # The plant clamps the applied torque, so the hand sags off its path: also flagged.
+    assert "peak ‖e_p‖" in kinds(h)
+    strong = simulate(SimulationConfig(arm="srs7", **common)).health
+    assert strong.peak_torque_ratio < 1.0 and "torque" not in kinds(strong)
+    assert math.isnan(strong.first_saturation_time)
+
+
+def test_orientation_rules_and_their_thresholds(section_v):
+    h = section_v.health
+    # The 1 ms hold departs from eq. 22's continuous closed form by O(h): measured, not zero.
+    assert 0.0 < h.orientation_gap < 1e-3
+    h.rules = HealthRules(max_orientation_gap=h.orientation_gap / 2)
+    assert "off the closed form" in kinds(h)
+    # Without a closed form (acceleration law) the final angle is judged instead: 3 s is too short.
+    acc = simulate(SimulationConfig(law="acceleration", duration=1.0, implementation="fused")).health
+    assert not acc.closed_form and math.isnan(acc.orientation_gap)
+    assert "final orientation error" in kinds(acc)
+    acc.rules = HealthRules(final_angle_tolerance_deg=180.0)
+    assert "final orientation error" not in kinds(acc)
+
+
+def test_singular_start_stops_at_zero_with_its_message():
+    result = simulate(SimulationConfig(q0=[0.0] * 6, duration=1.0))
+    h = result.health
+    assert not h.completed and h.status.startswith("stopped at t = 0 s: hand Jacobian is singular")
+    assert h.exit_code() == 1 and h.exit_code(strict=True) == 1
+    assert "stopped at t = 0 s" in h.summary_line()
+
+
+# ----------------------------------------------------------------------------- per tick
+
+
+def test_a_spike_between_log_samples_is_caught_by_the_monitor_not_the_log():
+    """e_p is 1 m for one millisecond (t ∈ [12.5, 13.5) ms), zero otherwise; the log samples every
+    10 ms, the monitor every 1 ms."""
+    builder = DiagramBuilder()
+    spike = PiecewisePolynomial.ZeroOrderHold(
+        [0.0, 0.0125, 0.0135, 1.0], np.array([[0.0, 1.0, 0.0, 0.0]] * 1 + [[0.0] * 4] * 2))
+    e_p = builder.AddSystem(TrajectorySource(spike))
+    phi = builder.AddSystem(ConstantVectorSource([0.0]))
+    log = builder.AddSystem(VectorLogSink(3, 0.01))
+    builder.Connect(e_p.get_output_port(), log.get_input_port())
+    monitor = add_health_monitor(builder, None, 1e-3, 1e-3, e_p.get_output_port(), phi.get_output_port())
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(0.1)
+    context = simulator.get_context()
+    assert np.max(np.abs(log.FindLog(context).data())) == 0.0
+    h = monitor.run_health(context, True, "completed", HealthRules(), 0.1)
+    assert h.peak_position_error == 1.0 and h.peak_position_error_time == pytest.approx(0.013)
+    assert "peak ‖e_p‖ 1 m" in kinds(h)
+
+
+# ----------------------------------------------------------------------------- singularity
+
+
+def test_crossing_detector_on_jacobians_either_side_of_the_wrist_singularity():
+    """J at q5 = π ± 0.05 (axes 4, 5, 6 coplanar at π): det J has opposite signs, σ is not small."""
+    plant, frame, context = t3_plant()
+    q = T3_Q0.copy()
+    ticks = {}
+    for d in (-0.05, -0.04, 0.05):
+        q[4] = math.pi + d
+        ticks[d] = jacobian_tick(jacobian(plant, frame, context, q), 1.0)
+    assert ticks[-0.05].det * ticks[0.05].det < 0.0
+    assert min(ticks[-0.05].sigma_ratio, ticks[0.05].sigma_ratio) > 1e-3
+    assert singularity_between_ticks(ticks[-0.05], ticks[0.05], 1e-3) == Crossing(True, False)
+    assert not singularity_between_ticks(ticks[-0.05], ticks[-0.04], 1e-3)  # same side
+    # σ already small at one tick: that is the conditioning rule's case, not a step over.
+    assert not singularity_between_ticks(ticks[-0.05], ticks[0.05], 1.0).det_sign_change
+    assert not singularity_between_ticks(None, ticks[0.05], 1e-3)
+    # Rate jump: ‖θ̇‖ ≤ ‖V‖/σ_min(J) for θ̇ = J⁻¹V; 10× that bound of the previous tick fires.
+    bound = 1.0 / ticks[-0.05].sigma_min
+    assert not singularity_between_ticks(ticks[-0.05], ticks[-0.04], 1e-3, 0.9 * bound)
+    assert singularity_between_ticks(ticks[-0.05], ticks[-0.04], 1e-3, 11.0 * bound).rate_jump
+
+
+def test_t3_rotation_through_the_wrist_singularity_at_1ms_is_detected():
+    """The experiments/singularity.py case: the exact inverse at 1 ms steps over q5 = π. The
+    monitor's count of det J sign changes must match the plant's det J along the 1 ms log."""
+    config = SimulationConfig(offset_axis=[0.0, -1.0, 0.0], offset_angle_deg=140.0, duration=7.0,
+                              log_period=1e-3, implementation="fused")
+    result = simulate(config)
+    h = result.health
+    plant, frame, context = t3_plant()
+    dets, ratios = [], []
+    for q in result.joint_positions():
+        s = jacobian_tick(jacobian(plant, frame, context, q), 0.0)
+        dets.append(s.det)
+        ratios.append(s.sigma_ratio)
+    dets, ratios = np.array(dets), np.array(ratios)
+    # The logged q at t_k is the monitor's q at t_k (same state), so both see the same sequence.
+    flips = (dets[:-1] * dets[1:] < 0.0) & (ratios[:-1] >= 1e-3) & (ratios[1:] >= 1e-3)
+    assert h.det_sign_changes == int(flips.sum()) >= 1
+    assert h.first_det_sign_change_time == pytest.approx(result.t[1:][flips][0])
+    # The continuous-time run stops at the singularity at 6.303 s; the 1 ms run passes it there.
+    assert 6.2 < h.first_det_sign_change_time < 6.4
+    assert "singularity stepped over" in kinds(h) and h.exit_code(strict=True) == EXIT_WARNINGS
+
+
+# ----------------------------------------------------------------------------- record
+
+
+def test_record_round_trips_through_an_sqlite_row(section_v):
+    h = section_v.health
+    h.loading_warnings = ("skipped 3 STL collision meshes",)
+    row = h.to_dict()
+    assert all(isinstance(v, (int, float, str, bool)) for v in row.values())
+    db = sqlite3.connect(":memory:")
+    db.execute(f"CREATE TABLE runs ({', '.join(row)})")
+    db.execute(f"INSERT INTO runs VALUES ({', '.join('?' * len(row))})", list(row.values()))
+    cursor = db.execute("SELECT * FROM runs")
+    back = RunHealth.from_dict(dict(zip([d[0] for d in cursor.description], cursor.fetchone())))
+    a, b = h.to_dict(), back.to_dict()
+    assert a.keys() == b.keys()
+    for key in a:  # NaN (stored by SQLite as NULL) comes back as NaN
+        same = a[key] == b[key] or (isinstance(a[key], float) and math.isnan(a[key]) and math.isnan(b[key]))
+        assert same, key
+    assert back.status == h.status and back.loading_warnings == h.loading_warnings
+    with pytest.raises(ValueError, match="unknown column 'nonsense'"):
+        RunHealth.from_dict({**row, "nonsense": 1})
+
+
+def test_joint_limits_from_the_plant():
+    plant, _, _ = t3_plant()
+    limits = JointLimits.from_plant(plant)
+    assert limits.names == tuple(f"joint{i}" for i in range(1, 7))
+    assert list(limits.continuous) == [False] * 3 + [True] * 3  # the wrist rolls are continuous
+    assert limits.velocity_upper.tolist() == [1.5, 1.5, 1.5, 3.0, 3.0, 3.0]
+
+
+# ----------------------------------------------------------------------------- computed torque
+
+
+def test_acceleration_hold_is_the_ideal_acceleration_servo():
+    """Holding θ̈_C and running the inverse dynamics on the current state makes the plant
+    accelerate exactly as commanded between ticks: the run equals the same law on ideal
+    acceleration servos (a double integrator with θ̈_C held) to the integrator's accuracy; the
+    torque hold does not (gravity changes the torque needed within a tick)."""
+    common = dict(arm="srs7", law="acceleration", K0=0.4, duration=0.5, implementation="fused",
+                  log_period=0.05)
+    ideal = simulate(SimulationConfig(joint_level="kinematic", **common))
+    runs = {hold: simulate(SimulationConfig(joint_level="computed_torque", computed_torque_hold=hold,
+                                            **common)) for hold in ("acceleration", "torque")}
+    q_ideal = ideal.joint_positions()
+    gap = {hold: np.abs(r.joint_positions() - q_ideal).max() for hold, r in runs.items()}
+    assert gap["acceleration"] < 1e-6  # integrator accuracy 1e-8 per step, over 500 ticks
+    assert gap["torque"] > 100 * gap["acceleration"]
