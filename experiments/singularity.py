@@ -11,10 +11,13 @@ sign through it. (Rotations that take joint 5 toward its other singular value, 0
 Runs (``inverse`` × control period):
 
 * exact, continuous time: the law's check stops the run at the singularity (σ_min/σ_max < 1e-6);
-* exact, 1 ms: the ticks step over it; the hand leaves its path and joint rates explode — the
-  run health (:mod:`qfb_drake.health`, peaks per tick) records the det J sign changes, the σ
-  ratio, the rates against the URDF limits and the hand's departure from eq. 22's closed form;
-* damped (``inverse: damped``, damped least squares), 1 ms and continuous, when available.
+* exact, 1 ms: the ticks step over it; the exact law's between-ticks check (sign of det J,
+  :func:`qfb_drake.inverse.crossed_singularity`) stops the run at the tick after the crossing,
+  where before it reported ``completed`` with the hand off its path;
+* damped (``inverse: damped``, damped least squares), continuous and 1 ms: the run survives,
+  joint rates stay within the URDF limits, but the wrist stalls at the singular configuration
+  instead of passing it, so the hand gives up orientation and position accuracy there; the run
+  health (:mod:`qfb_drake.health`, peaks per tick) says so (``completed with warnings``).
 
 For each: status, peak ‖e_p‖, peak joint rate and its ratio to the velocity limit, worst
 σ_min/σ_max (per tick), det J sign changes between ticks, and ‖δq‖ against the closed form
@@ -42,16 +45,6 @@ from qfb_drake.simulate import simulate
 
 OFFSET_AXIS = [0.0, -1.0, 0.0]
 OFFSET_ANGLE_DEG = 140.0
-
-
-def damped_available() -> bool:
-    """True once the diagram builds the damped inverse (``qfb_drake.inverse``, the lead's work);
-    before that ``inverse: damped`` would silently run the exact law, so it is not run."""
-    try:
-        import qfb_drake.inverse  # noqa: F401
-    except ImportError:
-        return False
-    return True
 
 
 def config_for(inverse: InverseKind, period: float, duration: float) -> SimulationConfig:
@@ -85,11 +78,7 @@ def sigma_ratio_along(result) -> np.ndarray:
 
 def run(out, duration: float = 12.0, progress: bool = True) -> dict:
     out = Path(out)
-    cases = [(InverseKind.EXACT, 0.0), (InverseKind.EXACT, 1e-3)]
-    if damped_available():
-        cases += [(InverseKind.DAMPED, 0.0), (InverseKind.DAMPED, 1e-3)]
-    elif progress:
-        print("inverse: damped is not in this build yet; running the exact inverse only", file=sys.stderr)
+    cases = [(inverse, period) for inverse in InverseKind for period in (0.0, 1e-3)]
     results, rows = {}, []
     for inverse, period in cases:
         name = f"{inverse.value}_{'continuous' if period == 0.0 else f'{1e3 * period:g}ms'}"
@@ -139,8 +128,8 @@ def plot(results: dict, path) -> Path:
         axes[1].semilogy(t, np.maximum(np.linalg.norm(result.vectors("e_p"), axis=1), 1e-12), label=name)
         axes[2].semilogy(t, np.maximum(rates, 1e-12), label=name)
         axes[3].plot(t, result["dq_norm"], label=name)
-    first = next(iter(results.values()))
-    axes[3].plot(first.t, first.extras["closed_form"], "k--", lw=1, label="closed form (eq. 22)")
+    longest = max(results.values(), key=lambda r: r.t[-1])
+    axes[3].plot(longest.t, longest.extras["closed_form"], "k--", lw=1, label="closed form (eq. 22)")
     axes[0].set_ylabel("σ_min/σ_max of J")
     axes[1].set_ylabel("‖e_p‖ (m)")
     axes[2].set_ylabel("max |θ̇_i| (rad/s)")

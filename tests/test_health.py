@@ -28,6 +28,7 @@ from qfb_drake.config import HealthRules, from_dict, to_dict
 from qfb_drake.health import (
     EXIT_WARNINGS, Crossing, JointLimits, RunHealth, jacobian_tick, singularity_between_ticks,
 )
+from qfb_drake.systems import HandKinematics
 from qfb_drake.systems.health_monitor import add_health_monitor
 
 T3_Q0 = np.array(ARMS["t3_776"].q0)
@@ -78,8 +79,9 @@ def test_section_v_run_is_healthy(section_v):
 
 
 def test_exploding_gain_with_a_10ms_hold_is_flagged():
-    # Kp h = 2.5 > 2: the sampled position loop e_{k+1} = (1 − Kp h) e_k diverges.
-    h = simulate(SimulationConfig(Kp=250.0, control_period=0.01, duration=1.0,
+    # Kp h = 2.5 > 2: the sampled position loop e_{k+1} = (1 − Kp h) e_k diverges. On the 7-DOF
+    # arm (no det J, so the exact law's between-ticks check cannot stop it) the run completes.
+    h = simulate(SimulationConfig(arm="srs7", Kp=250.0, control_period=0.01, duration=1.0,
                                   implementation="fused")).health
     text = kinds(h)
     assert h.completed and h.status.startswith("completed with warnings: ")
@@ -203,27 +205,53 @@ def test_crossing_detector_on_jacobians_either_side_of_the_wrist_singularity():
     assert singularity_between_ticks(ticks[-0.05], ticks[-0.04], 1e-3, 11.0 * bound).rate_jump
 
 
-def test_t3_rotation_through_the_wrist_singularity_at_1ms_is_detected():
-    """The experiments/singularity.py case: the exact inverse at 1 ms steps over q5 = π. The
-    monitor's count of det J sign changes must match the plant's det J along the 1 ms log."""
-    config = SimulationConfig(offset_axis=[0.0, -1.0, 0.0], offset_angle_deg=140.0, duration=7.0,
-                              log_period=1e-3, implementation="fused")
-    result = simulate(config)
-    h = result.health
+def test_monitor_counts_a_wrist_flip_stepped_over_between_1ms_ticks():
+    """The T3's joint 5 sweeps through π at 100 rad/s, 0.1 rad per 1 ms tick, the ticks falling at
+    π ± 0.05, ± 0.15, ...: one sign change of det J, between the ticks at 2 and 3 ms, with σ
+    ratio above the threshold at both (the plant's own det J and SVD say so)."""
     plant, frame, context = t3_plant()
-    dets, ratios = [], []
-    for q in result.joint_positions():
-        s = jacobian_tick(jacobian(plant, frame, context, q), 0.0)
-        dets.append(s.det)
-        ratios.append(s.sigma_ratio)
-    dets, ratios = np.array(dets), np.array(ratios)
-    # The logged q at t_k is the monitor's q at t_k (same state), so both see the same sequence.
-    flips = (dets[:-1] * dets[1:] < 0.0) & (ratios[:-1] >= 1e-3) & (ratios[1:] >= 1e-3)
-    assert h.det_sign_changes == int(flips.sum()) >= 1
-    assert h.first_det_sign_change_time == pytest.approx(result.t[1:][flips][0])
-    # The continuous-time run stops at the singularity at 6.303 s; the 1 ms run passes it there.
-    assert 6.2 < h.first_det_sign_change_time < 6.4
+    times = np.array([0.0, 0.006])
+    q_start, q_end = T3_Q0.copy(), T3_Q0.copy()
+    q_start[4], q_end[4] = math.pi - 0.25, math.pi + 0.35
+    v = np.zeros(6)
+    v[4] = 100.0
+    states = np.stack([np.concatenate((q_start, v)), np.concatenate((q_end, v))], axis=1)
+    builder = DiagramBuilder()
+    source = builder.AddSystem(TrajectorySource(PiecewisePolynomial.FirstOrderHold(times, states)))
+    kinematics = builder.AddSystem(HandKinematics(plant, frame, with_velocity=True))
+    builder.Connect(source.get_output_port(), kinematics.GetInputPort("estimated_state"))
+    zero = builder.AddSystem(ConstantVectorSource(np.zeros(3)))
+    phi = builder.AddSystem(ConstantVectorSource([0.0]))
+    monitor = add_health_monitor(
+        builder, JointLimits.from_plant(plant), 1e-3, 1e-3, zero.get_output_port(),
+        phi.get_output_port(), estimated_state=source.get_output_port(),
+        Jv_V_WE_W=kinematics.GetOutputPort("Jv_V_WE_W"))
+    simulator = Simulator(builder.Build())
+    simulator.AdvanceTo(0.0055)
+    h = monitor.run_health(simulator.get_context(), True, "completed", HealthRules(), 0.0055)
+    ticks = []
+    for k in range(6):  # what the monitor saw, recomputed from the plant
+        q = T3_Q0.copy()
+        q[4] = math.pi - 0.25 + 0.1 * k
+        ticks.append(jacobian_tick(jacobian(plant, frame, context, q), 0.0))
+    flips = [k for k in range(1, 6) if ticks[k - 1].det * ticks[k].det < 0.0
+             and min(ticks[k - 1].sigma_ratio, ticks[k].sigma_ratio) >= 1e-3]
+    assert flips == [3] and h.ticks == 6
+    assert h.det_sign_changes == 1 and h.first_det_sign_change_time == pytest.approx(0.003)
+    assert h.rate_jumps == 0  # 100 rad/s is far below 10 ‖J v‖/σ_min here
+    assert h.worst_sigma_ratio == pytest.approx(min(t.sigma_ratio for t in ticks), rel=1e-9)
     assert "singularity stepped over" in kinds(h) and h.exit_code(strict=True) == EXIT_WARNINGS
+
+
+def test_exact_inverse_stops_where_1ms_ticks_step_over_the_t3_wrist_singularity():
+    """The experiments/singularity.py case (joint 5 through π at ~6.3 s): the exact law's own
+    between-ticks check stops the run; the record says where, and how the arm was going."""
+    config = SimulationConfig(offset_axis=[0.0, -1.0, 0.0], offset_angle_deg=140.0, duration=7.0,
+                              implementation="fused")
+    h = simulate(config).health
+    assert not h.completed and h.exit_code() == 1
+    assert h.status.startswith("stopped at t = 6.3") and "det J changed sign" in h.status
+    assert h.worst_sigma_ratio < 0.05  # the wrist was near π at the last ticks
 
 
 # ----------------------------------------------------------------------------- record
