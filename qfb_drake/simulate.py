@@ -161,6 +161,13 @@ def is_simulation_failure(error: BaseException) -> bool:
     return type(error) is RuntimeError and bool(_SIMULATION_FAILURE.search(str(error)))
 
 
+def _loading_warnings(built: BuiltDiagram) -> tuple[str, ...]:
+    """The model loader's warnings for the health record (``BuiltDiagram.loaded_arm`` once the
+    loader's model_loading lands; none before, and none for the free hand)."""
+    loaded = getattr(built, "loaded_arm", None)
+    return tuple(loaded.summary.warnings) if loaded is not None else ()
+
+
 def simulate(
     config: SimulationConfig,
     meshcat=None,
@@ -209,7 +216,7 @@ def simulate(
     built.health_monitor.record_final(context)
     health = built.health_monitor.run_health(
         context, completed, message, config.health, context.get_time(),
-        integrator_statistics(simulator), getattr(built, "loading_warnings", ()))
+        integrator_statistics(simulator), _loading_warnings(built))
     log = built.logger.FindLog(context)
     raw = dict(zip(built.columns, log.data()))
     raw["t"] = log.sample_times().copy()

@@ -19,8 +19,9 @@ reads the inputs and keeps
 * ‖e_p‖ at the first tick and its peak (with the time);
 * the physical error angle min(φ, 2π − φ) at the last tick and, with a closed form
   (:func:`qfb_drake.health.closed_form_reference`), the largest gap to it;
-* σ_min/σ_max of J (numpy SVD of the ``Jv_V_WE_W`` input; the laws' own σ telemetry is not
-  needed, so any kinematics backend works) at its worst, and the singularity-between-ticks
+* σ_min/σ_max of J (numpy SVD and det of the ``Jv_V_WE_W`` input, one path for every law and
+  backend: the laws' ``inverse_telemetry`` carries σ but not det J, so J is read instead, at the
+  cost of a second SVD per tick) at its worst, and the singularity-between-ticks
   tests of :func:`qfb_drake.health.singularity_between_ticks` against the previous tick (det J,
   σ and ‖J v‖ of the previous tick are kept): counts and first times;
 * per joint: peak |θ̇_i| and peak θ̇_i / velocity limit, the largest distance past the position
@@ -46,8 +47,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 
 from qfb_drake.health import (
-    JacobianTick, JointLimits, ReferenceAngle, RunHealth, limit_excess, physical_angle,
-    row_space_speed, singularity_between_ticks, speed_ratio,
+    JacobianTick, JointLimits, ReferenceAngle, RunHealth, jacobian_tick, limit_excess,
+    physical_angle, row_space_speed, singularity_between_ticks, speed_ratio,
 )
 
 # Scalar slots of the discrete state; the per-joint blocks follow (see _PER_JOINT).
@@ -137,10 +138,8 @@ class HealthMonitor(LeafSystem):
             return  # a diverged run: the simulation's own check stops it with its message
         index, blocks = self._index, self._blocks
         q, v = x[index], x[self._n + index]
-        sigma = np.linalg.svd(J, compute_uv=False)
         V = J.dot(v)
-        tick = JacobianTick(float(np.linalg.det(J)) if self._square else _NAN,
-                            float(sigma[-1]), float(sigma[0]), math.sqrt(V.dot(V)))
+        tick = jacobian_tick(J, math.sqrt(V.dot(V)))
         ratio = tick.sigma_ratio
         if not ratio >= s[_SIGMA_WORST]:
             s[_SIGMA_WORST], s[_SIGMA_WORST_T] = ratio, t
