@@ -76,7 +76,8 @@ EXIT_STOPPED = 1
 
 class JacobianTick(NamedTuple):
     """What the singularity checks keep of one tick's J: det J (n = 6; NaN otherwise), σ_min,
-    σ_max, and the norm of the twist V the joint rates produce or are asked to produce."""
+    σ_max, and the norm of the twist V the joint rates produce or are asked to produce. Floats
+    for one tick, or arrays over a batch of ticks (:func:`jacobian_ticks`)."""
 
     det: float
     sigma_min: float
@@ -84,44 +85,55 @@ class JacobianTick(NamedTuple):
     twist_norm: float
 
     @property
-    def sigma_ratio(self) -> float:
-        return self.sigma_min / self.sigma_max if self.sigma_max > 0.0 else 0.0
+    def sigma_ratio(self):
+        """σ_min/σ_max (0 for J = 0)."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(np.asarray(self.sigma_max) > 0.0,
+                            np.asarray(self.sigma_min) / self.sigma_max, 0.0)[()]
+
+
+def jacobian_ticks(J: np.ndarray, twist_norm) -> JacobianTick:
+    """:class:`JacobianTick` of a 6 × n Jacobian, or of a stack (k, 6, n) of them (one SVD
+    each, and an LU for det when n = 6); ``twist_norm`` a float or k of them."""
+    sigma = np.linalg.svd(J, compute_uv=False)
+    det = np.linalg.det(J) if J.shape[-2] == J.shape[-1] else np.full(J.shape[:-2], math.nan)
+    return JacobianTick(det[()], sigma[..., -1][()], sigma[..., 0][()], np.asarray(twist_norm, float)[()])
 
 
 def jacobian_tick(J: np.ndarray, twist_norm: float) -> JacobianTick:
-    """:class:`JacobianTick` of the 6 × n Jacobian ``J`` (one SVD, and an LU for det when n = 6)."""
-    sigma = np.linalg.svd(J, compute_uv=False)
-    det = float(np.linalg.det(J)) if J.shape[0] == J.shape[1] else math.nan
-    return JacobianTick(det, float(sigma[-1]), float(sigma[0]), float(twist_norm))
+    """:func:`jacobian_ticks` of one 6 × n J, as Python floats."""
+    return JacobianTick(*(float(x) for x in jacobian_ticks(J, twist_norm)))
 
 
-def row_space_speed(J: np.ndarray, v: np.ndarray) -> float:
+def row_space_speed(J: np.ndarray, v: np.ndarray):
     """‖J⁺J v‖: the part of the joint rates that moves the hand (‖v‖ itself for n = 6; for
-    n > 6 the self-motion in the null space of J is left out)."""
-    if J.shape[0] == J.shape[1]:
-        return float(np.linalg.norm(v))
+    n > 6 the self-motion in the null space of J is left out). J (6, n) and v (n), or stacks
+    (k, 6, n) and (k, n)."""
+    if J.shape[-2] == J.shape[-1]:
+        return np.linalg.norm(v, axis=-1)[()]
     _, _, Wt = np.linalg.svd(J, full_matrices=False)
-    return float(np.linalg.norm(Wt @ v))
+    return np.linalg.norm(np.einsum("...ij,...j->...i", Wt, v), axis=-1)[()]
 
 
 class Crossing(NamedTuple):
-    """The result of :func:`singularity_between_ticks`; true if either test fired."""
+    """The result of :func:`singularity_between_ticks` (bools, or bool arrays over a batch);
+    true if either test fired anywhere."""
 
     det_sign_change: bool
     rate_jump: bool
 
     def __bool__(self) -> bool:
-        return self.det_sign_change or self.rate_jump
+        return bool(np.any(self.det_sign_change) or np.any(self.rate_jump))
 
     def describe(self) -> str:
-        parts = (["det J changed sign"] if self.det_sign_change else []) + (
+        parts = (["det J changed sign"] if np.any(self.det_sign_change) else []) + (
             [f"the joint rate jumped beyond {RATE_JUMP_FACTOR:g} ‖V‖/σ_min of the previous tick"]
-            if self.rate_jump else [])
+            if np.any(self.rate_jump) else [])
         return " and ".join(parts)
 
 
 def singularity_between_ticks(previous: Optional[JacobianTick], current: JacobianTick,
-                              small_ratio: float, rate_norm: float = math.nan,
+                              small_ratio: float, rate_norm=math.nan,
                               jump_factor: float = RATE_JUMP_FACTOR) -> Crossing:
     """Did the arm pass a singular configuration between the ticks ``previous`` and ``current``?
 
@@ -137,16 +149,20 @@ def singularity_between_ticks(previous: Optional[JacobianTick], current: Jacobia
       previous tick's J allows for a twist of that size; ‖V‖ is the larger of the two ticks'
       ``twist_norm`` (a twist that itself jumps, e.g. a start from rest, is not a singularity).
 
-    ``previous`` None (the first tick) gives no crossing. Pure: the health monitor and the laws
-    call the same function.
+    ``previous`` None (the first tick) gives no crossing. Pure, and element-wise: the fields may
+    be floats (one pair of ticks; the laws) or arrays (consecutive pairs of a batch; the health
+    monitor), with the same formula.
     """
     if previous is None:
         return Crossing(False, False)
-    flipped = (previous.det * current.det < 0.0 and previous.sigma_ratio >= small_ratio
-               and current.sigma_ratio >= small_ratio)
-    twist = max(previous.twist_norm, current.twist_norm)
-    jumped = previous.sigma_min > 0.0 and rate_norm > jump_factor * twist / previous.sigma_min
-    return Crossing(bool(flipped), bool(jumped))
+    flipped = ((np.asarray(previous.det) * current.det < 0.0) & (previous.sigma_ratio >= small_ratio)
+               & (current.sigma_ratio >= small_ratio))
+    twist = np.maximum(previous.twist_norm, current.twist_norm)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        jumped = (np.asarray(previous.sigma_min) > 0.0) & (
+            np.asarray(rate_norm) > jump_factor * twist / previous.sigma_min)
+    return Crossing(flipped[()] if np.ndim(flipped) else bool(flipped),
+                    jumped[()] if np.ndim(jumped) else bool(jumped))
 
 
 # ----------------------------------------------------------------------------- joint limits
@@ -224,13 +240,12 @@ class ReferenceAngle:
     step: float
     values: np.ndarray
 
-    def __call__(self, t: float) -> float:
-        x = t / self.step
-        k = int(x)
-        if k >= len(self.values) - 1:
-            return float(self.values[-1])
-        a = x - k
-        return float(self.values[k] * (1.0 - a) + self.values[k + 1] * a)
+    def __call__(self, t):
+        """The angle at time(s) ``t`` (held at the last grid value beyond the grid)."""
+        x = np.asarray(t, dtype=float) / self.step
+        k = np.clip(np.floor(x).astype(int), 0, len(self.values) - 2)
+        a = np.clip(x - k, 0.0, 1.0)
+        return (self.values[k] * (1.0 - a) + self.values[k + 1] * a)[()]
 
 
 def closed_form_reference(config, step: float | None = None) -> Optional[ReferenceAngle]:
@@ -246,10 +261,11 @@ def closed_form_reference(config, step: float | None = None) -> Optional[Referen
     return ReferenceAngle(step, 2.0 * np.arcsin(np.clip(closed[1], 0.0, 1.0)))
 
 
-def physical_angle(phi: float) -> float:
-    """min(φ, 2π − φ): the rotation angle, whatever the sign of the quaternion pair."""
-    phi = abs(phi) % (2.0 * math.pi)
-    return min(phi, 2.0 * math.pi - phi)
+def physical_angle(phi):
+    """min(φ, 2π − φ): the rotation angle, whatever the sign of the quaternion pair (float or
+    array)."""
+    phi = np.abs(phi) % (2.0 * math.pi)
+    return np.minimum(phi, 2.0 * math.pi - phi)[()]
 
 
 # ----------------------------------------------------------------------------- integrator

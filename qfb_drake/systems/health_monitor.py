@@ -14,14 +14,17 @@ No output ports: the peaks live in the discrete state and are read after the run
 :meth:`HealthMonitor.run_health` (a :class:`qfb_drake.health.RunHealth`).
 
 Every ``period`` (the control period; every integrator step when it is 0) one discrete update
-reads the inputs and keeps
+reads the inputs into a row of a sample buffer in the discrete state; every :data:`BATCH` ticks
+(and when the record is read) the buffer is folded into the peaks with vectorised numpy (one
+batched SVD for the batch), which costs a fraction of doing the same per tick in Python. Every
+tick's sample enters the peaks; what is kept is
 
 * ‖e_p‖ at the first tick and its peak (with the time);
 * the physical error angle min(φ, 2π − φ) at the last tick and, with a closed form
   (:func:`qfb_drake.health.closed_form_reference`), the largest gap to it;
 * σ_min/σ_max of J (numpy SVD and det of the ``Jv_V_WE_W`` input, one path for every law and
   backend: the laws' ``inverse_telemetry`` carries σ but not det J, so J is read instead, at the
-  cost of a second SVD per tick) at its worst, and the singularity-between-ticks
+  cost of a second SVD per tick, batched) at its worst, and the singularity-between-ticks
   tests of :func:`qfb_drake.health.singularity_between_ticks` against the previous tick (det J,
   σ and ‖J v‖ of the previous tick are kept): counts and first times;
 * per joint: peak |θ̇_i| and peak θ̇_i / velocity limit, the largest distance past the position
@@ -36,6 +39,10 @@ The update sees the state at the tick before any other system's update at that t
 evaluates all simultaneous discrete updates on the same context), so a held command θ̇_C shows in
 v one tick after it is computed; :meth:`HealthMonitor.record_final` takes one last reading at the
 end of the run.
+
+Discrete state: the scalar slots ``_SCALARS``, the per-joint blocks ``_PER_JOINT`` (n each),
+then the buffer: ``BATCH`` rows of ``[t, e_p (3), φ, x (2n), J (6n, row-major), τ (n)]``; the
+slot ``fill`` counts the rows in use.
 """
 
 from __future__ import annotations
@@ -47,16 +54,18 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 
 from qfb_drake.health import (
-    JacobianTick, JointLimits, ReferenceAngle, RunHealth, jacobian_tick, limit_excess,
+    Crossing, JacobianTick, JointLimits, ReferenceAngle, RunHealth, jacobian_ticks, limit_excess,
     physical_angle, row_space_speed, singularity_between_ticks, speed_ratio,
 )
 
-# Scalar slots of the discrete state; the per-joint blocks follow (see _PER_JOINT).
-_SCALARS = ("ticks", "ep0", "ep_peak", "ep_peak_t", "gap_peak", "gap_peak_t", "final_angle",
+#: Ticks per fold of the sample buffer into the peaks.
+BATCH = 64
+# Scalar slots of the discrete state; the per-joint blocks and the buffer follow.
+_SCALARS = ("ticks", "fill", "ep0", "ep_peak", "ep_peak_t", "gap_peak", "gap_peak_t", "final_angle",
             "sigma_worst", "sigma_worst_t", "prev_det", "prev_sigma_min", "prev_sigma_max",
             "prev_twist", "det_flips", "det_flip_t", "rate_jumps", "rate_jump_t", "sat_t")
 _PER_JOINT = ("speed_peak", "ratio_peak", "excess_peak", "excess_t", "breach_t", "torque_peak")
-(_TICKS, _EP0, _EP_PEAK, _EP_PEAK_T, _GAP_PEAK, _GAP_PEAK_T, _FINAL_ANGLE, _SIGMA_WORST,
+(_TICKS, _FILL, _EP0, _EP_PEAK, _EP_PEAK_T, _GAP_PEAK, _GAP_PEAK_T, _FINAL_ANGLE, _SIGMA_WORST,
  _SIGMA_WORST_T, _PREV_DET, _PREV_SIGMA_MIN, _PREV_SIGMA_MAX, _PREV_TWIST, _DET_FLIPS, _DET_FLIP_T,
  _RATE_JUMPS, _RATE_JUMP_T, _SAT_T) = range(len(_SCALARS))
 _NAN = math.nan
@@ -74,14 +83,27 @@ class HealthMonitor(LeafSystem):
         n = len(limits.names) if limits is not None else 0
         self._n = n
         self._slot = {name: i for i, name in enumerate(_SCALARS)}
-        self._block = {name: slice(len(_SCALARS) + k * n, len(_SCALARS) + (k + 1) * n)
-                       for k, name in enumerate(_PER_JOINT)}
-        initial = np.zeros(len(_SCALARS) + len(_PER_JOINT) * n)
+        start = len(_SCALARS)
+        self._block = {name: slice(start + k * n, start + (k + 1) * n) for k, name in enumerate(_PER_JOINT)}
+        # Buffer row: t | e_p (3) | φ | x (2n) | J (6n) | τ (n, with torque)
+        self._columns = {"t": slice(0, 1), "e_p": slice(1, 4), "phi": slice(4, 5)}
+        width = 5
+        if limits is not None:
+            self._columns.update(x=slice(width, width + 2 * n), J=slice(width + 2 * n, width + 8 * n))
+            width += 8 * n
+        if with_torque:
+            self._columns["tau"] = slice(width, width + n)
+            width += n
+        self._width = width
+        self._buffer_start = start + len(_PER_JOINT) * n
+        initial = np.zeros(self._buffer_start + BATCH * width)
         for name in ("ep0", "ep_peak", "ep_peak_t", "gap_peak_t", "final_angle", "sigma_worst_t",
                      "det_flip_t", "rate_jump_t", "sat_t", "prev_det", "prev_sigma_min",
                      "prev_sigma_max", "prev_twist"):
             initial[self._slot[name]] = _NAN
-        initial[self._slot["sigma_worst"]] = math.inf
+        initial[_SIGMA_WORST] = math.inf
+        initial[_EP_PEAK] = -math.inf
+        initial[_GAP_PEAK] = -math.inf
         for name in ("excess_t", "breach_t"):
             initial[self._block[name]] = _NAN
         if not with_torque:
@@ -91,7 +113,6 @@ class HealthMonitor(LeafSystem):
         self._phi = self.DeclareVectorInputPort("phi", 1)
         if limits is not None:
             self._index = np.asarray(limits.index, dtype=int)
-            self._square = n == 6
             with np.errstate(divide="ignore"):
                 self._inverse_lower = 1.0 / limits.velocity_lower
                 self._inverse_upper = 1.0 / limits.velocity_upper
@@ -104,81 +125,104 @@ class HealthMonitor(LeafSystem):
             self.DeclarePerStepDiscreteUpdateEvent(self._update)
 
     def _update(self, context, discrete_state) -> EventStatus:
-        # The discrete_state handed to the update starts as a copy of the current one; fold the
-        # tick into it in place.
+        # The discrete_state handed to the update starts as a copy of the current one; add the
+        # tick to it in place.
         self._tick(context, discrete_state.get_mutable_vector(self._state).get_mutable_value())
         return EventStatus.Succeeded()
 
     def _tick(self, context, s: np.ndarray) -> None:
-        """Fold one reading of the inputs at ``context``'s time into ``s`` (the state vector).
-
-        Written for speed (it runs every tick): integer slots, Python floats, in-place numpy."""
-        t = context.get_time()
-        first = s[_TICKS] == 0.0
-        s[_TICKS] += 1.0
-        e_p = self._ep.Eval(context)
-        ep = math.sqrt(e_p.dot(e_p))
-        if first:
-            s[_EP0] = ep
-        if not ep <= s[_EP_PEAK]:  # also replaces the initial NaN (and keeps a NaN e_p)
-            s[_EP_PEAK], s[_EP_PEAK_T] = ep, t
-        angle = physical_angle(self._phi.Eval(context)[0])
-        s[_FINAL_ANGLE] = angle
-        if self._reference is not None:
-            gap = abs(angle - self._reference(t))
-            if not gap <= s[_GAP_PEAK]:
-                s[_GAP_PEAK], s[_GAP_PEAK_T] = gap, t
+        """Copy this tick's inputs into the next buffer row of ``s``; fold a full buffer."""
+        fill = int(s[_FILL])
+        start = self._buffer_start + fill * self._width
+        row = s[start:start + self._width]
+        c = self._columns
+        row[0] = context.get_time()
+        row[c["e_p"]] = self._ep.Eval(context)
+        row[4] = self._phi.Eval(context)[0]
         if self._limits is not None:
-            self._tick_joints(context, t, first, s)
+            row[c["x"]] = self._x.Eval(context)
+            row[c["J"]] = self._J.Eval(context).ravel()
+        if self._tau is not None:
+            row[c["tau"]] = self._tau.Eval(context)
+        s[_FILL] = fill + 1
+        if fill + 1 == BATCH:
+            self._fold(s)
 
-    def _tick_joints(self, context, t: float, first: bool, s: np.ndarray) -> None:
-        x = self._x.Eval(context)
-        J = self._J.Eval(context)
-        if not (math.isfinite(J.sum()) and math.isfinite(x.sum())):
-            return  # a diverged run: the simulation's own check stops it with its message
-        index, blocks = self._index, self._blocks
-        q, v = x[index], x[self._n + index]
-        V = J.dot(v)
-        tick = jacobian_tick(J, math.sqrt(V.dot(V)))
-        ratio = tick.sigma_ratio
-        if not ratio >= s[_SIGMA_WORST]:
-            s[_SIGMA_WORST], s[_SIGMA_WORST_T] = ratio, t
-        if not first:
-            previous = JacobianTick(s[_PREV_DET], s[_PREV_SIGMA_MIN], s[_PREV_SIGMA_MAX], s[_PREV_TWIST])
-            rate = math.sqrt(v.dot(v)) if self._square else row_space_speed(J, v)
-            crossing = singularity_between_ticks(previous, tick, self._small_ratio, rate)
-            if crossing.det_sign_change:
-                s[_DET_FLIPS] += 1.0
-                if math.isnan(s[_DET_FLIP_T]):
-                    s[_DET_FLIP_T] = t
-            if crossing.rate_jump:
-                s[_RATE_JUMPS] += 1.0
-                if math.isnan(s[_RATE_JUMP_T]):
-                    s[_RATE_JUMP_T] = t
-        s[_PREV_DET:_PREV_TWIST + 1] = tick
-        speed_peak, ratio_peak, excess_peak, excess_t, breach_t, torque_peak = blocks(s)
-        np.maximum(speed_peak, np.abs(v), out=speed_peak)  # views into s: updated in place
-        np.maximum(ratio_peak, speed_ratio(v, self._inverse_lower, self._inverse_upper), out=ratio_peak)
-        limits = self._limits
+    def _fold(self, s: np.ndarray) -> None:
+        """Fold the buffered rows of ``s`` into its peaks (vectorised over the rows); empty it."""
+        k = int(s[_FILL])
+        if k == 0:
+            return
+        rows = s[self._buffer_start:self._buffer_start + k * self._width].reshape(k, self._width)
+        c = self._columns
+        t = rows[:, 0]
+        first = s[_TICKS] == 0
+        s[_TICKS] += k
+        s[_FILL] = 0
+        ep = np.linalg.norm(rows[:, c["e_p"]], axis=1)
+        if first:
+            s[_EP0] = ep[0]
+        _peak(s, _EP_PEAK, _EP_PEAK_T, ep, t)
+        angle = physical_angle(rows[:, 4])
+        s[_FINAL_ANGLE] = angle[-1]
+        if self._reference is not None:
+            _peak(s, _GAP_PEAK, _GAP_PEAK_T, np.abs(angle - self._reference(t)), t)
+        if self._limits is not None:
+            self._fold_joints(s, rows, t, first)
+
+    def _fold_joints(self, s: np.ndarray, rows: np.ndarray, t: np.ndarray, first: bool) -> None:
+        c, n, limits = self._columns, self._n, self._limits
+        x = rows[:, c["x"]]
+        J = rows[:, c["J"]].reshape(len(t), 6, n)
+        finite = np.isfinite(x).all(axis=1) & np.isfinite(J).all(axis=(1, 2))
+        if not finite.all():  # a diverged run: the simulation's own check stops it
+            t, x, J = t[finite], x[finite], J[finite]
+            rows = rows[finite]
+            if len(t) == 0:
+                return
+        q, v = x[:, self._index], x[:, n + self._index]
+        ticks = jacobian_ticks(J, np.linalg.norm(np.einsum("kij,kj->ki", J, v), axis=1))
+        ratio = ticks.sigma_ratio
+        i = int(np.argmin(ratio))
+        if not ratio[i] >= s[_SIGMA_WORST]:
+            s[_SIGMA_WORST], s[_SIGMA_WORST_T] = ratio[i], t[i]
+        # Consecutive pairs: the last tick of the previous batch, then this batch's ticks.
+        previous = JacobianTick(*(np.concatenate(([s[slot]], field[:-1])) for slot, field in
+                                  zip(range(_PREV_DET, _PREV_TWIST + 1), ticks)))
+        crossing = singularity_between_ticks(previous, ticks, self._small_ratio, row_space_speed(J, v))
+        if first:  # no previous tick for the first one
+            crossing = Crossing(*(np.concatenate(([False], flags[1:])) for flags in crossing))
+        for flags, count, when in ((crossing.det_sign_change, _DET_FLIPS, _DET_FLIP_T),
+                                   (crossing.rate_jump, _RATE_JUMPS, _RATE_JUMP_T)):
+            if flags.any():
+                s[count] += int(flags.sum())
+                if math.isnan(s[when]):
+                    s[when] = t[int(np.argmax(flags))]
+        s[_PREV_DET:_PREV_TWIST + 1] = [field[-1] for field in ticks]
+        speed_peak, ratio_peak, excess_peak, excess_t, breach_t, torque_peak = (s[b] for b in self._block.values())
+        np.maximum(speed_peak, np.abs(v).max(axis=0), out=speed_peak)  # views into s: in place
+        np.maximum(ratio_peak, speed_ratio(v, self._inverse_lower, self._inverse_upper).max(axis=0),
+                   out=ratio_peak)
         excess = limit_excess(q, limits.position_lower, limits.position_upper)
         if excess.max() > 0.0:  # rare: only past a limit
-            grew = excess > excess_peak
-            excess_peak[grew], excess_t[grew] = excess[grew], t
-            breach_t[(excess > 0.0) & np.isnan(breach_t)] = t
+            worst = excess.argmax(axis=0)
+            batch_peak = excess[worst, np.arange(n)]
+            grew = batch_peak > excess_peak
+            excess_peak[grew], excess_t[grew] = batch_peak[grew], t[worst][grew]
+            past = excess > 0.0
+            new = past.any(axis=0) & np.isnan(breach_t)
+            breach_t[new] = t[past.argmax(axis=0)][new]
         if self._tau is not None:
-            tau = np.abs(self._tau.Eval(context))
-            np.fmax(torque_peak, tau, out=torque_peak)
-            if math.isnan(s[_SAT_T]) and (tau > limits.effort).any():
-                s[_SAT_T] = t
-
-    def _blocks(self, s: np.ndarray) -> list:
-        """Views of the per-joint blocks of ``s``, in the order of ``_PER_JOINT``."""
-        return [s[b] for b in self._block.values()]
+            tau = np.abs(rows[:, c["tau"]])
+            np.fmax(torque_peak, tau.max(axis=0), out=torque_peak)
+            over = (tau > limits.effort).any(axis=1)
+            if math.isnan(s[_SAT_T]) and over.any():
+                s[_SAT_T] = t[int(np.argmax(over))]
 
     def record_final(self, context) -> None:
         """Take one more reading at the (final) time of ``context``, a root context of the
-        diagram, as a tick would. A failure to
-        evaluate the inputs there (the law raising at a singular J) leaves the state as it was."""
+        diagram, as a tick would, and fold the buffer. A failure to evaluate the inputs there
+        (the law raising at a singular J) skips that reading."""
         from qfb_drake.control_terms import ControlFailure
 
         own = self.GetMyMutableContextFromRoot(context)
@@ -187,17 +231,20 @@ class HealthMonitor(LeafSystem):
         try:
             self._tick(own, s)
         except (ControlFailure, RuntimeError, ValueError):
-            return
+            pass
+        self._fold(s)
         state.SetFromVector(s)
 
     def run_health(self, context, completed: bool, message: str, rules, simulated_time: float,
                    integrator: dict | None = None, loading_warnings=()) -> RunHealth:
-        """The :class:`RunHealth` of the run whose root ``context`` this is."""
+        """The :class:`RunHealth` of the run whose root ``context`` this is (buffered ticks
+        included; the context is not changed)."""
         own = self.GetMyContextFromRoot(context)
         s = own.get_discrete_state(self._state).CopyToVector()
+        self._fold(s)
         slot, block = self._slot, self._block
-        ticks = int(s[slot["ticks"]])
-        get = lambda name: float(s[slot[name]])  # noqa: E731
+        ticks = int(s[_TICKS])
+        get = lambda name: float(s[slot[name]]) if ticks else _NAN  # noqa: E731
         joints = {}
         if self._limits is not None:
             limits = self._limits
@@ -218,16 +265,24 @@ class HealthMonitor(LeafSystem):
             initial_position_error=get("ep0"), peak_position_error=get("ep_peak"),
             peak_position_error_time=get("ep_peak_t"),
             closed_form=self._reference is not None,
-            orientation_gap=get("gap_peak") if self._reference is not None and ticks else _NAN,
+            orientation_gap=get("gap_peak") if self._reference is not None else _NAN,
             orientation_gap_time=get("gap_peak_t"), final_angle=get("final_angle"),
             worst_sigma_ratio=worst_sigma if math.isfinite(worst_sigma) else _NAN,
             worst_sigma_time=get("sigma_worst_t"),
-            det_sign_changes=int(s[slot["det_flips"]]), first_det_sign_change_time=get("det_flip_t"),
-            rate_jumps=int(s[slot["rate_jumps"]]), first_rate_jump_time=get("rate_jump_t"),
+            det_sign_changes=int(s[_DET_FLIPS]), first_det_sign_change_time=get("det_flip_t"),
+            rate_jumps=int(s[_RATE_JUMPS]), first_rate_jump_time=get("rate_jump_t"),
             first_saturation_time=get("sat_t"),
             loading_warnings=tuple(str(w) for w in loading_warnings), rules=rules,
             **joints, **(integrator or {}),
         )
+
+
+def _peak(s: np.ndarray, slot: int, time_slot: int, values: np.ndarray, t: np.ndarray) -> None:
+    """Keep the largest of ``values`` (and its time) in ``s[slot]`` if it beats the stored one;
+    a NaN value wins (it marks a diverged signal)."""
+    i = int(np.argmax(np.where(np.isnan(values), np.inf, values)))
+    if not values[i] <= s[slot]:
+        s[slot], s[time_slot] = values[i], t[i]
 
 
 def _floats(values, ticks: int) -> tuple:
