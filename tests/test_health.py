@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import re
 import sqlite3
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -112,8 +113,7 @@ def test_joint_driven_past_its_limit():
     assert all(e == 0.0 for e in h.limit_excess[1:])
     assert "joint joint1" in kinds(h) and "past its limit" in kinds(h)
     # A margin larger than the breach silences the rule.
-    h.rules = HealthRules(joint_limit_margin=1.0)
-    assert "past its limit" not in kinds(h)
+    assert "past its limit" not in kinds(replace(h, rules=HealthRules(joint_limit_margin=1.0)))
 
 
 def test_torque_saturation_with_tiny_effort_limits(tmp_path):
@@ -139,14 +139,12 @@ def test_orientation_rules_and_their_thresholds(section_v):
     h = section_v.health
     # The 1 ms hold departs from eq. 22's continuous closed form by O(h): measured, not zero.
     assert 0.0 < h.orientation_gap < 1e-3
-    h.rules = HealthRules(max_orientation_gap=h.orientation_gap / 2)
-    assert "off the closed form" in kinds(h)
+    assert "off the closed form" in kinds(replace(h, rules=HealthRules(max_orientation_gap=h.orientation_gap / 2)))
     # Without a closed form (acceleration law) the final angle is judged instead: 3 s is too short.
     acc = simulate(SimulationConfig(law="acceleration", duration=1.0, implementation="fused")).health
     assert not acc.closed_form and math.isnan(acc.orientation_gap)
     assert "final orientation error" in kinds(acc)
-    acc.rules = HealthRules(final_angle_tolerance_deg=180.0)
-    assert "final orientation error" not in kinds(acc)
+    assert "final orientation error" not in kinds(replace(acc, rules=HealthRules(final_angle_tolerance_deg=180.0)))
 
 
 def test_singular_start_stops_at_zero_with_its_message():
@@ -258,8 +256,7 @@ def test_exact_inverse_stops_where_1ms_ticks_step_over_the_t3_wrist_singularity(
 
 
 def test_record_round_trips_through_an_sqlite_row(section_v):
-    h = section_v.health
-    h.loading_warnings = ("skipped 3 STL collision meshes",)
+    h = replace(section_v.health, loading_warnings=("skipped 3 STL collision meshes",))
     row = h.to_dict()
     assert all(isinstance(v, (int, float, str, bool)) for v in row.values())
     db = sqlite3.connect(":memory:")
@@ -302,3 +299,14 @@ def test_acceleration_hold_is_the_ideal_acceleration_servo():
     gap = {hold: np.abs(r.joint_positions() - q_ideal).max() for hold, r in runs.items()}
     assert gap["acceleration"] < 1e-6  # integrator accuracy 1e-8 per step, over 500 ticks
     assert gap["torque"] > 100 * gap["acceleration"]
+
+
+def test_integrator_rule_and_loading_warnings_on_a_record(section_v):
+    """Rule 9 on the record's integrator statistics (no shipped case makes RK3 fail a substep);
+    model-loading warnings are listed, not counted as rule breaches."""
+    h = section_v.health
+    assert h.integrator_steps >= h.ticks - 1 and h.integrator_substep_failures == 0
+    assert "integrator trouble: 2 failed substeps" in kinds(replace(h, integrator_substep_failures=2))
+    assert "integrator trouble" in kinds(replace(h, integrator_smallest_step=1e-12))
+    noted = replace(h, loading_warnings=("locked joint finger_joint at 0",))
+    assert noted.warnings() == [] and "1 model-loading warning(s)" in noted.summary_line()
