@@ -21,16 +21,22 @@ desired hand orientation is constant, tool pointing down::
     R_WH_desired = [n s a] = [[-1, 0, 0], [0, 1, 0], [0, 0, -1]]   (= RotY(pi))
 
 and at q0 the hand is at p0 with ``R_WH(q0) = RotZ(+90 deg) @ R_WH_desired`` (n = -y, s = -x,
-a = -z): a 90 deg orientation error about the world vertical.  ``models/find_start_pose.py``
-finds q0 and reports cond(J) along the path; models/README.md lists the numbers.
+a = -z): a 90 deg orientation error about the world vertical.  ``qfb pose --arm NAME``
+(qfb_drake.start_pose) reports cond(J) along the task from q0; models/README.md lists the numbers.
 
 Example::
 
     plant = MultibodyPlant(0.0)
     arm = resolve_arm("t3_776")
-    model = load_arm(plant, arm.url)
+    loaded = load_arm(plant, arm.url)
     plant.Finalize()
-    hand = plant.GetFrameByName(arm.ee_frame, model)
+    hand = plant.GetFrameByName(arm.ee_frame, loaded.model)
+    loaded.summary.line()  # 't3_776.urdf: loaded as published, nothing skipped'
+
+Any other model (a vendor URDF, ``.urdf.xacro`` or SDF, as published) loads through the same
+``load_arm``: :mod:`qfb_drake.model_loading` resolves its ``package://`` URIs, drops collision
+geometry, converts visual meshes for meshcat, welds its root, locks the joints off the chain
+to the EE frame and adds actuators, and says what it did in ``loaded.summary``.
 """
 
 from __future__ import annotations
@@ -41,11 +47,11 @@ from dataclasses import dataclass
 
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import ModelInstanceIndex
-from pydrake.math import RigidTransform
+
+from qfb_drake.model_loading import LoadedArm, LoadOptions, load_model
 
 PACKAGE_NAME = "qfb_drake"
-_MODEL_SUFFIXES = (".urdf", ".sdf", ".xml", ".mjcf", ".dmd.yaml")
+_MODEL_SUFFIXES = (".urdf", ".xacro", ".sdf", ".xml", ".mjcf", ".dmd.yaml")
 
 
 @dataclass(frozen=True)
@@ -65,7 +71,7 @@ ARMS: dict[str, ArmSpec] = {
         name="t3_776",
         url="package://qfb_drake/t3_776.urdf",
         ee_frame="hand",
-        # models/find_start_pose.py; max cond(J) 5.541 over the yaw path and the circle.
+        # found by the former models/find_start_pose.py; max cond(J) 5.541 over the yaw path and the circle.
         q0=(
             0.1651486774146261,
             0.4649646073697106,
@@ -84,7 +90,7 @@ ARMS: dict[str, ArmSpec] = {
         name="t3_776_offset",
         url="package://qfb_drake/t3_776_offset.urdf",
         ee_frame="hand",
-        # models/find_start_pose.py; max cond(J) 4.552 over the yaw path and the circle.
+        # found by the former models/find_start_pose.py; max cond(J) 4.552 over the yaw path and the circle.
         q0=(
             0.11032155059018524,
             0.4626178610015335,
@@ -103,7 +109,7 @@ ARMS: dict[str, ArmSpec] = {
         name="srs7",
         url="package://qfb_drake/srs7.urdf",
         ee_frame="hand",
-        # models/find_start_pose.py; max cond(J) (6x7) 7.89 over the yaw path and the circle.
+        # found by the former models/find_start_pose.py; max cond(J) (6x7) 7.89 over the yaw path and the circle.
         q0=(
             1.1080581747084515,
             0.6310789064576038,
@@ -199,33 +205,26 @@ def resolve_arm(name_or_url: str) -> ArmSpec:
     )
 
 
-def load_arm(plant: MultibodyPlant, name_or_url: str) -> ModelInstanceIndex:
-    """Parse an arm into ``plant`` and weld its ``base`` body to the world at identity.
+def load_arm(plant: MultibodyPlant, name_or_url: str, options=None) -> LoadedArm:
+    """Parse an arm into ``plant`` as published and weld its root body to the world.
 
     ``name_or_url`` is a registered arm name, a URL (``package://``, ``file://``) or a model
-    file path.  The weld is added only if the model has a body named ``base`` that is not
-    already attached to something.  Raises ValueError (with the URL and the parser's message)
-    if parsing fails.  Call before ``plant.Finalize()``.
+    file path (``.urdf``, ``.urdf.xacro``, ``.sdf``, ...). ``options`` is a
+    :class:`~qfb_drake.model_loading.LoadOptions`, or a ``SimulationConfig`` whose fields
+    ``ee_frame``, ``ee_parent``/``ee_offset``/``ee_rpy_deg``, ``packages``, ``base_frame``,
+    ``base_position``/``base_rpy_deg``, ``locked_joints`` and ``q0`` are used; None: the
+    registered arm's hand frame (no chain cut for an unregistered model). The shipped models
+    load unchanged: their ``base`` body welded at identity, their joints and actuators as in
+    the file. Returns the :class:`~qfb_drake.model_loading.LoadedArm` (``.model`` is the
+    model instance, ``.summary.line()`` says what was skipped). Raises ValueError naming the
+    element if the model cannot be used. Call before ``plant.Finalize()``.
     """
-    url = resolve_arm(name_or_url).url
+    spec = resolve_arm(name_or_url)
+    if options is None:
+        registered = spec.url in {a.url for a in ARMS.values()}
+        options = LoadOptions(ee_frame=spec.ee_frame if registered else None)
+    elif not isinstance(options, LoadOptions):
+        options = LoadOptions.from_config(options, spec.ee_frame)
     parser = Parser(plant)
     add_qfb_package(parser)
-    try:
-        if "://" in url:
-            models = parser.AddModelsFromUrl(url)
-        else:
-            models = parser.AddModels(str(pathlib.Path(url).expanduser()))
-    except Exception as error:  # Drake reports parse errors as RuntimeError
-        raise ValueError(f"could not load arm model {url!r}: {error}") from error
-    if len(models) != 1:
-        raise ValueError(f"arm model {url!r} defines {len(models)} models; expected one")
-    model = models[0]
-    if plant.HasBodyNamed("base", model):
-        base = plant.GetBodyByName("base", model)
-        attached = any(
-            plant.get_joint(j).child_body().index() == base.index()
-            for j in plant.GetJointIndices()
-        )
-        if not attached:
-            plant.WeldFrames(plant.world_frame(), base.body_frame(), RigidTransform())
-    return model
+    return load_model(plant, spec.url, options, parser)

@@ -12,7 +12,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.systems.analysis import InitializeParams, Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, InitializeParams, Simulator
 from pydrake.systems.framework import EventStatus
 
 from qfb_drake.config import JointLevel, Law, SimulationConfig
@@ -162,10 +162,8 @@ def is_simulation_failure(error: BaseException) -> bool:
 
 
 def _loading_warnings(built: BuiltDiagram) -> tuple[str, ...]:
-    """The model loader's warnings for the health record (``BuiltDiagram.loaded_arm`` once the
-    loader's model_loading lands; none before, and none for the free hand)."""
-    loaded = getattr(built, "loaded_arm", None)
-    return tuple(loaded.summary.warnings) if loaded is not None else ()
+    """The model loader's warnings for the health record (none for the free hand)."""
+    return tuple(built.loaded_arm.summary.warnings) if built.loaded_arm is not None else ()
 
 
 def simulate(
@@ -173,22 +171,36 @@ def simulate(
     meshcat=None,
     record: bool = False,
     progress: bool = False,
-    realtime_rate: float = 0.0,
+    realtime_rate: float | None = None,
     path=None,
     angular_velocity=None,
+    built: BuiltDiagram | None = None,
 ) -> SimulationResult:
     """Build and run ``config``; return the logs (also when the run stops early).
 
     ``meshcat``: draw into this ``pydrake.geometry.Meshcat``; ``record``: keep a replay of the
-    run in it (``meshcat.StaticHtml()`` then holds the animation). ``path``/``angular_velocity``
+    run in it (``meshcat.StaticHtml()`` then holds the animation). ``realtime_rate``: None runs
+    at ``config.simulator.target_realtime_rate``. ``path``/``angular_velocity``
     override the configured trajectory (see :func:`qfb_drake.diagram.build_diagram`).
+    ``built``: run on this already built diagram instead (a sweep reuses one per worker): what
+    ``config`` changes must live in the Context (:meth:`BuiltDiagram.reconfigure`).
     """
-    built = build_diagram(config, meshcat=meshcat, path=path, angular_velocity=angular_velocity)
+    if built is None:
+        built = build_diagram(config, meshcat=meshcat, path=path, angular_velocity=angular_velocity)
     simulator = Simulator(built.diagram)
-    simulator.set_target_realtime_rate(realtime_rate)
+    # ApplySimulatorConfig replaces the integrator, whose first step size target is then unset
+    # (RK3 would start from max_step_size/10): keep the Simulator's own default start (1e-4 s),
+    # so that the default SimulatorConfig integrates exactly as Simulator's defaults do.
+    initial_step = simulator.get_integrator().get_initial_step_size_target()
+    ApplySimulatorConfig(config.simulator, simulator)
     integrator = simulator.get_mutable_integrator()
-    integrator.set_target_accuracy(config.integrator_accuracy)
+    if not integrator.get_fixed_step_mode():  # an error-controlled integrator
+        integrator.request_initial_step_size_target(initial_step)
+    if realtime_rate is not None:
+        simulator.set_target_realtime_rate(realtime_rate)
     context = simulator.get_mutable_context()
+    if built.config is not config:
+        built.reconfigure(context, config)
     monitor = _Monitor(config.duration, progress)
     simulator.set_monitor(monitor)
     visualizer = built.visualizer
@@ -220,9 +232,10 @@ def simulate(
     log = built.logger.FindLog(context)
     raw = dict(zip(built.columns, log.data()))
     raw["t"] = log.sample_times().copy()
-    columns = {**raw, **derived_columns(raw)} if len(raw["t"]) else raw
+    columns = {**raw, **derived_columns(raw, config)} if len(raw["t"]) else raw
     return SimulationResult(
         config=config, columns=columns, joint_names=built.joint_names, completed=completed,
         message=message, wall_time=wall_time, simulated_time=context.get_time(),
-        q_WD0=built.q_WD0, extras={"arm_url": built.arm.url}, health=health,
+        q_WD0=built.trajectory.task(built.trajectory.GetMyContextFromRoot(context))[0].copy(),
+        extras={"arm_url": built.arm.url}, health=health,
     )

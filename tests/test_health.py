@@ -25,7 +25,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from qfb_drake import SimulationConfig, simulate
 from qfb_drake.arms import ARMS, load_arm, models_dir
-from qfb_drake.config import HealthRules, from_dict, to_dict
+from qfb_drake.config import CircleConfig, HealthRules
 from qfb_drake.health import (
     EXIT_WARNINGS, Crossing, JointLimits, RunHealth, jacobian_tick, singularity_between_ticks,
 )
@@ -99,10 +99,10 @@ def test_joint_driven_past_its_limit():
     plant.SetPositions(context, T3_Q0)
     p = plant.CalcRelativeTransform(context, plant.world_frame(), frame).translation()
     radius, omega, duration = math.hypot(p[0], p[1]), 1.0, 3.0
-    config = from_dict(to_dict(SimulationConfig(
+    config = SimulationConfig(
         offset_angle_deg=0.0, duration=duration, implementation="fused",
-        circle={"centre": [0.0, 0.0, p[2]], "radius": radius, "normal": [0.0, 0.0, 1.0],
-                "first_direction": [p[0], p[1], 0.0], "speed": radius * omega})))
+        circle=CircleConfig(centre=[0.0, 0.0, p[2]], radius=radius, normal=[0.0, 0.0, 1.0],
+                            first_direction=[p[0], p[1], 0.0], speed=radius * omega))
     h = simulate(config).health
     upper = plant.GetJointByName("joint1").position_upper_limits()[0]
     t_star = (upper - T3_Q0[0]) / omega
