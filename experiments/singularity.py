@@ -5,8 +5,9 @@ about the horizontal world axis −y from the desired orientation (``offset_axis
 ``offset_angle_deg: 140``), resolved-rate law, e0 = δq, K0 = 0.2, ideal rate servos. On its way
 back the wrist's joint 5 runs into π, where axes 4, 5 and 6 lie in one plane (the 122° end of
 the wrist's range, /work/shared/reference/T3-776.md): J is singular there and det J changes
-sign through it. (Rotations that take joint 5 toward its other singular value, 0, turn back at
-~0.21 rad on this arm for every horizontal axis we tried, so π is the one a run passes.)
+sign through it. (Rotations that take joint 5 toward its other singular value, 0, turned back at
+≥ 0.21 rad on this arm for the horizontal axes we tried, every 30° of azimuth at 120° and 160°,
+in continuous time; π is the one a run passes.)
 
 Runs (``inverse`` × control period):
 
