@@ -199,7 +199,7 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
     out.add_argument("--no-replay", action="store_true", help="do not write the meshcat replay")
     out.add_argument("--quiet", action="store_true", help="no progress output")
     out.add_argument("--strict", action="store_true",
-                     help="exit 1 unless the run completed (a stopped run exits 1 anyway)")
+                     help="exit 3 when the run completed with health warnings (a stopped run exits 1 anyway)")
 
 
 def _run(args) -> int:
@@ -226,12 +226,19 @@ def _run(args) -> int:
                  f"‖e_p‖ = {np.linalg.norm(result.vectors('e_p')[-1]):.3g} m")
     else:
         final = "nothing was logged"
-    print(f"{result.message}; simulated {result.simulated_time:g} s in {result.wall_time:.1f} s "
+    status = result.health.status if result.health is not None else result.message
+    print(f"{status}; simulated {result.simulated_time:g} s in {result.wall_time:.1f} s "
           f"wall; {final}")
+    if result.health is not None:
+        print(f"health: {result.health.summary_line()}")
+        for warning in result.health.warnings():
+            print(f"  warning: {warning}")
     for kind, path in result.extras["files"].items():
         print(f"  {kind}: {path}")
     if "html" not in result.extras["files"] and not args.no_replay:
         print(f"  (no replay: {config.arm} has no geometry)")
+    if result.health is not None:
+        return result.health.exit_code(args.strict)
     return 0 if result.completed else 1
 
 

@@ -89,7 +89,7 @@ class ResolvedInverse:
                 raise SingularJacobianError(
                     f"hand Jacobian is singular: sigma_min/sigma_max = {ratio:.3g} < "
                     f"{settings.singular_tolerance:.3g} (singular values "
-                    f"{np.array2string(s, precision=4)}); inverse: damped passes through")
+                    f"{np.array2string(s, precision=4)}); the damped inverse (inverse: damped) passes through singularities")
             lam2 = 0.0
         self.damping = lam2
         self.J_plus = (Vt.T * (s / (s * s + lam2))).dot(U.T)

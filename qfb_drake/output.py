@@ -4,6 +4,7 @@ import csv
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from qfb_drake.config import RunStatus, save_run_yaml, to_yaml
 from qfb_drake.simulate import SimulationResult
@@ -43,6 +44,10 @@ def save_logs(result: SimulationResult, folder, stem: str) -> dict:
         writer.writerows([[f"{x:.10g}" for x in row] for row in table])
     save_run_yaml(files["yaml"], result.config,
                   RunStatus(result.completed, result.message, result.wall_time, result.simulated_time))
+    if result.health is not None:  # the run's health record (qfb_drake.health), flat
+        with open(files["yaml"], "a") as f:
+            f.write(yaml.safe_dump({"health": result.health.to_dict()}, sort_keys=False,
+                                   allow_unicode=True))
     return files
 
 

@@ -57,7 +57,7 @@ def check_crossing(det_sign_before: float, inverse: ResolvedInverse, time: float
         raise SingularJacobianError(
             f"det J changed sign between the last control update and t = {time:.6g} s: the arm "
             f"passed through a singular configuration between two ticks (sigma_min/sigma_max now "
-            f"{inverse.sigma_ratio:.3g}); inverse: damped passes through")
+            f"{inverse.sigma_ratio:.3g}); the damped inverse (inverse: damped) passes through singularities")
 
 
 class ResolvedMotionLaw(LeafSystem):
