@@ -310,3 +310,26 @@ def test_integrator_rule_and_loading_warnings_on_a_record(section_v):
     assert "integrator trouble" in kinds(replace(h, integrator_smallest_step=1e-12))
     noted = replace(h, loading_warnings=("locked joint finger_joint at 0",))
     assert noted.warnings() == [] and "1 model-loading warning(s)" in noted.summary_line()
+
+
+def test_the_cli_reports_warnings_and_strict_makes_them_an_exit_code(tmp_path, capsys):
+    """The joint-limit run above from the command line: 'completed with warnings: …', the
+    warning listed, exit 0; with --strict exit 3; run.yaml carries the record."""
+    import yaml
+
+    from qfb_drake.cli import main
+
+    plant, frame, context = t3_plant()
+    plant.SetPositions(context, T3_Q0)
+    p = plant.CalcRelativeTransform(context, plant.world_frame(), frame).translation()
+    radius = math.hypot(p[0], p[1])
+    flags = ["--offset-angle", "0", "--duration", "3", "--no-replay", "--quiet",
+             "--set", f"circle.centre=[0.0, 0.0, {p[2]}]", "--set", f"circle.radius={radius}",
+             "--set", "circle.normal=[0.0, 0.0, 1.0]", "--set", f"circle.first_direction=[{p[0]}, {p[1]}, 0.0]",
+             "--set", f"circle.speed={radius}"]
+    assert main(["--out", str(tmp_path / "a")] + flags) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("completed with warnings: ") and "past its limit" in out
+    assert main(["--out", str(tmp_path / "b"), "--strict"] + flags) == 3
+    record = yaml.safe_load((tmp_path / "b" / "run.yaml").read_text())["health"]
+    assert record["status"].startswith("completed with warnings") and record["limit_excess"] != "[]"
