@@ -33,7 +33,10 @@ the gains live in the law's Context (:meth:`BuiltDiagram.set_gains`), so one bui
 be re-run or steered with other gains.
 
 With ``control_period > 0`` the joint-level command (θ̇_C, θ̈_C or the torque) is sampled and held
-(ZeroOrderHold), as a digital controller does; with 0 the control is continuous in time.
+(ZeroOrderHold), as a digital controller does; with 0 the control is continuous in time. Under
+computed torque ``computed_torque_hold`` chooses what is held: ``torque`` (the inverse dynamics'
+output, a realistic digital torque loop) or ``acceleration`` (θ̈_C held, the inverse dynamics
+evaluated continuously on the current state; docs/computed_torque_hold.md has the numbers).
 """
 
 from __future__ import annotations
@@ -56,7 +59,7 @@ from qfb_drake.model_loading import LoadedArm, LoadOptions
 from qfb_drake import zero_reference
 from qfb_drake.task import place_task
 from qfb_drake.config import (
-    Implementation, JointLevel, KinematicsBackend, Law, SimulationConfig, validate,
+    HeldSignal, Implementation, JointLevel, KinematicsBackend, Law, SimulationConfig, validate,
 )
 from qfb_drake import laws
 from qfb_drake.hand_models import IdealHand, PlantHand, ZeroReferenceHand
@@ -69,6 +72,8 @@ from qfb_drake.systems import (
 )
 from qfb_drake.systems.orientation_noise import NoiseSequence
 from qfb_drake.telemetry import WXYZ, XYZ, add_logger, named, signal
+from qfb_drake.health import JointLimits, closed_form_reference
+from qfb_drake.systems.health_monitor import add_health_monitor
 
 
 @dataclass
@@ -103,6 +108,7 @@ class BuiltDiagram:
     free_hand: FreeHand | None = None
     X_WE0: RigidTransform = None  # the hand's pose at q0 (the task's anchor)
     loaded_arm: LoadedArm | None = None  # limits, locked joints, load summary (None: free hand)
+    health_monitor: object = None  # qfb_drake.systems.health_monitor.HealthMonitor
 
     def set_gains(self, context, **gains) -> laws.LawGains:
         """Change the law's gains in ``context`` (a root context of ``diagram``); see
@@ -462,6 +468,10 @@ def _add_joint_level(builder, config, hand: _Hand, law):
             acceleration = velocity_servo.GetOutputPort("desired_acceleration")
         else:
             acceleration = law.GetOutputPort("desired_acceleration")
+        # computed_torque_hold: hold the torque (a digital torque loop), or hold θ̈_C and let the
+        # inverse dynamics act on the current state (the paper's idealised loop at a fixed rate).
+        hold_acceleration = config.computed_torque_hold is HeldSignal.ACCELERATION
+        acceleration, zoh = _held(builder, acceleration, period) if hold_acceleration else (acceleration, None)
         connect(acceleration, inverse_dynamics.get_input_port_desired_acceleration())
         B = plant.MakeActuationMatrix()
         if B.shape != (nv, nv) or not np.array_equal(B, np.eye(nv)):
@@ -469,7 +479,9 @@ def _add_joint_level(builder, config, hand: _Hand, law):
                 f"arm model: computed torque needs one actuator per joint, declared in joint "
                 f"order (actuation matrix = identity); got a {B.shape} actuation matrix"
             )
-        torque, zoh = _held(builder, inverse_dynamics.get_output_port_generalized_force(), period)
+        torque = inverse_dynamics.get_output_port_generalized_force()
+        if not hold_acceleration:
+            torque, zoh = _held(builder, torque, period)
         connect(torque, plant.get_actuation_input_port())
         return inverse_dynamics, state_port, zoh
     if config.law is Law.RATE:
@@ -542,6 +554,14 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
     else:
         servo, state_port, zoh = _add_joint_level(builder, config, hand, law)
         state_columns = named("q", hand.joint_names) + named("v", hand.joint_names)
+    health_monitor = add_health_monitor(  # per-tick health peaks (qfb_drake.health)
+        builder, None if free else JointLimits.from_plant(hand.plant), config.control_period,
+        config.health.min_sigma_ratio, law.GetOutputPort("e_p_W"), error.GetOutputPort("phi"),
+        estimated_state=None if free else state_port,
+        Jv_V_WE_W=None if free else hand.kinematics.GetOutputPort("Jv_V_WE_W"),
+        generalized_force=servo.get_output_port_generalized_force()
+        if config.joint_level is JointLevel.COMPUTED_TORQUE else None,
+        reference=closed_form_reference(config) if angular_velocity is None else None)
 
     kinematics = hand.kinematics
     twist = lambda frame: named(f"w_W{frame}_W", XYZ) + named(f"v_W{frame}_W", XYZ)  # noqa: E731
@@ -594,5 +614,5 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         q0=hand.q0, q_WD0=q_WD0, logger=logger, columns=columns, joint_names=hand.joint_names,
         trajectory=trajectory, kinematics=kinematics, error=error, law=law, servo=servo, zoh=zoh,
         visualizer=visualizer, free_hand=hand.free_hand, X_WE0=hand.X_WE0,
-        loaded_arm=hand.loaded,
+        loaded_arm=hand.loaded, health_monitor=health_monitor,
     )
