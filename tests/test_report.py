@@ -63,6 +63,10 @@ def test_run_page_has_every_part_and_no_network_resource(run_folder):
     for link in links(page):  # every resource is a file beside the page
         assert not re.match(r"^[a-z]+:|^//", link), link
         assert (folder / link).exists(), link
+    # The run's own health record (qfb_drake.health), its summary line as the status.
+    import html
+
+    assert f"<p class=\"ok\"><b>{html.escape(result.health.summary_line())}</b></p>" in text
     # The table's final ‖δq‖ is the log's last sample.
     assert f"{result['dq_norm'][-1]:.4g}" in text
     # The replay page loads nothing from outside either (its scripts are inline).
