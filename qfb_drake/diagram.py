@@ -33,7 +33,10 @@ the gains live in the law's Context (:meth:`BuiltDiagram.set_gains`), so one bui
 be re-run or steered with other gains.
 
 With ``control_period > 0`` the joint-level command (θ̇_C, θ̈_C or the torque) is sampled and held
-(ZeroOrderHold), as a digital controller does; with 0 the control is continuous in time.
+(ZeroOrderHold), as a digital controller does; with 0 the control is continuous in time. Under
+computed torque ``computed_torque_hold`` chooses what is held: ``torque`` (the inverse dynamics'
+output, a realistic digital torque loop) or ``acceleration`` (θ̈_C held, the inverse dynamics
+evaluated continuously on the current state; docs/computed_torque_hold.md has the numbers).
 """
 
 from __future__ import annotations
@@ -56,7 +59,7 @@ from qfb_drake.model_loading import LoadedArm, LoadOptions
 from qfb_drake import zero_reference
 from qfb_drake.task import place_task
 from qfb_drake.config import (
-    Implementation, JointLevel, KinematicsBackend, Law, SimulationConfig, validate,
+    HeldSignal, Implementation, JointLevel, KinematicsBackend, Law, SimulationConfig, validate,
 )
 from qfb_drake import laws
 from qfb_drake.hand_models import IdealHand, PlantHand, ZeroReferenceHand
@@ -69,6 +72,8 @@ from qfb_drake.systems import (
 )
 from qfb_drake.systems.orientation_noise import NoiseSequence
 from qfb_drake.telemetry import WXYZ, XYZ, add_logger, named, signal
+from qfb_drake.health import JointLimits, closed_form_reference
+from qfb_drake.systems.health_monitor import add_health_monitor
 
 
 @dataclass
@@ -103,6 +108,7 @@ class BuiltDiagram:
     free_hand: FreeHand | None = None
     X_WE0: RigidTransform = None  # the hand's pose at q0 (the task's anchor)
     loaded_arm: LoadedArm | None = None  # limits, locked joints, load summary (None: free hand)
+    health_monitor: object = None  # qfb_drake.systems.health_monitor.HealthMonitor
 
     def set_gains(self, context, **gains) -> laws.LawGains:
         """Change the law's gains in ``context`` (a root context of ``diagram``); see
@@ -291,8 +297,12 @@ def _track_switches(config: SimulationConfig) -> bool:
     return config.orientation_noise_deg > 0.0
 
 
-def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_velocity: bool):
-    """Trajectory (eq. 23), quaternion error (eqs. 13/27/30) and the law (eq. 20 or 34), wired."""
+def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_velocity: bool,
+                    q_WD_source=None):
+    """Trajectory (eq. 23), quaternion error (eqs. 13/27/30) and the law (eq. 20 or 34), wired.
+
+    ``q_WD_source``: an output port giving q_WD in place of the trajectory's.
+    """
     task = place_task(hand.X_WE0, config)  # the task in W, anchored at the hand (task_frame)
     q_WD0, circle, w_d = task.q_WD0, task.circle, task.w_WD_W
     period = config.control_period
@@ -304,13 +314,18 @@ def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_
     trajectory.set_name("desired_trajectory")
     if config.implementation is Implementation.FUSED:
         # A constant desired orientation: the law calls the same path itself (the trajectory
-        # system stays for the logs); a rotating one comes through the ports.
-        inline = (path or circle, q_WD0) if angular_velocity is None else (None, None)
+        # system stays for the logs); a rotating one, or one from q_WD_source, comes through
+        # the ports.
+        ports = angular_velocity is not None or q_WD_source is not None
+        inline = (None, None) if ports else (path or circle, q_WD0)
         law = _add_fused_law(builder, config, hand, needs_velocity, *inline)
-        if angular_velocity is not None:
+        if ports:
             for name in ("X_WE_desired", "quaternion_desired", "V_WE_desired") + (
                     ("A_WE_desired",) if needs_velocity else ()):
-                builder.Connect(trajectory.GetOutputPort(name), law.GetInputPort(name))
+                source = trajectory.GetOutputPort(name)
+                if name == "quaternion_desired" and q_WD_source is not None:
+                    source = q_WD_source
+                builder.Connect(source, law.GetInputPort(name))
         return q_WD0, trajectory, law, law
     if hand.free_hand is not None:
         hand.kinematics = hand.free_hand
@@ -350,7 +365,9 @@ def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_
         connect(noise.get_output_port(), error.GetInputPort("X_WE"))
     else:
         connect(kinematics.GetOutputPort("X_WE"), error.GetInputPort("X_WE"))
-    connect(trajectory.GetOutputPort("quaternion_desired"), error.GetInputPort("quaternion_desired"))
+    if q_WD_source is None:
+        q_WD_source = trajectory.GetOutputPort("quaternion_desired")
+    connect(q_WD_source, error.GetInputPort("quaternion_desired"))
     for name in ("X_WE", "Jv_V_WE_W") + (("V_WE_W", "AsBias_WE_W") if needs_velocity else ()):
         connect(kinematics.GetOutputPort(name), law.GetInputPort(name))
     for name in ("X_WE_desired", "V_WE_desired", "A_WE_desired"):
@@ -452,6 +469,10 @@ def _add_joint_level(builder, config, hand: _Hand, law):
             acceleration = velocity_servo.GetOutputPort("desired_acceleration")
         else:
             acceleration = law.GetOutputPort("desired_acceleration")
+        # computed_torque_hold: hold the torque (a digital torque loop), or hold θ̈_C and let the
+        # inverse dynamics act on the current state (the paper's idealised loop at a fixed rate).
+        hold_acceleration = config.computed_torque_hold is HeldSignal.ACCELERATION
+        acceleration, zoh = _held(builder, acceleration, period) if hold_acceleration else (acceleration, None)
         connect(acceleration, inverse_dynamics.get_input_port_desired_acceleration())
         B = plant.MakeActuationMatrix()
         if B.shape != (nv, nv) or not np.array_equal(B, np.eye(nv)):
@@ -459,7 +480,9 @@ def _add_joint_level(builder, config, hand: _Hand, law):
                 f"arm model: computed torque needs one actuator per joint, declared in joint "
                 f"order (actuation matrix = identity); got a {B.shape} actuation matrix"
             )
-        torque, zoh = _held(builder, inverse_dynamics.get_output_port_generalized_force(), period)
+        torque = inverse_dynamics.get_output_port_generalized_force()
+        if not hold_acceleration:
+            torque, zoh = _held(builder, torque, period)
         connect(torque, plant.get_actuation_input_port())
         return inverse_dynamics, state_port, zoh
     if config.law is Law.RATE:
@@ -498,13 +521,16 @@ def _add_joint_level(builder, config, hand: _Hand, law):
     return servo, state_port, zoh
 
 
-def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_velocity=None) -> BuiltDiagram:
+def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_velocity=None,
+                  desired_orientation=None) -> BuiltDiagram:
     """Assemble the closed loop described by ``config`` (validated first).
 
     ``path`` (a :mod:`qfb_drake.paths` callable) and ``angular_velocity`` (``t -> (w, ẇ)``)
     override the configuration's circle and constant ω_d, for users with their own trajectories.
+    ``desired_orientation``: a System with one output, q_WD (4), used instead of eq. 23's
+    orientation (the live view's sliders).
     ``meshcat``: a ``pydrake.geometry.Meshcat`` to draw into, or None (the free hand has no
-    geometry and ignores it).
+    geometry and ignores it); the task overlays (:mod:`qfb_drake.overlays`) are drawn with the arm.
     """
     validate(config)
     arm = resolve_arm(config.arm)
@@ -512,8 +538,13 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
     needs_velocity = config.joint_level is JointLevel.COMPUTED_TORQUE or config.law is Law.ACCELERATION
     free = arm is FREE_HAND
     hand = _add_free_hand(builder, config) if free else _add_arm(builder, config, arm, needs_velocity)
+    q_WD_source = None
+    if desired_orientation is not None:
+        q_WD_source = builder.AddSystem(desired_orientation).get_output_port()
     q_WD0, trajectory, error, law = _add_controller(
-        builder, config, hand, path, angular_velocity, needs_velocity)
+        builder, config, hand, path, angular_velocity, needs_velocity, q_WD_source)
+    if q_WD_source is None:
+        q_WD_source = trajectory.GetOutputPort("quaternion_desired")
     if free:
         command = "desired_acceleration" if config.law is Law.ACCELERATION else "velocity_command"
         # The free hand samples the command at each period and steps exactly over it: no hold.
@@ -524,6 +555,14 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
     else:
         servo, state_port, zoh = _add_joint_level(builder, config, hand, law)
         state_columns = named("q", hand.joint_names) + named("v", hand.joint_names)
+    health_monitor = add_health_monitor(  # per-tick health peaks (qfb_drake.health)
+        builder, None if free else JointLimits.from_plant(hand.plant), config.control_period,
+        config.health.min_sigma_ratio, law.GetOutputPort("e_p_W"), error.GetOutputPort("phi"),
+        estimated_state=None if free else state_port,
+        Jv_V_WE_W=None if free else hand.kinematics.GetOutputPort("Jv_V_WE_W"),
+        generalized_force=servo.get_output_port_generalized_force()
+        if config.joint_level is JointLevel.COMPUTED_TORQUE else None,
+        reference=closed_form_reference(config) if angular_velocity is None else None)
 
     kinematics = hand.kinematics
     twist = lambda frame: named(f"w_W{frame}_W", XYZ) + named(f"v_W{frame}_W", XYZ)  # noqa: E731
@@ -542,7 +581,7 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         error_signals = [signal(error.GetOutputPort("error_telemetry"),
                                 [c for s in error_signals for c in s.columns])]
     signals = error_signals + [
-        signal(trajectory.GetOutputPort("quaternion_desired"), named("q_WD", WXYZ)),
+        signal(q_WD_source, named("q_WD", WXYZ)),
         signal(law.GetOutputPort("e_p_W"), named("e_p", XYZ)),
         signal(law.GetOutputPort("K0_used"), named("K0", range(9))),
         signal(law.GetOutputPort("inverse_telemetry"), ("sigma_min", "sigma_max", "damping")),
@@ -561,6 +600,13 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         params = MeshcatVisualizerParams()
         params.publish_period = max(config.log_period, 1.0 / 32.0)
         visualizer = MeshcatVisualizer.AddToBuilder(builder, hand.scene_graph, meshcat, params)
+        from qfb_drake.overlays import add_task_overlay
+
+        add_task_overlay(
+            builder, meshcat, kinematics.GetOutputPort("X_WE"), q_WD_source,
+            trajectory.GetOutputPort("X_WE_desired"), error.GetOutputPort("dq_W"), config.visual,
+            params.publish_period, None if desired_orientation is not None else config.duration,
+            path_source=trajectory)
 
     diagram = builder.Build()
     diagram.set_name("qfb_closed_loop")
@@ -569,5 +615,5 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         q0=hand.q0, q_WD0=q_WD0, logger=logger, columns=columns, joint_names=hand.joint_names,
         trajectory=trajectory, kinematics=kinematics, error=error, law=law, servo=servo, zoh=zoh,
         visualizer=visualizer, free_hand=hand.free_hand, X_WE0=hand.X_WE0,
-        loaded_arm=hand.loaded,
+        loaded_arm=hand.loaded, health_monitor=health_monitor,
     )

@@ -9,6 +9,7 @@ from qfb_drake.closed_form import dq_norm as closed_form_dq_norm
 from qfb_drake.config import FeedbackForm, Law, SignPolicy, SimulationConfig
 from qfb_drake.output import save_logs
 from qfb_drake.plots import plot_orientation_response
+from qfb_drake.report import write_run_report
 from qfb_drake.simulate import SimulationResult, simulate
 from qfb_drake.visualization import has_geometry, replay_meshcat, save_replay
 
@@ -59,6 +60,7 @@ def run_to_folder(
     replay: bool = True,
     progress: bool = True,
     realtime_rate: float | None = None,
+    report_page: str | None = "index.html",
 ) -> SimulationResult:
     """Simulate ``config``; write ``stem``.npz/.csv/.yaml, ``stem``.png and ``stem``_replay.html.
 
@@ -66,7 +68,8 @@ def run_to_folder(
     is recorded in a loopback Meshcat of this run alone
     (:func:`qfb_drake.visualization.replay_meshcat`). A run without
     geometry (the free hand) writes no replay and needs no Meshcat. A run that stopped before
-    its first sample writes its (empty) logs and no figure.
+    its first sample writes its (empty) logs and no figure. ``report_page``: the run's report
+    page (:func:`qfb_drake.report.write_run_report`) in ``folder``, or None for none.
     """
     folder = Path(folder)
     replay_url = None
@@ -88,6 +91,8 @@ def run_to_folder(
     if len(result.t):
         closed = fixed_axis_closed_form(config, result.t)
         files["png"] = plot_orientation_response(result, folder / f"{stem}.png", title, closed)
+    if report_page is not None:
+        files["report"] = write_run_report(folder, result, stem, title, dict(files), page=report_page)
     result.extras["files"] = files
     result.extras["replay_meshcat_url"] = replay_url  # the recorder's address, if one was used
     return result

@@ -18,6 +18,7 @@ from pydrake.systems.framework import EventStatus
 from qfb_drake.config import JointLevel, Law, SimulationConfig
 from qfb_drake.control_terms import ControlFailure
 from qfb_drake.diagram import BuiltDiagram, build_diagram, inverse_settings
+from qfb_drake.health import RunHealth, integrator_statistics
 from qfb_drake.inverse import solve_resolved
 from qfb_drake.systems import FusedResolvedAcceleration, FusedResolvedRate
 from qfb_drake.telemetry import derived_columns
@@ -42,6 +43,7 @@ class SimulationResult:
     simulated_time: float
     q_WD0: np.ndarray
     extras: dict = field(default_factory=dict)
+    health: RunHealth | None = None  # the per-tick health record (qfb_drake.health)
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
@@ -159,6 +161,11 @@ def is_simulation_failure(error: BaseException) -> bool:
     return type(error) is RuntimeError and bool(_SIMULATION_FAILURE.search(str(error)))
 
 
+def _loading_warnings(built: BuiltDiagram) -> tuple[str, ...]:
+    """The model loader's warnings for the health record (none for the free hand)."""
+    return tuple(built.loaded_arm.summary.warnings) if built.loaded_arm is not None else ()
+
+
 def simulate(
     config: SimulationConfig,
     meshcat=None,
@@ -218,6 +225,10 @@ def simulate(
     if record and visualizer is not None:
         visualizer.StopRecording()
         visualizer.PublishRecording()
+    built.health_monitor.record_final(context)
+    health = built.health_monitor.run_health(
+        context, completed, message, config.health, context.get_time(),
+        integrator_statistics(simulator), _loading_warnings(built))
     log = built.logger.FindLog(context)
     raw = dict(zip(built.columns, log.data()))
     raw["t"] = log.sample_times().copy()
@@ -226,5 +237,5 @@ def simulate(
         config=config, columns=columns, joint_names=built.joint_names, completed=completed,
         message=message, wall_time=wall_time, simulated_time=context.get_time(),
         q_WD0=built.trajectory.task(built.trajectory.GetMyContextFromRoot(context))[0].copy(),
-        extras={"arm_url": built.arm.url},
+        extras={"arm_url": built.arm.url}, health=health,
     )
