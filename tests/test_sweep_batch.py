@@ -3,6 +3,8 @@ free-hand step, so the same logs to rounding (1e-12), and the same records."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -54,6 +56,7 @@ def test_batch_records_equal_the_diagrams_and_unsupported_specs_go_to_the_diagra
     run_sweep(from_dict({**spec, "executor": "diagram"}), diagram, progress=False)
     for a, b in zip(read_records(batch), read_records(diagram), strict=True):
         assert (a["executor"], b["executor"]) == ("batch", "diagram")
+        assert a["health"] is None and b["health_status"] == json.loads(b["health"])["status"]
         for key in ("idx", "converged", "switches", "completed", "message", "sign_policy", "law"):
             assert a[key] == b[key], key
         for key in ("total_rotation_deg", "final_angle_deg", "deta0", "angle_deg"):

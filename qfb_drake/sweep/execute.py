@@ -70,11 +70,13 @@ def failed_record(spec: SweepSpec, index: int, reason: str) -> dict:
     return {**base_record(spec, index), "status": "failed", "error": reason}
 
 
-def _health(result):
-    """JSON of ``result.health.to_dict()`` when the run carries a RunHealth (qfb_drake.health),
-    else None (the column stays NULL until the health checks are merged)."""
-    health = getattr(result, "health", None)
-    return None if health is None else json.dumps(health.to_dict(), sort_keys=True, default=str)
+def _health(result) -> dict:
+    """The store's health columns from the run's RunHealth (qfb_drake.health), if it has one."""
+    health = result.health
+    if health is None:
+        return {"health_status": None, "health": None}
+    return {"health_status": health.status,
+            "health": json.dumps(health.to_dict(), sort_keys=True, default=str)}
 
 
 def run_diagram(spec: SweepSpec, index: int) -> dict:
@@ -92,7 +94,7 @@ def run_diagram(spec: SweepSpec, index: int) -> dict:
         metrics = measure(result.t, result["deta"], result["h"], result["switch_count"],
                           quaternion_columns(result), result.completed, spec.tolerance_deg)
         record.update(status="done", completed=result.completed, message=result.message,
-                      health=_health(result), wall_s=wall, executor="diagram", **metrics)
+                      wall_s=wall, executor="diagram", **_health(result), **metrics)
     except Exception as e:  # a run that cannot be set up or measured: failed, with the reason
         record.update(status="failed", error=f"{type(e).__name__}: {e}")
     return record

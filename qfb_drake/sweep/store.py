@@ -16,8 +16,9 @@ r"""The sweep store: one SQLite file (standard library), one row per run, nothin
 
 Columns: ``idx`` (primary key), ``case_index``, ``draw``, ``status`` (``done``/``failed``),
 ``error`` (why a run failed), the varied values (:meth:`SweepSpec.varied_values`), ``completed``
-and ``message`` (the simulation's), ``health`` (JSON of ``qfb_drake.health.RunHealth.to_dict()``
-when the run has one, else NULL), the metrics (:data:`qfb_drake.sweep.metrics.METRICS`),
+and ``message`` (the simulation's), ``health_status`` and ``health`` (the run's
+``qfb_drake.health.RunHealth``: its ``status`` and the JSON of its ``to_dict()``; NULL for batch
+runs, which have no health monitor), the metrics (:data:`qfb_drake.sweep.metrics.METRICS`),
 ``wall_s`` and ``executor``. SQLite stores NaN as NULL; :func:`read_columns` gives NaN back for
 REAL columns.
 """
@@ -48,7 +49,8 @@ _FIXED_HEAD = (("idx", "INTEGER PRIMARY KEY"), ("case_index", "INTEGER NOT NULL"
                ("status", "TEXT NOT NULL CHECK (status IN ('done', 'failed'))"), ("error", "TEXT"))
 _METRIC_TYPES = {"converged": "INTEGER", "t_converge": "REAL", "total_rotation_deg": "REAL",
                  "final_angle_deg": "REAL", "switches": "INTEGER", "deta0": "REAL"}
-_FIXED_TAIL = (("completed", "INTEGER"), ("message", "TEXT"), ("health", "TEXT")) + tuple(
+_FIXED_TAIL = (("completed", "INTEGER"), ("message", "TEXT"), ("health_status", "TEXT"),
+               ("health", "TEXT")) + tuple(
     (m, _METRIC_TYPES[m]) for m in METRICS) + (("wall_s", "REAL"), ("executor", "TEXT"))
 
 
@@ -184,6 +186,10 @@ def open_store(path, spec: SweepSpec) -> Store:
                     f"draws: {spec.draws} (draws may only grow)")
             columns = ", ".join(f'"{n}" {t}' for n, t in record_columns(spec))
             db.execute(f"CREATE TABLE IF NOT EXISTS runs ({columns})")
+            have = [row[1] for row in db.execute("PRAGMA table_info(runs)")]
+            if have != [n for n, _ in record_columns(spec)]:
+                raise ValueError(f"store {path} was written by another version of qfb_drake (its "
+                                 "columns differ); use another --store")
             for key, value in (("digest", spec.digest()), ("spec", json.dumps(spec.source)),
                                ("draws", str(spec.draws)), ("n_cases", str(spec.n_cases)),
                                ("schema", "1")):
