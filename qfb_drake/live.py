@@ -28,7 +28,7 @@ import sys
 import numpy as np
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RollPitchYaw, RotationMatrix
-from pydrake.systems.analysis import ApplySimulatorConfig, InitializeParams, Simulator
+from pydrake.systems.analysis import InitializeParams
 from pydrake.systems.primitives import ConstantVectorSource
 
 from qfb_drake import quaternion as quat
@@ -61,19 +61,14 @@ class LiveView:
 
     def __init__(self, config: SimulationConfig, meshcat):
         from qfb_drake.diagram import build_diagram
-        from qfb_drake.simulate import initialize
+        from qfb_drake.simulate import initialize, make_simulator
 
         self.config = live_config(config)
         self.meshcat = meshcat
         self.source = ConstantVectorSource(np.array([1.0, 0.0, 0.0, 0.0]))
         self.source.set_name("slider_orientation")
         self.built = build_diagram(self.config, meshcat=meshcat, desired_orientation=self.source)
-        self.simulator = Simulator(self.built.diagram)
-        # The configured integrator, as simulate() sets it up (the same first step target).
-        initial_step = self.simulator.get_integrator().get_initial_step_size_target()
-        ApplySimulatorConfig(self.config.simulator, self.simulator)
-        if not self.simulator.get_integrator().get_fixed_step_mode():
-            self.simulator.get_mutable_integrator().request_initial_step_size_target(initial_step)
+        self.simulator = make_simulator(self.built.diagram, self.config)
         self.context = self.simulator.get_mutable_context()
         self._source_context = self.source.GetMyMutableContextFromRoot(self.context)
         self.set_desired(self.built.q_WD0)
@@ -112,14 +107,7 @@ class LiveView:
         self.built.set_gains(self.context, Kp=Kp, K0=K0)
 
     def set_feedback(self, form: FeedbackForm) -> None:
-        # The law's form is one of its gains (fused and modular); a modular QuaternionError
-        # has its own. (BuiltDiagram.set_feedback calls law.set_feedback, which the modular
-        # laws do not have.)
-        form = FeedbackForm(form)
-        built = self.built
-        built.set_gains(self.context, feedback=form)
-        if built.error is not built.law:
-            built.error.set_feedback(built.error.GetMyMutableContextFromRoot(self.context), form)
+        self.built.set_feedback(self.context, FeedbackForm(form))
 
     def apply_controls(self) -> bool:
         """Read the sliders; apply what changed since the last read. Returns True if any did."""

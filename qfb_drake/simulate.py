@@ -166,6 +166,21 @@ def _loading_warnings(built: BuiltDiagram) -> tuple[str, ...]:
     return tuple(built.loaded_arm.summary.warnings) if built.loaded_arm is not None else ()
 
 
+def make_simulator(diagram, config: SimulationConfig) -> Simulator:
+    """A Simulator of ``diagram`` with ``config.simulator`` applied (ApplySimulatorConfig).
+
+    ApplySimulatorConfig replaces the integrator, whose first step size target is then unset
+    (RK3 would start from max_step_size/10): the Simulator's own default start (1e-4 s) is kept,
+    so that the default SimulatorConfig integrates exactly as Simulator's defaults do."""
+    simulator = Simulator(diagram)
+    initial_step = simulator.get_integrator().get_initial_step_size_target()
+    ApplySimulatorConfig(config.simulator, simulator)
+    integrator = simulator.get_mutable_integrator()
+    if not integrator.get_fixed_step_mode():  # an error-controlled integrator
+        integrator.request_initial_step_size_target(initial_step)
+    return simulator
+
+
 def simulate(
     config: SimulationConfig,
     meshcat=None,
@@ -187,15 +202,7 @@ def simulate(
     """
     if built is None:
         built = build_diagram(config, meshcat=meshcat, path=path, angular_velocity=angular_velocity)
-    simulator = Simulator(built.diagram)
-    # ApplySimulatorConfig replaces the integrator, whose first step size target is then unset
-    # (RK3 would start from max_step_size/10): keep the Simulator's own default start (1e-4 s),
-    # so that the default SimulatorConfig integrates exactly as Simulator's defaults do.
-    initial_step = simulator.get_integrator().get_initial_step_size_target()
-    ApplySimulatorConfig(config.simulator, simulator)
-    integrator = simulator.get_mutable_integrator()
-    if not integrator.get_fixed_step_mode():  # an error-controlled integrator
-        integrator.request_initial_step_size_target(initial_step)
+    simulator = make_simulator(built.diagram, config)
     if realtime_rate is not None:
         simulator.set_target_realtime_rate(realtime_rate)
     context = simulator.get_mutable_context()

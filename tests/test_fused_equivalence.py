@@ -193,3 +193,28 @@ def test_reconfigure_a_built_diagram_equals_a_fresh_build(implementation):
     with pytest.raises(ValueError, match="'law'"):
         built.reconfigure(built.diagram.CreateDefaultContext(),
                           SimulationConfig(law="acceleration", **base))
+
+
+@pytest.mark.parametrize("implementation", ["fused", "modular"])
+def test_set_feedback_switches_the_form_everywhere(implementation):
+    """BuiltDiagram.set_feedback (the live view's switch) on a diagram built for e0 = δq gives
+    the logs of one built for e0 = 2 δη δq (the modular error and law both switch)."""
+    from qfb_drake.diagram import build_diagram
+    from qfb_drake.simulate import initialize, make_simulator
+    from pydrake.systems.analysis import InitializeParams
+
+    def run(config, switch=None):
+        built = build_diagram(config)
+        simulator = make_simulator(built.diagram, config)
+        context = simulator.get_mutable_context()
+        if switch:
+            built.set_feedback(context, switch)
+        initialize(built, context)
+        simulator.Initialize(InitializeParams(suppress_initialization_events=True))
+        simulator.AdvanceTo(1.0)
+        return built.logger.FindLog(context).data()
+
+    base = dict(implementation=implementation, duration=1.0, law="acceleration",
+                joint_level="computed_torque")
+    np.testing.assert_array_equal(run(SimulationConfig(**base), "euler"),
+                                  run(SimulationConfig(feedback="euler", **base)))

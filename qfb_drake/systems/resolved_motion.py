@@ -117,6 +117,11 @@ class ResolvedMotionLaw(LeafSystem):
         ``feedback``, ``deta_min``, ``nullspace_gain``, ``nullspace_damping``."""
         return laws.write_gains(context, self._gains, self._scalar_K0, **gains)
 
+    def set_feedback(self, context, form) -> None:
+        """Switch the feedback form the law assumes (for ė0 and eq. 44's gain) in ``context``;
+        :meth:`BuiltDiagram.set_feedback` also switches the QuaternionError that computes e0."""
+        self.set_gains(context, feedback=form)
+
     def position_error(self, context) -> np.ndarray:
         """Eq. 2, e_p = p − p_d."""
         return np.array(f.position_error(self._X_WE.Eval(context).translation(),
