@@ -41,6 +41,7 @@ evaluated continuously on the current state; docs/computed_torque_hold.md has th
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -128,10 +129,7 @@ class BuiltDiagram:
         (position offset); ``built.q0`` is read by :func:`qfb_drake.simulate.initialize`.
         Everything else must equal what the diagram was built for (ValueError names it)."""
         validate(config)
-        context_fields = {"Kp", "K0", "Kv", "Kw", "feedback", "deta_min", "nullspace_gain",
-                          "nullspace_damping", "offset_axis", "offset_angle_deg",
-                          "flip_desired_quaternion", "position_offset", "duration", "log_period",
-                          "simulator", "health"}  # the last two are read by simulate(), not built
+        context_fields = CONTEXT_FIELDS | {"nullspace_gain", "nullspace_damping"}
         built_for = self.config
         for name in built_for.__dataclass_fields__:
             if name not in context_fields and not _same(getattr(config, name), getattr(built_for, name)):
@@ -156,6 +154,22 @@ class BuiltDiagram:
         """Switch the feedback form (δq or 2 δη δq) everywhere it is used, in ``context``."""
         for system in {id(self.law): self.law, id(self.error): self.error}.values():
             system.set_feedback(system.GetMyMutableContextFromRoot(context), form)
+
+
+#: The fields a built diagram takes from its Context (:meth:`BuiltDiagram.reconfigure`) or that
+#: only :func:`qfb_drake.simulate.simulate` reads; every other field fixes the diagram's structure.
+CONTEXT_FIELDS = frozenset({
+    "Kp", "K0", "Kv", "Kw", "feedback", "deta_min", "offset_axis", "offset_angle_deg",
+    "flip_desired_quaternion", "position_offset", "duration", "simulator", "health"})
+
+
+def structure_of(config: SimulationConfig) -> SimulationConfig:
+    """``config`` with the :data:`CONTEXT_FIELDS` at their defaults: one diagram built for it
+    serves, through :meth:`BuiltDiagram.reconfigure`, every configuration with the same
+    structure. (Always reconfiguring from it, the first run included, makes a run's numbers
+    independent of which run a reused diagram served before.)"""
+    defaults = SimulationConfig()
+    return dataclasses.replace(config, **{name: getattr(defaults, name) for name in CONTEXT_FIELDS})
 
 
 def _same(a, b) -> bool:

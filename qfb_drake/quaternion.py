@@ -81,16 +81,42 @@ def from_axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
     return np.concatenate(([np.cos(half)], np.sin(half) * axis / norm))
 
 
+#: Below this rotation angle (rad), sin(θ/2)/θ is its Taylor series (exact to rounding).
+_SMALL_ANGLE = 1e-4
+
+
+def _half_angle_terms(theta):
+    """``(cos(θ/2), sin(θ/2)/θ)`` for θ ≥ 0, a float or an array (elementwise), with the Taylor
+    series ``1/2 − θ²/48`` below :data:`_SMALL_ANGLE` so the result is exact to rounding."""
+    if np.ndim(theta) == 0:
+        s = 0.5 - theta * theta / 48.0 if theta < _SMALL_ANGLE else math.sin(0.5 * theta) / theta
+        return math.cos(0.5 * theta), s
+    small = theta < _SMALL_ANGLE
+    safe = np.where(small, 1.0, theta)
+    return np.cos(0.5 * theta), np.where(small, 0.5 - theta * theta / 48.0, np.sin(0.5 * safe) / safe)
+
+
+def exp_components(r):
+    """``exp(r/2)`` on components: the unit quaternion of the rotation vector ``r = θ u``
+    (rotation θ about unit u), ``(cos(θ/2), sin(θ/2) u)``; floats or arrays over runs."""
+    rx, ry, rz = r
+    c, s = _half_angle_terms(np.sqrt(rx * rx + ry * ry + rz * rz))
+    return (c, s * rx, s * ry, s * rz)
+
+
+def rotate_by(q_WB, r_W):
+    """``exp(r/2) ⊗ q_WB`` renormalised, on components (floats or arrays over runs): q_WB
+    turned by the rotation vector ``r_W`` expressed in W (world-frame ω multiplies on the left).
+    The step is a rotation, so the renormalisation removes only rounding."""
+    w, x, y, z = multiply(exp_components(r_W), q_WB)
+    n = np.sqrt(w * w + x * x + y * y + z * z)
+    return (w / n, x / n, y / n, z / n)
+
+
 def exp_map(rotation_vector: np.ndarray) -> np.ndarray:
-    """Unit quaternion of a rotation vector ``θ r`` (rotation θ about unit r); exact, any θ."""
-    theta = np.linalg.norm(rotation_vector)
-    half = 0.5 * theta
-    # sin(θ/2)/θ, with its Taylor series near zero so the result is exact to rounding.
-    if theta < 1e-4:
-        s = 0.5 - theta * theta / 48.0
-    else:
-        s = np.sin(half) / theta
-    return np.concatenate(([np.cos(half)], s * np.asarray(rotation_vector, dtype=float)))
+    """Unit quaternion of a rotation vector ``θ r`` (rotation θ about unit r); exact, any θ
+    (:func:`exp_components`)."""
+    return np.array(exp_components(tuple(np.asarray(rotation_vector, dtype=float).tolist())))
 
 
 def to_rotation_matrix(q: np.ndarray) -> np.ndarray:
@@ -166,8 +192,8 @@ def propagate(q_WB: np.ndarray, w_WB_W: np.ndarray, h: float) -> np.ndarray:
     step quaternion's norm is off by up to eps/2, a bias that adds up linearly (4e-11 after 10⁶
     steps of 1 ms at 1 rad/s), so the result is renormalised; that removes only rounding.
     """
-    q = multiply(exp_map(np.asarray(w_WB_W, dtype=float) * h), q_WB)
-    return q / np.sqrt(q @ q)
+    r = tuple((np.asarray(w_WB_W, dtype=float) * h).tolist())
+    return np.array(rotate_by(tuple(np.asarray(q_WB, dtype=float).tolist()), r))
 
 
 def error_rate(

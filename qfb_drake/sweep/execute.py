@@ -79,8 +79,23 @@ def _health(result) -> dict:
             "health": json.dumps(health.to_dict(), sort_keys=True, default=str)}
 
 
+def built_diagram_for(config):
+    """The one diagram of this process for ``config``'s structure
+    (:func:`qfb_drake.diagram.structure_of`), built on first use and reused: gains, initial
+    error, position offset and duration reach it through its Context."""
+    from qfb_drake.config import to_yaml
+    from qfb_drake.diagram import build_diagram, structure_of
+
+    structure = structure_of(config)
+    key = to_yaml(structure)
+    if key not in _DIAGRAMS:
+        _DIAGRAMS[key] = build_diagram(structure)
+    return _DIAGRAMS[key]
+
+
 def run_diagram(spec: SweepSpec, index: int) -> dict:
-    """Simulate run ``index`` with the Drake diagram and measure it; never raises."""
+    """Simulate run ``index`` with the Drake diagram (one per structure and process, reset
+    rather than rebuilt) and measure it; never raises."""
     from qfb_drake.analysis import quaternion_columns
     from qfb_drake.simulate import simulate
     from qfb_drake.sweep.metrics import measure
@@ -89,7 +104,7 @@ def run_diagram(spec: SweepSpec, index: int) -> dict:
     try:
         config = spec.config(index)
         start = time.perf_counter()
-        result = simulate(config)
+        result = simulate(config, built=built_diagram_for(config))
         wall = time.perf_counter() - start
         metrics = measure(result.t, result["deta"], result["h"], result["switch_count"],
                           quaternion_columns(result), result.completed, spec.tolerance_deg)
@@ -112,6 +127,9 @@ def run_task(spec_source: dict, indices: list[int], executor: str) -> list[dict]
 
         return batch.run_batch(spec, indices)
     return [run_diagram(spec, i) for i in indices]
+
+
+_DIAGRAMS: dict = {}  # structure (YAML) -> BuiltDiagram, per worker process
 
 
 def _spec(source: dict) -> SweepSpec:

@@ -58,32 +58,10 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import EventStatus, LeafSystem
 
-from qfb_drake import formulas as f
 from qfb_drake import quaternion as quat
 from qfb_drake.control_terms import NonFiniteSignalError
 
-#: Below this rotation angle (rad), sin(θ/2)/θ is its Taylor series (exact to rounding).
-_SMALL_ANGLE = 1e-4
-
-
-def _half_angle_terms(theta):
-    """``(cos(θ/2), sin(θ/2)/θ)`` for θ ≥ 0, a float or an array (elementwise)."""
-    small = theta < _SMALL_ANGLE
-    safe = f.select(small, 1.0, theta)
-    return np.cos(0.5 * theta), f.select(small, 0.5 - theta * theta / 48.0, np.sin(0.5 * safe) / safe)
-
-
-def rotate_by(q_WE, r_W):
-    """``exp(r/2) ⊗ q_WE`` (unit result): q_WE turned by the rotation vector ``r_W`` (in W).
-
-    Components: ``q_WE = (w, x, y, z)``, ``r_W = (rx, ry, rz)``, floats or arrays over runs.
-    The product is renormalised, which removes only rounding (the step is a rotation).
-    """
-    rx, ry, rz = r_W
-    c, s = _half_angle_terms(np.sqrt(rx * rx + ry * ry + rz * rz))
-    w, x, y, z = quat.multiply((c, s * rx, s * ry, s * rz), q_WE)
-    n = np.sqrt(w * w + x * x + y * y + z * z)
-    return (w / n, x / n, y / n, z / n)
+rotate_by = quat.rotate_by  # exp(r/2) ⊗ q on components (qfb_drake.quaternion)
 
 
 def rate_step(q_WE, p_WE_W, w_WE_W, v_WE_W, h):
