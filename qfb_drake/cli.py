@@ -409,7 +409,7 @@ def main(argv=None) -> int:
             raise
         print(f"qfb: internal error ({type(e).__name__}: {e}); rerun with QFB_DEBUG=1 for the "
               "traceback and please report it", file=sys.stderr)
-        return 3
+        return 4
 
 
 if __name__ == "__main__":

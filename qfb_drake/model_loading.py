@@ -271,16 +271,23 @@ def _expand_xacro(path: Path, package_map: PackageMap) -> str:
     import xacro
     from xacro import substitution_args
 
+    missing = []  # xacro wraps what find raises in its own error: remember it here
+
     def find(package: str) -> str:
         if package_map.Contains(package):
             return package_map.GetPath(package)
-        raise ValueError(f"$(find {package}): unknown package (give it with the 'packages' field)")
+        missing.append(package)
+        raise ValueError(package)
 
     original = substitution_args._eval_find
     substitution_args._eval_find = find
     try:
         return xacro.process_file(str(path)).toxml()
     except Exception as error:  # xacro raises its own exception types
+        if missing:
+            raise ValueError(
+                f"could not expand xacro file {path}: $(find {missing[0]}): unknown package; give "
+                f"its folder with --package {missing[0]}=PATH (config field 'packages')") from None
         raise ValueError(f"could not expand xacro file {path}: {error}") from None
     finally:
         substitution_args._eval_find = original

@@ -431,6 +431,9 @@ class StartPose:
         """A configuration file: the given fields with ``q0`` by joint name (``qfb --config``)."""
         data = cfg.to_dict(self.config)
         data["q0"] = self.q0_by_name()
+        arm = Path(str(data["arm"])).expanduser()
+        if "://" not in str(data["arm"]) and arm.is_file():  # a file path: valid from any folder
+            data["arm"] = str(arm.resolve())
         data = {k: data[k] for k in ("arm", "ee_frame", "q0")} | {
             k: v for k, v in data.items() if k not in ("arm", "ee_frame", "q0")}
         c = self.check

@@ -236,6 +236,14 @@ def test_xacro_with_a_property_and_a_macro_is_expanded(tmp_path):
     np.testing.assert_array_equal(arm.effort_limit, np.full(6, 400.0))  # the property, expanded
     assert plant.GetBodyByName("link3").default_mass() == 4.0  # the macro, expanded
     run(path, joint_level="computed_torque")
+    # Without the package.xml, $(find xacro_arm_pkg) is unknown: one plain message that says
+    # which flag fixes it.
+    (tmp_path / "package.xml").unlink()
+    with pytest.raises(ValueError) as error:
+        loaded(path)
+    message = str(error.value)
+    assert message.count("unknown package") == 1 and "<class" not in message
+    assert "--package xacro_arm_pkg=PATH" in message
 
 
 # ----------------------------------------------------------------------------- geometry
