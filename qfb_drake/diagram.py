@@ -136,10 +136,12 @@ class BuiltDiagram:
                 raise ValueError(
                     f"config field '{name}' differs from the built diagram's ({getattr(config, name)!r} "
                     f"vs {getattr(built_for, name)!r}); build a new diagram for it")
-        if config.nullspace_gain > 0.0 and built_for.nullspace_gain == 0.0:
-            raise ValueError("config field 'nullspace_gain': the diagram was built without the null-space term")
+        for name in ("nullspace_gain", "nullspace_damping"):
+            if getattr(config, name) > 0.0 and getattr(built_for, name) == 0.0:
+                raise ValueError(f"config field '{name}': the diagram was built without the "
+                                 "null-space term; build a new diagram for it")
         law = self.law
-        gains = law_gains(config)
+        gains = law_gains(config, law.num_velocities)
         law.set_gains(law.GetMyMutableContextFromRoot(context), **{
             name: getattr(gains, name) if name not in ("Kp", "K0", "Kv", "Kw")
             else np.reshape(getattr(gains, name), (3, 3))
@@ -278,14 +280,18 @@ def _add_free_hand(builder, config: SimulationConfig) -> _Hand:
     return _Hand(IdealHand(), 6, RigidTransform(), free_hand=hand)
 
 
-def law_gains(config: SimulationConfig) -> laws.LawGains:
-    """The law's gains from the configuration (checked; ValueError names the field)."""
+def law_gains(config: SimulationConfig, num_velocities: int) -> laws.LawGains:
+    """The law's gains from the configuration (checked; ValueError names the field). The
+    null-space terms apply to redundant arms only (n > 6: a 6 × 6 J of full rank has no null
+    space), so they are 0 otherwise, in every implementation."""
     acceleration = config.law is Law.ACCELERATION
+    redundant = num_velocities > 6
     try:
         return laws.LawGains.make(
             Kp=config.Kp, K0=config.resolved_K0(), Kv=config.Kv, Kw=config.Kw,
             feedback=config.feedback, deta_min=config.deta_min,
-            nullspace_gain=config.nullspace_gain, nullspace_damping=config.nullspace_damping,
+            nullspace_gain=config.nullspace_gain if redundant else 0.0,
+            nullspace_damping=config.nullspace_damping if redundant else 0.0,
             scalar_K0=acceleration)
     except ValueError as e:
         raise ValueError(f"config field: {e}") from None
@@ -351,7 +357,7 @@ def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_
         config.feedback, config.sign_policy, config.hysteresis, update_period=period,
         track_switches=_track_switches(config)))
     error.set_name("quaternion_error")
-    gains = law_gains(config)
+    gains = law_gains(config, hand.nv)
     common = dict(inverse=inverse_settings(config), update_period=period)
     if config.law is Law.RATE:
         ranges = _joint_ranges(config, hand)
@@ -363,7 +369,7 @@ def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_
         law = ResolvedAccelerationController(
             hand.nv, np.reshape(gains.Kp, (3, 3)), np.reshape(gains.Kv, (3, 3)),
             np.reshape(gains.Kw, (3, 3)), gains.k0, config.feedback, config.deta_min,
-            nullspace_damping=config.nullspace_damping if hand.nv > 6 else 0.0,
+            nullspace_damping=gains.nullspace_damping,
             num_positions=hand.model.num_positions, **common,
         )
         law.set_name("resolved_acceleration")
@@ -410,7 +416,7 @@ def _add_fused_law(builder, config, hand: _Hand, needs_velocity: bool, path, q_W
                   update_period=config.control_period, inverse=inverse_settings(config),
                   path=path, q_WD=q_WD, noise=noise, track_switches=_track_switches(config),
                   hold_command=not dynamic and config.control_period > 0.0)
-    gains = law_gains(config)
+    gains = law_gains(config, hand.nv)
     if config.law is Law.RATE:
         law = FusedResolvedRate(hand.model, needs_velocity, gains,
                                 Kv_joint=config.Kv_joint if dynamic else None,

@@ -6,7 +6,7 @@ Both inverses come from the singular-value decomposition ``J = Σ σᵢ uᵢ v�
   inverse ``Jᵀ (J Jᵀ)⁻¹`` for n > 6 (eq. 19's remark). A run stops with
   :class:`~qfb_drake.control_terms.SingularJacobianError` when σ_min/σ_max falls below
   ``singular_tolerance``, or when ``sign det J`` changed since the last control tick with σ_min
-  large at both (n = 6): J passed through a singular configuration between two ticks
+  above the tolerance at both (n = 6): J passed through a singular configuration between two ticks
   (:func:`crossed_singularity`), which a check at the ticks alone cannot see.
 * ``damped`` (damped least squares; Nakamura & Hanafusa, ASME J. DSMC 108, 1986; Wampler, IEEE
   SMC 16, 1986): ``J⁺_λ = Jᵀ (J Jᵀ + λ² I)⁻¹ = Σ σᵢ/(σᵢ² + λ²) vᵢ uᵢᵀ``, with the damping of
@@ -73,7 +73,7 @@ class ResolvedInverse:
     for the logs and the run-health record. Raises at construction, as the exact law must.
     """
 
-    __slots__ = ("J", "J_plus", "sigma_min", "sigma_max", "damping", "det_sign")
+    __slots__ = ("J", "J_plus", "row_space", "sigma_min", "sigma_max", "damping", "det_sign")
 
     def __init__(self, J: np.ndarray, settings: InverseSettings):
         if not np.all(np.isfinite(J)):
@@ -93,6 +93,7 @@ class ResolvedInverse:
             lam2 = 0.0
         self.damping = lam2
         self.J_plus = (Vt.T * (s / (s * s + lam2))).dot(U.T)
+        self.row_space = Vt  # orthonormal rows spanning J's row space (rank 6)
         self.det_sign = float(np.sign(np.linalg.det(J))) if J.shape[1] == 6 else 0.0
 
     @property
@@ -113,8 +114,11 @@ class ResolvedInverse:
         return x
 
     def project(self, z: np.ndarray) -> np.ndarray:
-        """``N z = (I − J⁺J) z``: the part of a joint vector that does not move the hand."""
-        return z - self.J_plus.dot(self.J.dot(z))
+        """``N z = (I − V_r V_rᵀ) z`` (V_r: J's right singular vectors): the part of a joint
+        vector that does not move the hand, J N z = 0. For the exact inverse V_r V_rᵀ = J⁺J;
+        for the damped one J⁺_λ J is not a projector (J (I − J⁺_λ J) ≠ 0 when λ > 0), so the
+        undamped row space of the same SVD is used."""
+        return z - self.row_space.T.dot(self.row_space.dot(z))
 
 
 def solve_resolved(J: np.ndarray, V, settings: InverseSettings) -> np.ndarray:
