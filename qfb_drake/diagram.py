@@ -63,7 +63,7 @@ from qfb_drake.config import (
 )
 from qfb_drake import laws
 from qfb_drake.hand_models import IdealHand, PlantHand, ZeroReferenceHand
-from qfb_drake.inverse import InverseSettings, JointRanges
+from qfb_drake.inverse import TELEMETRY, InverseSettings, JointRanges
 from qfb_drake.config import InverseKind
 from qfb_drake.systems import (
     DesiredTrajectory, FreeHand, FusedResolvedAcceleration, FusedResolvedRate, HandKinematics,
@@ -539,7 +539,7 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         builder, None if free else JointLimits.from_plant(hand.plant), config.control_period,
         config.health.min_sigma_ratio, law.GetOutputPort("e_p_W"), error.GetOutputPort("phi"),
         estimated_state=None if free else state_port,
-        Jv_V_WE_W=None if free else hand.kinematics.GetOutputPort("Jv_V_WE_W"),
+        inverse_telemetry=None if free else law.GetOutputPort("inverse_telemetry"),
         generalized_force=servo.get_output_port_generalized_force()
         if config.joint_level is JointLevel.COMPUTED_TORQUE else None,
         reference=closed_form_reference(config) if angular_velocity is None else None)
@@ -564,7 +564,7 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         signal(trajectory.GetOutputPort("quaternion_desired"), named("q_WD", WXYZ)),
         signal(law.GetOutputPort("e_p_W"), named("e_p", XYZ)),
         signal(law.GetOutputPort("K0_used"), named("K0", range(9))),
-        signal(law.GetOutputPort("inverse_telemetry"), ("sigma_min", "sigma_max", "damping")),
+        signal(law.GetOutputPort("inverse_telemetry"), TELEMETRY),
         signal(kinematics.GetOutputPort("p_WE_W"), named("p_WE", XYZ)),
         signal(trajectory.GetOutputPort("V_WE_desired"), twist("D")),
         signal(state_port, state_columns),

@@ -35,7 +35,9 @@ Rules (thresholds from :class:`qfb_drake.config.HealthRules`, the ``health`` con
    torque to that limit without a word, so the commanded torque is compared here).
 8. **Singularity passed between ticks** (:func:`singularity_between_ticks`): a sign change of
    det J between two ticks (n = 6) with σ_min/σ_max ≥ ``min_sigma_ratio`` at both, or a joint
-   rate more than :data:`RATE_JUMP_FACTOR` × ‖V‖/σ_min of the previous tick.
+   rate more than :data:`RATE_JUMP_FACTOR` × ‖V‖/σ_min of the previous tick. The numbers are
+   the law's ``inverse_telemetry`` (the SVD the law does anyway): the joint rate is the rate
+   law's command θ̇_C, the acceleration law's measured θ̇, with V = J θ̇ its hand twist.
 9. **Integrator trouble**: the error-controlled integrator reported failed substeps, or
    shrank a step below :data:`MIN_ADAPTED_STEP` (s) to meet its accuracy.
 
@@ -59,6 +61,7 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from qfb_drake.config import HealthRules
+from qfb_drake.inverse import crossed_singularity
 
 #: A joint rate this many times ‖V‖/σ_min of the previous tick means a singularity was passed
 #: between the ticks (rule 8). J⁺V can exceed ‖V‖/σ_min(J) only through J changing; over one
@@ -75,9 +78,10 @@ EXIT_STOPPED = 1
 
 
 class JacobianTick(NamedTuple):
-    """What the singularity checks keep of one tick's J: det J (n = 6; NaN otherwise), σ_min,
-    σ_max, and the norm of the twist V the joint rates produce or are asked to produce. Floats
-    for one tick, or arrays over a batch of ticks (:func:`jacobian_ticks`)."""
+    """What the singularity checks keep of one tick's J, from the law's ``inverse_telemetry``
+    (:meth:`qfb_drake.inverse.ResolvedInverse.telemetry`): det J or its sign (n = 6; 0 or NaN
+    otherwise), σ_min, σ_max, and the norm of the twist V = J θ̇ of the tick's joint rates.
+    Floats for one tick, or arrays over a batch of ticks (the health monitor)."""
 
     det: float
     sigma_min: float
@@ -90,29 +94,6 @@ class JacobianTick(NamedTuple):
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(np.asarray(self.sigma_max) > 0.0,
                             np.asarray(self.sigma_min) / self.sigma_max, 0.0)[()]
-
-
-def jacobian_ticks(J: np.ndarray, twist_norm) -> JacobianTick:
-    """:class:`JacobianTick` of a 6 × n Jacobian, or of a stack (k, 6, n) of them (one SVD
-    each, and an LU for det when n = 6); ``twist_norm`` a float or k of them."""
-    sigma = np.linalg.svd(J, compute_uv=False)
-    det = np.linalg.det(J) if J.shape[-2] == J.shape[-1] else np.full(J.shape[:-2], math.nan)
-    return JacobianTick(det[()], sigma[..., -1][()], sigma[..., 0][()], np.asarray(twist_norm, float)[()])
-
-
-def jacobian_tick(J: np.ndarray, twist_norm: float) -> JacobianTick:
-    """:func:`jacobian_ticks` of one 6 × n J, as Python floats."""
-    return JacobianTick(*(float(x) for x in jacobian_ticks(J, twist_norm)))
-
-
-def row_space_speed(J: np.ndarray, v: np.ndarray):
-    """‖J⁺J v‖: the part of the joint rates that moves the hand (‖v‖ itself for n = 6; for
-    n > 6 the self-motion in the null space of J is left out). J (6, n) and v (n), or stacks
-    (k, 6, n) and (k, n)."""
-    if J.shape[-2] == J.shape[-1]:
-        return np.linalg.norm(v, axis=-1)[()]
-    _, _, Wt = np.linalg.svd(J, full_matrices=False)
-    return np.linalg.norm(np.einsum("...ij,...j->...i", Wt, v), axis=-1)[()]
 
 
 class Crossing(NamedTuple):
@@ -139,24 +120,26 @@ def singularity_between_ticks(previous: Optional[JacobianTick], current: Jacobia
 
     (``/work/shared/reference/robustness.md``, "Passing a singularity between two ticks".)
 
-    * ``det_sign_change`` (n = 6 only): det J has opposite signs at the two ticks while
+    * ``det_sign_change`` (n = 6 only): det J has opposite signs at the two ticks
+      (:func:`qfb_drake.inverse.crossed_singularity`, the exact laws' stop rule) while
       σ_min/σ_max ≥ ``small_ratio`` at both. det J is continuous in q and vanishes exactly on
       the singular set, so a sign change means q crossed it (e.g. a wrist flip: q5 through 0
       or π on the three-roll wrist); at a tick where σ is already small the ordinary
       conditioning check is the one that speaks.
     * ``rate_jump`` (any n): ``rate_norm`` (‖θ̇‖ of the current tick, its row-space part for
-      n > 6) exceeds ``jump_factor`` × ‖V‖ / ``previous.sigma_min``, the largest ‖J⁺V‖ the
-      previous tick's J allows for a twist of that size; ‖V‖ is the larger of the two ticks'
-      ``twist_norm`` (a twist that itself jumps, e.g. a start from rest, is not a singularity).
+      n > 6: the telemetry's ``row_space_speed``) exceeds ``jump_factor`` × ‖V‖ /
+      ``previous.sigma_min``, the largest ‖J⁺V‖ the previous tick's J allows for a twist of
+      that size; ‖V‖ is the larger of the two ticks' ``twist_norm`` (a twist that itself jumps,
+      e.g. a start from rest, is not a singularity).
 
     ``previous`` None (the first tick) gives no crossing. Pure, and element-wise: the fields may
-    be floats (one pair of ticks; the laws) or arrays (consecutive pairs of a batch; the health
-    monitor), with the same formula.
+    be floats (one pair of ticks) or arrays (consecutive pairs of a batch; the health monitor),
+    with the same formula.
     """
     if previous is None:
         return Crossing(False, False)
-    flipped = ((np.asarray(previous.det) * current.det < 0.0) & (previous.sigma_ratio >= small_ratio)
-               & (current.sigma_ratio >= small_ratio))
+    flipped = (crossed_singularity(np.asarray(previous.det), current.det)
+               & (previous.sigma_ratio >= small_ratio) & (current.sigma_ratio >= small_ratio))
     twist = np.maximum(previous.twist_norm, current.twist_norm)
     with np.errstate(divide="ignore", invalid="ignore"):
         jumped = (np.asarray(previous.sigma_min) > 0.0) & (

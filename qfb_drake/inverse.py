@@ -33,6 +33,7 @@ Redundancy (n > 6), with ``N = I − J⁺J`` the null-space projector:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,20 +67,26 @@ def damping(sigma_min: float, threshold: float, damping_max: float) -> float:
     return (1.0 - r * r) * damping_max * damping_max
 
 
+#: The entries of :meth:`ResolvedInverse.telemetry` (the laws' ``inverse_telemetry`` port and
+#: its logged columns), in order.
+TELEMETRY = ("sigma_min", "sigma_max", "damping", "det_sign", "twist_norm", "row_space_speed")
+
+
 class ResolvedInverse:
     """J⁺ of one tick from one SVD (module docstring); ``solve(V)`` = J⁺ V.
 
     ``sigma_min``, ``sigma_max``, ``damping`` (λ²) and ``det_sign`` (n = 6, else 0) are kept
-    for the logs and the run-health record. Raises at construction, as the exact law must.
+    for the logs and the run-health record (:meth:`telemetry`). Raises at construction, as the
+    exact law must.
     """
 
-    __slots__ = ("J", "J_plus", "sigma_min", "sigma_max", "damping", "det_sign")
+    __slots__ = ("J", "J_plus", "sigma_min", "sigma_max", "damping", "det_sign", "_U", "_s")
 
     def __init__(self, J: np.ndarray, settings: InverseSettings):
         if not np.all(np.isfinite(J)):
             raise NonFiniteSignalError("non-finite value in the hand Jacobian J")
         U, s, Vt = np.linalg.svd(J, full_matrices=False)
-        self.J = J
+        self.J, self._U, self._s = J, U, s
         self.sigma_max, self.sigma_min = float(s[0]), float(s[-1])
         ratio = self.sigma_min / self.sigma_max if self.sigma_max > 0.0 else 0.0
         if settings.damped:
@@ -99,9 +106,22 @@ class ResolvedInverse:
     def sigma_ratio(self) -> float:
         return self.sigma_min / self.sigma_max if self.sigma_max > 0.0 else 0.0
 
-    def telemetry(self) -> tuple[float, float, float]:
-        """``(σ_min, σ_max, λ²)`` for the ``inverse_telemetry`` port."""
-        return self.sigma_min, self.sigma_max, self.damping
+    def telemetry(self, twist) -> tuple[float, ...]:
+        """The ``inverse_telemetry`` port (:data:`TELEMETRY`): ``(σ_min, σ_max, λ², sign det J
+        (n = 6, else 0), ‖V‖, ‖Σ⁻¹ Uᵀ V‖)`` for ``twist`` V = J θ̇, the hand twist of the
+        tick's joint rates θ̇ (the run-health record's singularity checks read these, not J).
+
+        ``‖Σ⁻¹ Uᵀ V‖ = ‖Wᵀ θ̇‖`` (J = U Σ Wᵀ) is the speed of θ̇ in the row space of J: ‖θ̇‖
+        itself for n = 6, without the self-motion in the null space for n > 6; it needs only V,
+        not θ̇. A zero singular value contributes 0.
+        """
+        s, V = self._s, np.asarray(twist, dtype=float)
+        if self.sigma_min > 0.0:
+            row = V.dot(self._U) / s
+        else:
+            row = np.divide(V.dot(self._U), s, out=np.zeros_like(s), where=s > 0.0)
+        return (self.sigma_min, self.sigma_max, self.damping, self.det_sign,
+                math.sqrt(V.dot(V)), math.sqrt(row.dot(row)))
 
     def solve(self, V) -> np.ndarray:
         """``J⁺ V``; raises :class:`NonFiniteSignalError` for a non-finite result."""
@@ -122,11 +142,13 @@ def solve_resolved(J: np.ndarray, V, settings: InverseSettings) -> np.ndarray:
     return ResolvedInverse(np.asarray(J, dtype=float), settings).solve(np.asarray(V, dtype=float))
 
 
-def crossed_singularity(det_sign_before: float, det_sign_now: float) -> bool:
+def crossed_singularity(det_before, det_now):
     """True when ``sign det J`` changed between two ticks (n = 6): J passed through a singular
     configuration in between (e.g. a wrist flip, q5 through 0), although σ_min at both ticks was
-    above the tolerance. A zero sign (no previous tick, or n > 6) never counts."""
-    return det_sign_before * det_sign_now < 0.0
+    above the tolerance. A zero or NaN (no previous tick, or n > 6) never counts. det J or its
+    sign; floats (the laws) or numpy arrays element-wise (the health record, over a batch of
+    ticks)."""
+    return det_before * det_now < 0.0
 
 
 @dataclass(frozen=True)

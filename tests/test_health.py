@@ -23,13 +23,15 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource, VectorLogSink
 from pydrake.trajectories import PiecewisePolynomial
 
-from qfb_drake import SimulationConfig, simulate
+from qfb_drake import SimulationConfig, laws, simulate
 from qfb_drake.arms import ARMS, load_arm, models_dir
 from qfb_drake.config import CircleConfig, HealthRules
+from qfb_drake.hand_models import PlantHand
 from qfb_drake.health import (
-    EXIT_WARNINGS, Crossing, JointLimits, RunHealth, jacobian_tick, singularity_between_ticks,
+    EXIT_WARNINGS, Crossing, JacobianTick, JointLimits, RunHealth, singularity_between_ticks,
 )
-from qfb_drake.systems import HandKinematics
+from qfb_drake.inverse import TELEMETRY, InverseSettings
+from qfb_drake.systems import FusedResolvedAcceleration
 from qfb_drake.systems.health_monitor import add_health_monitor
 
 T3_Q0 = np.array(ARMS["t3_776"].q0)
@@ -46,6 +48,12 @@ def jacobian(plant, frame, context, q):
     plant.SetPositions(context, q)
     return plant.CalcJacobianSpatialVelocity(context, JacobianWrtVariable.kV, frame, np.zeros(3),
                                              plant.world_frame(), plant.world_frame())
+
+
+def numpy_tick(J, twist_norm) -> JacobianTick:
+    """det J, σ_min, σ_max straight from numpy (independent of the laws' ResolvedInverse)."""
+    sigma = np.linalg.svd(J, compute_uv=False)
+    return JacobianTick(float(np.linalg.det(J)), float(sigma[-1]), float(sigma[0]), float(twist_norm))
 
 
 def kinds(health: RunHealth) -> str:
@@ -189,7 +197,7 @@ def test_crossing_detector_on_jacobians_either_side_of_the_wrist_singularity():
     ticks = {}
     for d in (-0.05, -0.04, 0.05):
         q[4] = math.pi + d
-        ticks[d] = jacobian_tick(jacobian(plant, frame, context, q), 1.0)
+        ticks[d] = numpy_tick(jacobian(plant, frame, context, q), 1.0)
     assert ticks[-0.05].det * ticks[0.05].det < 0.0
     assert min(ticks[-0.05].sigma_ratio, ticks[0.05].sigma_ratio) > 1e-3
     assert singularity_between_ticks(ticks[-0.05], ticks[0.05], 1e-3) == Crossing(True, False)
@@ -206,7 +214,9 @@ def test_crossing_detector_on_jacobians_either_side_of_the_wrist_singularity():
 def test_monitor_counts_a_wrist_flip_stepped_over_between_1ms_ticks():
     """The T3's joint 5 sweeps through π at 100 rad/s, 0.1 rad per 1 ms tick, the ticks falling at
     π ± 0.05, ± 0.15, ...: one sign change of det J, between the ticks at 2 and 3 ms, with σ
-    ratio above the threshold at both (the plant's own det J and SVD say so)."""
+    ratio above the threshold at both (the plant's own det J and numpy's SVD say so). The monitor
+    has no J input: σ and det come from the law's ``inverse_telemetry`` (a fused acceleration law,
+    damped so that it passes through, on the swept state)."""
     plant, frame, context = t3_plant()
     times = np.array([0.0, 0.006])
     q_start, q_end = T3_Q0.copy(), T3_Q0.copy()
@@ -216,22 +226,38 @@ def test_monitor_counts_a_wrist_flip_stepped_over_between_1ms_ticks():
     states = np.stack([np.concatenate((q_start, v)), np.concatenate((q_end, v))], axis=1)
     builder = DiagramBuilder()
     source = builder.AddSystem(TrajectorySource(PiecewisePolynomial.FirstOrderHold(times, states)))
-    kinematics = builder.AddSystem(HandKinematics(plant, frame, with_velocity=True))
-    builder.Connect(source.get_output_port(), kinematics.GetInputPort("estimated_state"))
+    law = builder.AddSystem(FusedResolvedAcceleration(
+        PlantHand(plant, frame), laws.LawGains.make(scalar_K0=True), update_period=1e-3,
+        inverse=InverseSettings(damped=True), path=lambda t: (np.zeros(3), np.zeros(3), np.zeros(3)),
+        q_WD=[1.0, 0.0, 0.0, 0.0]))
+    builder.Connect(source.get_output_port(), law.GetInputPort("estimated_state"))
     zero = builder.AddSystem(ConstantVectorSource(np.zeros(3)))
     phi = builder.AddSystem(ConstantVectorSource([0.0]))
     monitor = add_health_monitor(
         builder, JointLimits.from_plant(plant), 1e-3, 1e-3, zero.get_output_port(),
         phi.get_output_port(), estimated_state=source.get_output_port(),
-        Jv_V_WE_W=kinematics.GetOutputPort("Jv_V_WE_W"))
-    simulator = Simulator(builder.Build())
+        inverse_telemetry=law.GetOutputPort("inverse_telemetry"))
+    assert sorted(monitor.get_input_port(i).get_name() for i in range(monitor.num_input_ports())) == [
+        "e_p_W", "estimated_state", "inverse_telemetry", "phi"]  # no J
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
     simulator.AdvanceTo(0.0055)
     h = monitor.run_health(simulator.get_context(), True, "completed", HealthRules(), 0.0055)
-    ticks = []
+    ticks, telemetry = [], []
+    law_context = law.CreateDefaultContext()
     for k in range(6):  # what the monitor saw, recomputed from the plant
         q = T3_Q0.copy()
         q[4] = math.pi - 0.25 + 0.1 * k
-        ticks.append(jacobian_tick(jacobian(plant, frame, context, q), 0.0))
+        J = jacobian(plant, frame, context, q)
+        ticks.append(numpy_tick(J, np.linalg.norm(J @ v)))
+        law.GetInputPort("estimated_state").FixValue(law_context, np.concatenate((q, v)))
+        telemetry.append(dict(zip(TELEMETRY, law.GetOutputPort("inverse_telemetry").Eval(law_context))))
+    for tick, tel in zip(ticks, telemetry):  # the law's telemetry is the plant's J, numpy's SVD
+        assert tel["det_sign"] == np.sign(tick.det)
+        assert tel["sigma_min"] == pytest.approx(tick.sigma_min, rel=1e-9)
+        assert tel["sigma_max"] == pytest.approx(tick.sigma_max, rel=1e-9)
+        assert tel["twist_norm"] == pytest.approx(tick.twist_norm, rel=1e-12)
+        assert tel["row_space_speed"] == pytest.approx(100.0, rel=1e-9)  # ‖θ̇‖ for n = 6
     flips = [k for k in range(1, 6) if ticks[k - 1].det * ticks[k].det < 0.0
              and min(ticks[k - 1].sigma_ratio, ticks[k].sigma_ratio) >= 1e-3]
     assert flips == [3] and h.ticks == 6

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from qfb_drake.control_terms import NonFiniteSignalError, SingularJacobianError
+from qfb_drake.health import JacobianTick, singularity_between_ticks
 from qfb_drake.inverse import (
-    InverseSettings, JointRanges, ResolvedInverse, crossed_singularity, damping,
+    TELEMETRY, InverseSettings, JointRanges, ResolvedInverse, crossed_singularity, damping,
     joint_centring_gradient, solve_resolved,
 )
 
@@ -96,6 +97,50 @@ def test_a_singularity_between_two_ticks_flips_the_sign_of_det_j():
     assert crossed_singularity(before.det_sign, after.det_sign)
     assert not crossed_singularity(before.det_sign, before.det_sign)
     assert not crossed_singularity(0.0, after.det_sign)  # no previous tick
+
+
+def test_crossing_test_is_element_wise_and_the_health_record_uses_it():
+    """One det-sign formula: on arrays element by element (a batch of ticks), and the health
+    record's det test is it, masked by the conditioning at both ticks."""
+    before = np.array([1.0, -1.0, 1.0, 0.0, np.nan, 2.5])
+    now = np.array([-1.0, -1.0, 1.0, 1.0, -1.0, -1e-3])
+    expected = [True, False, False, False, False, True]
+    assert crossed_singularity(before, now).tolist() == expected
+    assert [bool(crossed_singularity(a, b)) for a, b in zip(before, now)] == expected
+    tick = lambda det, s_min: JacobianTick(det, s_min, np.ones_like(det), np.ones_like(det))  # noqa: E731
+    well = np.full(6, 0.5)
+    flagged = singularity_between_ticks(tick(before, well), tick(now, well), 0.1).det_sign_change
+    assert flagged.tolist() == expected
+    poor = well.copy()
+    poor[0] = 0.05  # σ ratio below the threshold at one tick: not a step over
+    flagged = singularity_between_ticks(tick(before, poor), tick(now, well), 0.1).det_sign_change
+    assert flagged.tolist() == [False] + expected[1:]
+
+
+@pytest.mark.parametrize("n", [6, 7])
+def test_telemetry_against_a_jacobian_built_from_its_svd(n):
+    """σ, sign det J, ‖J θ̇‖ and the row-space speed ‖Wᵀ θ̇‖ for J = U Σ Wᵀ built with known
+    factors: the row-space speed is ‖θ̇‖ for n = 6 and leaves out the null direction (W's last
+    column) for n = 7; the damped inverse reports the same J numbers and its λ²."""
+    rng = np.random.default_rng(10 + n)
+    U, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    W, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    values = np.array([2.0, 1.5, 1.0, 0.5, 0.2, 0.01])
+    S = np.zeros((6, n))
+    S[:, :6] = np.diag(values)
+    J = U @ S @ W.T
+    v = rng.normal(size=n)
+    null = W[:, 6:] @ (W[:, 6:].T @ v)  # the self-motion part of v (0 for n = 6)
+    for settings in (EXACT, InverseSettings(damped=True)):
+        tel = dict(zip(TELEMETRY, ResolvedInverse(J, settings).telemetry(J @ v)))
+        assert tel["sigma_min"] == pytest.approx(0.01, rel=1e-9)
+        assert tel["sigma_max"] == pytest.approx(2.0, rel=1e-12)
+        # λ² = (1 − (σ_min/ε)²) λ_max² with ε = λ_max = 0.05 (the defaults), σ_min = 0.01
+        assert tel["damping"] == (pytest.approx(0.96 * 0.05**2, rel=1e-9) if settings.damped else 0.0)
+        assert tel["det_sign"] == (np.sign(np.linalg.det(U) * np.linalg.det(W)) if n == 6 else 0.0)
+        assert tel["twist_norm"] == pytest.approx(np.linalg.norm(J @ v), rel=1e-12)
+        # κ = 200: the row-space speed through Σ⁻¹ carries ~κ ε relative rounding
+        assert tel["row_space_speed"] == pytest.approx(np.linalg.norm(v - null), rel=1e-12)
 
 
 def test_null_space_projector_and_joint_centring_gradient():

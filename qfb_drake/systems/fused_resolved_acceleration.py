@@ -11,7 +11,8 @@
     - desired_acceleration_held  (nv: sampled and held; only with ``hold_command``)
     - K0_used               (9: the 3×3 gain applied to e0, eq. 40 or 44)
     - X_WE, p_WE_W, Jv_V_WE_W, V_WE_W, AsBias_WE_W, quaternion_measured, deta, dq_D, dq_W,
-      e0_W, phi, V, h, switch_count, e_p_W, inverse_telemetry   (FusedResolvedMotion)
+      e0_W, phi, V, h, switch_count, e_p_W, inverse_telemetry   (FusedResolvedMotion; its
+      twist V = J θ̇ measured, as in ResolvedAccelerationController)
 
 The same numbers as :class:`~qfb_drake.systems.ResolvedAccelerationController` fed by
 HandKinematics and QuaternionError, from the same function
@@ -49,6 +50,9 @@ class FusedResolvedAcceleration(FusedResolvedMotion):
             lambda c, out: out.SetFromVector(laws.k0_used(self.gains(c), self._tick.Eval(c).deta) * _EYE),
             prerequisites_of_calc={self._tick.ticket()},
         )
+
+    def _telemetry_twist(self, t) -> np.ndarray:
+        return t.sample.V_WE_W  # V = J θ̇ measured, as the modular law
 
     def _calc_law(self, t) -> None:
         t.commands["desired_acceleration"] = laws.acceleration_command(

@@ -57,7 +57,7 @@ from qfb_drake import formulas as f
 from qfb_drake import laws
 from qfb_drake import quaternion as quat
 from qfb_drake.control_terms import check_law_arguments
-from qfb_drake.inverse import InverseSettings, ResolvedInverse
+from qfb_drake.inverse import TELEMETRY, InverseSettings, ResolvedInverse
 from qfb_drake.systems.quaternion_error import (
     SignPolicy, check_memory_arguments, initial_memory, needs_sign_memory, updated_memory,
 )
@@ -177,7 +177,7 @@ class FusedResolvedMotion(LeafSystem):
             ("e_p_W", 3, lambda t: t.e_p),
             ("h", 1, lambda t: (t.h,)),
             ("switch_count", 1, lambda t: (self._switches(t),)),
-            ("inverse_telemetry", 3, lambda t: t.inverse.telemetry()),
+            ("inverse_telemetry", len(TELEMETRY), lambda t: t.inverse.telemetry(self._telemetry_twist(t))),
         ]
         if with_velocity:
             outputs += [("V_WE_W", 6, lambda t: t.sample.V_WE_W),
@@ -193,6 +193,11 @@ class FusedResolvedMotion(LeafSystem):
 
     def _calc_law(self, tick: _Tick) -> None:
         """Fill ``tick.commands`` (subclasses)."""
+        raise NotImplementedError
+
+    def _telemetry_twist(self, tick: _Tick) -> np.ndarray:
+        """The hand twist J θ̇ of the tick's joint rates, for ``inverse_telemetry`` (subclasses:
+        as the modular law)."""
         raise NotImplementedError
 
     def _declare_command(self, name: str, size: int) -> None:

@@ -14,7 +14,8 @@
     - desired_acceleration      (nv: θ̈_ff + Kv_joint (θ̇_C − θ̇); only with Kv_joint)
     - K0_used                   (9)
     - X_WE, p_WE_W, Jv_V_WE_W, (V_WE_W, AsBias_WE_W), quaternion_measured, deta, dq_D, dq_W,
-      e0_W, phi, V, h, switch_count, e_p_W, inverse_telemetry   (FusedResolvedMotion)
+      e0_W, phi, V, h, switch_count, e_p_W, inverse_telemetry   (FusedResolvedMotion; its
+      twist V = J θ̇_C, as in ResolvedRateController)
 
 The same numbers as :class:`~qfb_drake.systems.ResolvedRateController` fed by HandKinematics
 and QuaternionError, from the same functions (:func:`qfb_drake.laws.rate_command`,
@@ -61,6 +62,9 @@ class FusedResolvedRate(FusedResolvedMotion):
             "K0_used", 9, lambda c, out: out.SetFromVector(self.gains(c).K0),
             prerequisites_of_calc={self.all_parameters_ticket()},
         )
+
+    def _telemetry_twist(self, t):
+        return t.inverse.J.dot(t.commands["velocity_command"])  # V = J θ̇_C, as the modular law
 
     def _calc_law(self, t) -> None:
         q = t.x[: self._nq]

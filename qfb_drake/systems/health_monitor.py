@@ -7,7 +7,8 @@ r"""HealthMonitor: the run-health peaks, taken at every control tick (not from t
     - estimated_state    ([q; v], nq + nv; with joint limits)
     - e_p_W              (3: e_p of eq. 2)
     - phi                (1: error angle φ, in [0, 2π])
-    - Jv_V_WE_W          (numpy 6 × nv, abstract; with joint limits)
+    - inverse_telemetry  (6: the law's σ_min, σ_max, λ², sign det J, ‖V‖, row-space ‖θ̇‖,
+                          :data:`qfb_drake.inverse.TELEMETRY`; with joint limits)
     - generalized_force  (nv: commanded torque; only with ``with_torque``)
 
 No output ports: the peaks live in the discrete state and are read after the run with
@@ -15,18 +16,18 @@ No output ports: the peaks live in the discrete state and are read after the run
 
 Every ``period`` (the control period; every integrator step when it is 0) one discrete update
 reads the inputs into a row of a sample buffer in the discrete state; every :data:`BATCH` ticks
-(and when the record is read) the buffer is folded into the peaks with vectorised numpy (one
-batched SVD for the batch), which costs a fraction of doing the same per tick in Python. Every
-tick's sample enters the peaks; what is kept is
+(and when the record is read) the buffer is folded into the peaks with vectorised numpy, which
+costs a fraction of doing the same per tick in Python. J itself is never read: σ, det J and the
+twist come from the law's ``inverse_telemetry``, the SVD the law does anyway this tick (the
+port's evaluation reuses the law's cache). Every tick's sample enters the peaks; what is kept is
 
 * ‖e_p‖ at the first tick and its peak (with the time);
 * the physical error angle min(φ, 2π − φ) at the last tick and, with a closed form
   (:func:`qfb_drake.health.closed_form_reference`), the largest gap to it;
-* σ_min/σ_max of J (numpy SVD and det of the ``Jv_V_WE_W`` input, one path for every law and
-  backend: the laws' ``inverse_telemetry`` carries σ but not det J, so J is read instead, at the
-  cost of a second SVD per tick, batched) at its worst, and the singularity-between-ticks
-  tests of :func:`qfb_drake.health.singularity_between_ticks` against the previous tick (det J,
-  σ and ‖J v‖ of the previous tick are kept): counts and first times;
+* σ_min/σ_max of J at its worst, and the singularity-between-ticks tests of
+  :func:`qfb_drake.health.singularity_between_ticks` against the previous tick (sign det J, σ
+  and ‖V‖ of the previous tick are kept; the joint rate is the telemetry's row-space speed, of
+  the rate law's command θ̇_C or the acceleration law's measured θ̇): counts and first times;
 * per joint: peak |θ̇_i| and peak θ̇_i / velocity limit, the largest distance past the position
   limits (when, and when first past), and under computed torque the peak |τ_i| commanded and the
   first time any |τ_i| exceeded its effort limit.
@@ -41,8 +42,8 @@ v one tick after it is computed; :meth:`HealthMonitor.record_final` takes one la
 end of the run.
 
 Discrete state: the scalar slots ``_SCALARS``, the per-joint blocks ``_PER_JOINT`` (n each),
-then the buffer: ``BATCH`` rows of ``[t, e_p (3), φ, x (2n), J (6n, row-major), τ (n)]``; the
-slot ``fill`` counts the rows in use.
+then the buffer: ``BATCH`` rows of ``[t, e_p (3), φ, x (2n), telemetry (6), τ (n)]``; the slot
+``fill`` counts the rows in use.
 """
 
 from __future__ import annotations
@@ -50,13 +51,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 
 from qfb_drake.health import (
-    Crossing, JacobianTick, JointLimits, ReferenceAngle, RunHealth, jacobian_ticks, limit_excess,
-    physical_angle, row_space_speed, singularity_between_ticks, speed_ratio,
+    Crossing, JacobianTick, JointLimits, ReferenceAngle, RunHealth, limit_excess, physical_angle,
+    singularity_between_ticks, speed_ratio,
 )
+from qfb_drake.inverse import TELEMETRY
 
 #: Ticks per fold of the sample buffer into the peaks.
 BATCH = 64
@@ -85,12 +86,13 @@ class HealthMonitor(LeafSystem):
         self._slot = {name: i for i, name in enumerate(_SCALARS)}
         start = len(_SCALARS)
         self._block = {name: slice(start + k * n, start + (k + 1) * n) for k, name in enumerate(_PER_JOINT)}
-        # Buffer row: t | e_p (3) | φ | x (2n) | J (6n) | τ (n, with torque)
+        # Buffer row: t | e_p (3) | φ | x (2n) | telemetry (6) | τ (n, with torque)
         self._columns = {"t": slice(0, 1), "e_p": slice(1, 4), "phi": slice(4, 5)}
         width = 5
         if limits is not None:
-            self._columns.update(x=slice(width, width + 2 * n), J=slice(width + 2 * n, width + 8 * n))
-            width += 8 * n
+            m = len(TELEMETRY)
+            self._columns.update(x=slice(width, width + 2 * n), tel=slice(width + 2 * n, width + 2 * n + m))
+            width += 2 * n + m
         if with_torque:
             self._columns["tau"] = slice(width, width + n)
             width += n
@@ -117,7 +119,7 @@ class HealthMonitor(LeafSystem):
                 self._inverse_lower = 1.0 / limits.velocity_lower
                 self._inverse_upper = 1.0 / limits.velocity_upper
             self._x = self.DeclareVectorInputPort("estimated_state", 2 * n)
-            self._J = self.DeclareAbstractInputPort("Jv_V_WE_W", AbstractValue.Make(np.zeros((6, n))))
+            self._telemetry = self.DeclareVectorInputPort("inverse_telemetry", len(TELEMETRY))
         self._tau = self.DeclareVectorInputPort("generalized_force", n) if with_torque else None
         if period > 0.0:
             self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
@@ -141,7 +143,7 @@ class HealthMonitor(LeafSystem):
         row[4] = self._phi.Eval(context)[0]
         if self._limits is not None:
             row[c["x"]] = self._x.Eval(context)
-            row[c["J"]] = self._J.Eval(context).ravel()
+            row[c["tel"]] = self._telemetry.Eval(context)
         if self._tau is not None:
             row[c["tau"]] = self._tau.Eval(context)
         s[_FILL] = fill + 1
@@ -173,15 +175,16 @@ class HealthMonitor(LeafSystem):
     def _fold_joints(self, s: np.ndarray, rows: np.ndarray, t: np.ndarray, first: bool) -> None:
         c, n, limits = self._columns, self._n, self._limits
         x = rows[:, c["x"]]
-        J = rows[:, c["J"]].reshape(len(t), 6, n)
-        finite = np.isfinite(x).all(axis=1) & np.isfinite(J).all(axis=(1, 2))
+        tel = rows[:, c["tel"]]
+        finite = np.isfinite(x).all(axis=1) & np.isfinite(tel).all(axis=1)
         if not finite.all():  # a diverged run: the simulation's own check stops it
-            t, x, J = t[finite], x[finite], J[finite]
+            t, x, tel = t[finite], x[finite], tel[finite]
             rows = rows[finite]
             if len(t) == 0:
                 return
         q, v = x[:, self._index], x[:, n + self._index]
-        ticks = jacobian_ticks(J, np.linalg.norm(np.einsum("kij,kj->ki", J, v), axis=1))
+        get = dict(zip(TELEMETRY, tel.T))
+        ticks = JacobianTick(get["det_sign"], get["sigma_min"], get["sigma_max"], get["twist_norm"])
         ratio = ticks.sigma_ratio
         i = int(np.argmin(ratio))
         if not ratio[i] >= s[_SIGMA_WORST]:
@@ -189,7 +192,7 @@ class HealthMonitor(LeafSystem):
         # Consecutive pairs: the last tick of the previous batch, then this batch's ticks.
         previous = JacobianTick(*(np.concatenate(([s[slot]], field[:-1])) for slot, field in
                                   zip(range(_PREV_DET, _PREV_TWIST + 1), ticks)))
-        crossing = singularity_between_ticks(previous, ticks, self._small_ratio, row_space_speed(J, v))
+        crossing = singularity_between_ticks(previous, ticks, self._small_ratio, get["row_space_speed"])
         if first:  # no previous tick for the first one
             crossing = Crossing(*(np.concatenate(([False], flags[1:])) for flags in crossing))
         for flags, count, when in ((crossing.det_sign_change, _DET_FLIPS, _DET_FLIP_T),
@@ -290,10 +293,10 @@ def _floats(values, ticks: int) -> tuple:
 
 
 def add_health_monitor(builder, limits: JointLimits | None, period: float, small_ratio: float,
-                       e_p_W, phi, estimated_state=None, Jv_V_WE_W=None, generalized_force=None,
+                       e_p_W, phi, estimated_state=None, inverse_telemetry=None, generalized_force=None,
                        reference: ReferenceAngle | None = None) -> HealthMonitor:
     """Add a :class:`HealthMonitor` named ``health_monitor`` to ``builder`` and connect the given
-    output ports to its inputs (``estimated_state`` and ``Jv_V_WE_W`` with ``limits``;
+    output ports to its inputs (``estimated_state`` and the law's ``inverse_telemetry`` with ``limits``;
     ``generalized_force`` optional)."""
     monitor = builder.AddSystem(HealthMonitor(limits, period, small_ratio, reference,
                                               with_torque=generalized_force is not None))
@@ -302,7 +305,7 @@ def add_health_monitor(builder, limits: JointLimits | None, period: float, small
     builder.Connect(phi, monitor.GetInputPort("phi"))
     if limits is not None:
         builder.Connect(estimated_state, monitor.GetInputPort("estimated_state"))
-        builder.Connect(Jv_V_WE_W, monitor.GetInputPort("Jv_V_WE_W"))
+        builder.Connect(inverse_telemetry, monitor.GetInputPort("inverse_telemetry"))
     if generalized_force is not None:
         builder.Connect(generalized_force, monitor.GetInputPort("generalized_force"))
     return monitor

@@ -13,7 +13,7 @@
     - desired_acceleration  (nv: θ̈_C; connects to Drake's InverseDynamics)
     - e_p_W                 (3)
     - K0_used               (9)
-    - inverse_telemetry     (3: σ_min, σ_max, λ²)
+    - inverse_telemetry     (6: σ_min, σ_max, λ², sign det J, ‖J θ̇‖, row-space ‖θ̇‖)
 
 Eq. 34 in Drake's order (:func:`qfb_drake.laws.acceleration_command`)::
 
@@ -85,6 +85,8 @@ class ResolvedAccelerationController(ResolvedMotionLaw):
             lambda c, out: out.SetFromVector(self.desired_acceleration(c)),
             prerequisites_of_calc=prerequisites,
         )
+        # Telemetry of the measured joint rates: V = J θ̇ is the V_WE_W input.
+        self._declare_inverse_telemetry(self._V_WE.Eval, {self._V_WE.ticket()})
         self.DeclareVectorOutputPort(
             "K0_used", 9, lambda c, out: out.SetFromVector(self.k0_used(c) * np.eye(3).ravel()),
             prerequisites_of_calc={self._deta.ticket(), self.all_parameters_ticket()},

@@ -12,8 +12,10 @@ Not used on its own. It declares the ports both laws read (all in W, Drake order
 - ``dq_W`` (3: δq_W, for d e0/dt)
 
 and the outputs ``e_p_W`` (3, eq. 2), ``K0_used`` (9, the 3×3 gain applied to e0, row-major)
-and ``inverse_telemetry`` (3: σ_min, σ_max of J and the damping λ² used). Subclasses add their
-own inputs and command outputs.
+and ``inverse_telemetry`` (6, :data:`qfb_drake.inverse.TELEMETRY`: σ_min, σ_max of J, the
+damping λ² used, sign det J, and ‖V‖ and the row-space speed of the tick's joint rates, V = J θ̇:
+the rate law's command θ̇_C, the acceleration law's measured θ̇; the health monitor reads these
+instead of J). Subclasses add their own inputs and command outputs.
 
 The gains are one numeric parameter (:class:`qfb_drake.laws.LawGains`; :meth:`set_gains`),
 J⁺ one cache entry per J (:class:`qfb_drake.inverse.ResolvedInverse`, exact or damped). With
@@ -32,7 +34,7 @@ from pydrake.systems.framework import EventStatus, LeafSystem, ValueProducer
 from qfb_drake import formulas as f
 from qfb_drake import laws
 from qfb_drake.control_terms import SingularJacobianError, check_law_arguments
-from qfb_drake.inverse import InverseSettings, ResolvedInverse, crossed_singularity
+from qfb_drake.inverse import TELEMETRY, InverseSettings, ResolvedInverse, crossed_singularity
 
 
 def declare_crossing_memory(system: LeafSystem, update_period: float, current_sign):
@@ -94,10 +96,14 @@ class ResolvedMotionLaw(LeafSystem):
             "e_p_W", 3, lambda c, out: out.SetFromVector(self.position_error(c)),
             prerequisites_of_calc={self._X_WE.ticket(), self._X_WE_desired.ticket()},
         )
+
+    def _declare_inverse_telemetry(self, twist, prerequisites) -> None:
+        """The ``inverse_telemetry`` output (:meth:`ResolvedInverse.telemetry`), with
+        ``twist(context)`` the hand twist J θ̇ of the tick's joint rates (subclasses)."""
         self.DeclareVectorOutputPort(
-            "inverse_telemetry", 3,
-            lambda c, out: out.SetFromVector(self._inverse.Eval(c).telemetry()),
-            prerequisites_of_calc={self._inverse.ticket()},
+            "inverse_telemetry", len(TELEMETRY),
+            lambda c, out: out.SetFromVector(self._inverse.Eval(c).telemetry(twist(c))),
+            prerequisites_of_calc={self._inverse.ticket()} | set(prerequisites),
         )
 
     @property

@@ -14,7 +14,7 @@
     - acceleration_feedforward  (nv: d θ̇_C / dt along the measured motion)
     - e_p_W                     (3)
     - K0_used                   (9)
-    - inverse_telemetry         (3: σ_min, σ_max, λ²)
+    - inverse_telemetry         (6: σ_min, σ_max, λ², sign det J, ‖J θ̇_C‖, row-space ‖θ̇_C‖)
 
 Eq. 20 in Drake's order (:func:`qfb_drake.laws.rate_command`)::
 
@@ -71,11 +71,14 @@ class ResolvedRateController(ResolvedMotionLaw):
         if joint_ranges is not None:
             self._position = self.DeclareVectorInputPort("position", len(joint_ranges.lower))
             base.add(self._position.ticket())
-        self.DeclareVectorOutputPort(
+        command = self.DeclareVectorOutputPort(
             "velocity_command", num_velocities,
             lambda c, out: out.SetFromVector(self.velocity_command(c)),
             prerequisites_of_calc=base,
         )
+        # Telemetry of the command's joint rates: V = J θ̇_C (the cached command port).
+        self._declare_inverse_telemetry(
+            lambda c: self._inverse.Eval(c).J.dot(command.Eval(c)), base)
         self.DeclareVectorOutputPort(
             "acceleration_feedforward", num_velocities,
             lambda c, out: out.SetFromVector(self.acceleration_feedforward(c)),
