@@ -121,6 +121,14 @@ class HealthMonitor(LeafSystem):
             self._x = self.DeclareVectorInputPort("estimated_state", 2 * n)
             self._telemetry = self.DeclareVectorInputPort("inverse_telemetry", len(TELEMETRY))
         self._tau = self.DeclareVectorInputPort("generalized_force", n) if with_torque else None
+        # Each tick: row[column] = port value, for these (port, column start, column stop).
+        ports = {"e_p": self._ep, "phi": self._phi}
+        if limits is not None:
+            ports.update(x=self._x, tel=self._telemetry)
+        if with_torque:
+            ports["tau"] = self._tau
+        self._row_inputs = tuple((port, self._columns[name].start, self._columns[name].stop)
+                                 for name, port in ports.items())
         if period > 0.0:
             self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         else:
@@ -136,16 +144,9 @@ class HealthMonitor(LeafSystem):
         """Copy this tick's inputs into the next buffer row of ``s``; fold a full buffer."""
         fill = int(s[_FILL])
         start = self._buffer_start + fill * self._width
-        row = s[start:start + self._width]
-        c = self._columns
-        row[0] = context.get_time()
-        row[c["e_p"]] = self._ep.Eval(context)
-        row[4] = self._phi.Eval(context)[0]
-        if self._limits is not None:
-            row[c["x"]] = self._x.Eval(context)
-            row[c["tel"]] = self._telemetry.Eval(context)
-        if self._tau is not None:
-            row[c["tau"]] = self._tau.Eval(context)
+        s[start] = context.get_time()
+        for port, first, stop in self._row_inputs:
+            s[start + first:start + stop] = port.Eval(context)
         s[_FILL] = fill + 1
         if fill + 1 == BATCH:
             self._fold(s)
