@@ -61,3 +61,20 @@ def travel_time(phi1: float, phi2: float, k: float, form: FeedbackForm) -> float
 def dq_norm(t, phi0: float, k: float, form: FeedbackForm) -> np.ndarray:
     """‖δq(t)‖ = sin(φ(t)/2) for the fixed-axis solution of eq. 22."""
     return np.sin(0.5 * error_angle(t, phi0, k, form))
+
+
+def sampled_error_angle(t, phi0: float, k: float, form: FeedbackForm, period: float) -> np.ndarray:
+    """φ(t) of eq. 22 under a zero-order hold of ``period``: the command ω = −k e0(φ_j) of the
+    tick t_j is held over [t_j, t_j + h), the hand turns about the fixed axis at that rate, so
+    ``φ_(j+1) = φ_j − h k sin(φ_j/2)`` (δq) or ``φ_j − h k sin φ_j`` (Euler), linear in between.
+    Exact for a hand whose twist is the held command (J = I, the free hand); on an arm J
+    changes within the period, an O(h²) difference per tick."""
+    t = np.asarray(t, dtype=float)
+    steps = int(np.ceil(np.max(t, initial=0.0) / period)) + 1
+    phi = np.empty(steps + 1)
+    phi[0] = phi0
+    quaternion = FeedbackForm(form) is FeedbackForm.QUATERNION
+    for j in range(steps):
+        g = np.sin(0.5 * phi[j]) if quaternion else np.sin(phi[j])
+        phi[j + 1] = phi[j] - period * k * g
+    return np.interp(t, np.arange(steps + 1) * period, phi)

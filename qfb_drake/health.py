@@ -15,6 +15,8 @@ Rules (thresholds from :class:`qfb_drake.config.HealthRules`, the ``health`` con
 1. **Position** (``max_position_error``, m): the peak over the ticks after the start of
    ‖e_p‖ may exceed its start value ‖e_p(0)‖ (a deliberate ``position_offset``) by at most
    this. Eq. 21 makes ‖e_p‖ decay from ‖e_p(0)‖, so anything above it is a tracking failure.
+   And at the last tick ‖e_p‖ must be at most this: a hand that ends off its path (stalled at
+   a limit or a singularity, or started too far away for the duration) is not a success.
 2. **Orientation against the closed form** (``max_orientation_gap``, rad): where eq. 22 has
    its fixed-axis closed form (rate law, constant desired orientation, isotropic K0:
    :func:`qfb_drake.runner.fixed_axis_closed_form`), the largest gap over the ticks between
@@ -232,16 +234,26 @@ class ReferenceAngle:
 
 
 def closed_form_reference(config, step: float | None = None) -> Optional[ReferenceAngle]:
-    """The physical error angle of :func:`qfb_drake.runner.fixed_axis_closed_form` on the tick
-    grid (``step`` = the control period, 1 ms when continuous), or None where it does not apply."""
-    from qfb_drake.runner import fixed_axis_closed_form  # runner imports simulate, which imports us
+    """The physical error angle of :func:`qfb_drake.runner.fixed_axis_angle` on the tick grid
+    (``step`` = the control period, 1 ms when continuous), or None where it does not apply.
+
+    With ideal servos under a hold (``joint_level: kinematic``, ``control_period > 0``) the
+    reference is the sampled solution (the held command turns the hand about the fixed axis,
+    :func:`qfb_drake.closed_form.sampled_error_angle`): a correct run then follows it to the
+    O(h²)-per-tick effect of J changing within a period (measured: 3.9e-6 rad on section V at
+    1 ms, 1.6e-5 on the T3 with K0 = 1 at 10 ms, 1e-15 on the free hand), where the continuous
+    closed form is off by O(K0 h) (9.2e-3 rad on the free hand with K0 = 5 at 10 ms), so the
+    gap threshold measures wrongness, not the hold. Under computed torque it stays the
+    continuous-time solution."""
+    from qfb_drake.runner import fixed_axis_angle  # runner imports simulate, which imports us
 
     step = step or config.control_period or 1e-3
     t = np.arange(int(math.ceil(config.duration / step)) + 2) * step
-    closed = fixed_axis_closed_form(config, t)
-    if closed is None:
+    sampled = config.joint_level.value == "kinematic"
+    phi = fixed_axis_angle(config, t, sampled=sampled)
+    if phi is None:
         return None
-    return ReferenceAngle(step, 2.0 * np.arcsin(np.clip(closed[1], 0.0, 1.0)))
+    return ReferenceAngle(step, physical_angle(phi))
 
 
 def physical_angle(phi):
@@ -287,6 +299,7 @@ class RunHealth:
     simulated_time: float = math.nan
     ticks: int = 0
     initial_position_error: float = math.nan
+    final_position_error: float = math.nan
     peak_position_error: float = math.nan
     peak_position_error_time: float = math.nan
     closed_form: bool = False  # rule 2 applies (else rule 3)
@@ -357,6 +370,9 @@ class RunHealth:
         if self.peak_position_error - self.initial_position_error > r.max_position_error:
             out.append(f"peak ‖e_p‖ {self.peak_position_error:.3g} m at t = {self.peak_position_error_time:.4g} s "
                        f"(start {self.initial_position_error:.3g} m; allowed + {r.max_position_error:g} m)")
+        if self.completed and self.final_position_error > r.max_position_error:
+            out.append(f"the hand ends {self.final_position_error:.3g} m off its path "
+                       f"(allowed {r.max_position_error:g} m)")
         if self.closed_form:
             if self.orientation_gap > r.max_orientation_gap:
                 out.append(f"orientation {self.orientation_gap:.3g} rad off the closed form at "

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from qfb_drake.closed_form import dq_norm as closed_form_dq_norm
+from qfb_drake.closed_form import error_angle as closed_form_error_angle, sampled_error_angle
 from qfb_drake.config import FeedbackForm, Law, SignPolicy, SimulationConfig
 from qfb_drake.output import save_logs
 from qfb_drake.plots import plot_orientation_response
@@ -38,17 +38,27 @@ def initial_error_angle(config: SimulationConfig) -> float:
     return float(min(phi, 2.0 * np.pi - phi))
 
 
-def fixed_axis_closed_form(config: SimulationConfig, t: np.ndarray):
-    """``(t, ‖δq‖)`` of eq. 22's closed form when it applies to ``config``, else None.
+def fixed_axis_angle(config: SimulationConfig, t: np.ndarray, sampled: bool = False):
+    """φ(t) of eq. 22's fixed-axis solution when it applies to ``config``, else None.
 
     It applies to the rate law with a constant desired orientation and an isotropic K0,
-    starting from :func:`initial_error_angle`.
+    starting from :func:`initial_error_angle`. ``sampled``: the solution under the
+    configuration's zero-order hold (:func:`qfb_drake.closed_form.sampled_error_angle`) instead
+    of in continuous time.
     """
     K0 = config.resolved_K0()
     if config.law is not Law.RATE or np.size(K0) != 1 or any(config.desired_angular_velocity):
         return None
-    phi0 = initial_error_angle(config)
-    return t, closed_form_dq_norm(t, phi0, float(np.ravel(K0)[0]), config.feedback)
+    phi0, k = initial_error_angle(config), float(np.ravel(K0)[0])
+    if sampled and config.control_period > 0.0:
+        return sampled_error_angle(t, phi0, k, config.feedback, config.control_period)
+    return closed_form_error_angle(t, phi0, k, config.feedback)
+
+
+def fixed_axis_closed_form(config: SimulationConfig, t: np.ndarray):
+    """``(t, ‖δq‖)`` of eq. 22's closed form (continuous time) when it applies, else None."""
+    phi = fixed_axis_angle(config, t)
+    return None if phi is None else (t, np.sin(0.5 * phi))
 
 
 def run_to_folder(

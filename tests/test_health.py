@@ -359,3 +359,29 @@ def test_the_cli_reports_warnings_and_strict_makes_them_an_exit_code(tmp_path, c
     assert main(["--out", str(tmp_path / "b"), "--strict"] + flags) == 3
     record = yaml.safe_load((tmp_path / "b" / "run.yaml").read_text())["health"]
     assert record["status"].startswith("completed with warnings") and record["limit_excess"] != "[]"
+
+
+def test_a_hand_that_ends_off_its_path_is_flagged():
+    """Eq. 21: e_p(T) = e^(−Kp T) e_p(0). From 0.2 m with Kp = 0.1 for 2 s the hand ends
+    0.2 e^(−0.2) = 0.164 m off its path: no peak above the start, but not a success."""
+    h = simulate(SimulationConfig(position_offset=[0.2, 0.0, 0.0], Kp=0.1, duration=2.0)).health
+    assert h.final_position_error == pytest.approx(0.2 * math.exp(-0.2), rel=1e-3)
+    assert any("ends 0.164 m off its path" in w for w in h.warnings())
+    assert not any("peak ‖e_p‖" in w for w in h.warnings())
+    healthy = simulate(SimulationConfig(position_offset=[0.2, 0.0, 0.0], Kp=1.0, duration=8.0)).health
+    assert healthy.final_position_error < 0.01 and healthy.status == "completed"
+
+
+def test_the_closed_form_gap_is_taken_against_the_sampled_solution_under_a_hold():
+    """The free hand at 10 ms with K0 = 5 (Euler form, 170°) follows the sampled recursion
+    φ_(j+1) = φ_j − h K0 sin φ_j to rounding, while the continuous closed form is 4e-2 rad
+    away: a correct run must not be flagged for the hold."""
+    from qfb_drake import closed_form
+
+    config = SimulationConfig(arm="free_hand", K0=5.0, control_period=0.01, duration=10.0,
+                              feedback="euler", offset_angle_deg=170.0)
+    result = simulate(config)
+    assert result.health.status == "completed", result.health.warnings()
+    assert result.health.orientation_gap < 1e-12
+    continuous = closed_form.error_angle(result.t, math.radians(170.0), 5.0, "euler")
+    assert np.max(np.abs(result["phi"] - continuous)) > 1e-2  # what the old reference flagged

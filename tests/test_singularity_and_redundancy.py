@@ -45,6 +45,9 @@ def test_damped_inverse_passes_the_wrist_singularity_and_logs_its_damping():
     expected = np.where(sigma_min < 0.05, (1 - (sigma_min / 0.05) ** 2) * 0.05 ** 2, 0.0)
     np.testing.assert_allclose(damping, expected, rtol=1e-9, atol=1e-15)
     assert damping.max() > 0.5 * 0.05 ** 2
+    # It passed, but not as a healthy run: the record says where J degenerated.
+    assert result.health.status.startswith("completed with warnings")
+    assert any("σ_min/σ_max of J fell" in w for w in result.health.warnings())
 
 
 def test_continuous_time_exact_control_stops_at_the_tolerance():

@@ -64,11 +64,11 @@ BATCH = 64
 # Scalar slots of the discrete state; the per-joint blocks and the buffer follow.
 _SCALARS = ("ticks", "fill", "ep0", "ep_peak", "ep_peak_t", "gap_peak", "gap_peak_t", "final_angle",
             "sigma_worst", "sigma_worst_t", "prev_det", "prev_sigma_min", "prev_sigma_max",
-            "prev_twist", "det_flips", "det_flip_t", "rate_jumps", "rate_jump_t", "sat_t")
+            "prev_twist", "det_flips", "det_flip_t", "rate_jumps", "rate_jump_t", "sat_t", "ep_final")
 _PER_JOINT = ("speed_peak", "ratio_peak", "excess_peak", "excess_t", "breach_t", "torque_peak")
 (_TICKS, _FILL, _EP0, _EP_PEAK, _EP_PEAK_T, _GAP_PEAK, _GAP_PEAK_T, _FINAL_ANGLE, _SIGMA_WORST,
  _SIGMA_WORST_T, _PREV_DET, _PREV_SIGMA_MIN, _PREV_SIGMA_MAX, _PREV_TWIST, _DET_FLIPS, _DET_FLIP_T,
- _RATE_JUMPS, _RATE_JUMP_T, _SAT_T) = range(len(_SCALARS))
+ _RATE_JUMPS, _RATE_JUMP_T, _SAT_T, _EP_FINAL) = range(len(_SCALARS))
 _NAN = math.nan
 
 
@@ -99,7 +99,7 @@ class HealthMonitor(LeafSystem):
         self._width = width
         self._buffer_start = start + len(_PER_JOINT) * n
         initial = np.zeros(self._buffer_start + BATCH * width)
-        for name in ("ep0", "ep_peak", "ep_peak_t", "gap_peak_t", "final_angle", "sigma_worst_t",
+        for name in ("ep0", "ep_final", "ep_peak", "ep_peak_t", "gap_peak_t", "final_angle", "sigma_worst_t",
                      "det_flip_t", "rate_jump_t", "sat_t", "prev_det", "prev_sigma_min",
                      "prev_sigma_max", "prev_twist"):
             initial[self._slot[name]] = _NAN
@@ -166,6 +166,7 @@ class HealthMonitor(LeafSystem):
         if first:
             s[_EP0] = ep[0]
         _peak(s, _EP_PEAK, _EP_PEAK_T, ep, t)
+        s[_EP_FINAL] = ep[-1]
         angle = physical_angle(rows[:, 4])
         s[_FINAL_ANGLE] = angle[-1]
         if self._reference is not None:
@@ -227,15 +228,16 @@ class HealthMonitor(LeafSystem):
         """Take one more reading at the (final) time of ``context``, a root context of the
         diagram, as a tick would, and fold the buffer. A failure to evaluate the inputs there
         (the law raising at a singular J) skips that reading."""
-        from qfb_drake.control_terms import ControlFailure
+        from qfb_drake.simulate import is_simulation_failure  # simulate imports this module
 
         own = self.GetMyMutableContextFromRoot(context)
         state = own.get_mutable_discrete_state(self._state)
         s = state.CopyToVector()
         try:
             self._tick(own, s)
-        except (ControlFailure, RuntimeError, ValueError):
-            pass
+        except RuntimeError as error:  # the run's own stop again; a bug propagates
+            if not is_simulation_failure(error):
+                raise
         self._fold(s)
         state.SetFromVector(s)
 
@@ -266,7 +268,8 @@ class HealthMonitor(LeafSystem):
         worst_sigma = get("sigma_worst")
         return RunHealth(
             completed=completed, message=message, simulated_time=simulated_time, ticks=ticks,
-            initial_position_error=get("ep0"), peak_position_error=get("ep_peak"),
+            initial_position_error=get("ep0"), final_position_error=get("ep_final"),
+            peak_position_error=get("ep_peak"),
             peak_position_error_time=get("ep_peak_t"),
             closed_form=self._reference is not None,
             orientation_gap=get("gap_peak") if self._reference is not None else _NAN,
