@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from qfb_drake.quaternion import error_angle as quat_error_angle
 from qfb_drake.quaternion import error_rate_floats, relative_floats, rotate_floats
+from qfb_drake.quaternion import lyapunov_function as quat_lyapunov_function
 
 #: ``rotate(q, v)``: ``R(q) v`` on components (δq_W = R_WD δq_D, eq. 27 in W).
 rotate = rotate_floats
@@ -153,14 +155,10 @@ def velocity_servo(v, velocity_command, acceleration_feedforward, Kv_joint):
     return acceleration_feedforward + Kv_joint * (velocity_command - v)
 
 
-def error_angle(deta, dq):
-    """``φ = 2 atan2(‖δq‖, δη)`` (eq. 5), in [0, π] for δη ≥ 0 and up to 2π otherwise."""
-    return 2.0 * np.arctan2(np.sqrt(dq[0] * dq[0] + dq[1] * dq[1] + dq[2] * dq[2]), deta)
-
-
-def lyapunov_function(deta):
-    """Eq. 25 for unit quaternions: ``V = 2 (1 − δη)``."""
-    return 2.0 * (1.0 - deta)
+#: ``φ = 2 atan2(‖δq‖, δη)`` (eq. 5) and eq. 25's ``V = 2 (1 − δη)``, on components
+#: (:mod:`qfb_drake.quaternion`).
+error_angle = quat_error_angle
+lyapunov_function = quat_lyapunov_function
 
 
 def nearest_sign(q, q_previous):

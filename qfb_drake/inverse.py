@@ -7,7 +7,10 @@ Both inverses come from the singular-value decomposition ``J = Σ σᵢ uᵢ v�
   :class:`~qfb_drake.control_terms.SingularJacobianError` when σ_min/σ_max falls below
   ``singular_tolerance``, or when ``sign det J`` changed since the last control tick with σ_min
   above the tolerance at both (n = 6): J passed through a singular configuration between two ticks
-  (:func:`crossed_singularity`), which a check at the ticks alone cannot see.
+  (:func:`crossed_singularity`), which a check at the ticks alone cannot see. For n > 6 det J
+  is not defined and a 6 × n J need not change any sign through a singularity: there only the
+  run-health record's joint-rate jump test (:func:`qfb_drake.health.singularity_between_ticks`)
+  reports one stepped over; it does not stop the run.
 * ``damped`` (damped least squares; Nakamura & Hanafusa, ASME J. DSMC 108, 1986; Wampler, IEEE
   SMC 16, 1986): ``J⁺_λ = Jᵀ (J Jᵀ + λ² I)⁻¹ = Σ σᵢ/(σᵢ² + λ²) vᵢ uᵢᵀ``, with the damping of
   Maciejewski & Klein (J. Robotic Systems 5, 1988) as in Chiaverini (IEEE T-RA 13, 1997)::

@@ -167,9 +167,10 @@ def error_in_world(q_WD: np.ndarray, dq_D: np.ndarray) -> np.ndarray:
                                   np.asarray(dq_D, dtype=float).tolist()))
 
 
-def error_angle(deta: float, dq: np.ndarray) -> float:
-    """Error angle ``φ = 2 atan2(‖δq‖, δη)`` of eq. 5 (in [0, π] when δη ≥ 0, up to 2π otherwise)."""
-    return 2.0 * float(np.arctan2(np.linalg.norm(dq), deta))
+def error_angle(deta, dq):
+    """Error angle ``φ = 2 atan2(‖δq‖, δη)`` of eq. 5 (in [0, π] when δη ≥ 0, up to 2π
+    otherwise); on components (``dq`` a 3-sequence of floats or arrays over runs)."""
+    return 2.0 * np.arctan2(np.sqrt(dq[0] * dq[0] + dq[1] * dq[1] + dq[2] * dq[2]), deta)
 
 
 def lyapunov_function(deta: float) -> float:

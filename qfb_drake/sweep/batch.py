@@ -35,11 +35,12 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from pydrake.math import RigidTransform
 
 from qfb_drake import config as cfg
 from qfb_drake import formulas as f
 from qfb_drake import paths
-from qfb_drake import quaternion as quat
+from qfb_drake.task import place_task
 from qfb_drake.control_terms import gain_matrix
 from qfb_drake.sweep.metrics import measure
 from qfb_drake.systems.free_hand import acceleration_step, rate_step
@@ -118,27 +119,18 @@ def _per_run(values) -> np.ndarray | float:
     return float(a[0]) if np.all(a == a[0]) else a
 
 
-def _initial_desired(configs):
-    """q_WD(0) per run as the diagram sets it: the hand starts at identity, rotated by the offset
-    from desired, ``q_WD(0) = offset* ⊗ q_WE(0)`` (negated with flip_desired_quaternion)."""
-    q_WE0 = quat.IDENTITY
-    rows = []
-    for c in configs:
-        offset = quat.from_axis_angle(c.offset_axis, np.radians(c.offset_angle_deg))
-        q = quat.multiply(quat.conjugate(offset), q_WE0)
-        rows.append(-q if c.flip_desired_quaternion else q)
-    q = np.array(rows)
-    return tuple(q[:, i].copy() for i in range(4))
-
-
-def _circle(config):
-    """The section-V circle with its centre at the origin, and the runs' centres, as the diagram
-    places it (p_d(0) = hand start − position_offset, the hand starting at the origin)."""
-    c = config.circle
-    phase = np.radians(c.start_phase_deg)
-    template = paths.Circle(np.zeros(3), c.radius, np.asarray(c.normal, float), c.speed, phase,
-                            tuple(c.first_direction))
-    return template, c.centre is None
+def _tasks(configs):
+    """Each run's task as the diagram places it (:func:`qfb_drake.task.place_task`), the free
+    hand starting at the world origin aligned with W; and the shared circle with its centre at
+    the origin (the runs differ only in the centre)."""
+    tasks = [place_task(RigidTransform(), c) for c in configs]
+    circle = tasks[0].circle
+    template = paths.Circle(np.zeros(3), circle.radius, circle.normal, circle.speed,
+                            circle.start_phase, circle.first_direction)
+    q_WD = np.array([task.q_WD0 for task in tasks])
+    centre = np.array([task.circle.centre for task in tasks])
+    return (tuple(q_WD[:, i].copy() for i in range(4)), template,
+            tuple(centre[:, i].copy() for i in range(3)))
 
 
 def simulate_batch(configs: list, keep=LOG_COLUMNS) -> BatchResult:
@@ -150,7 +142,8 @@ def simulate_batch(configs: list, keep=LOG_COLUMNS) -> BatchResult:
         raise ValueError(f"batch stepper: {reason}")
     shared = _shared_key(first)
     for c in configs:
-        _check_per_run(c)
+        if c is not first:
+            cfg.validate(c)  # the per-run fields (the first was validated in full above)
         if c is not first and _shared_key(c) != shared:
             raise ValueError("batch stepper: the runs of one batch may differ only in " + ", ".join(PER_RUN))
     start = time.perf_counter()
@@ -164,14 +157,7 @@ def simulate_batch(configs: list, keep=LOG_COLUMNS) -> BatchResult:
     k0 = K0[0]  # the acceleration law's scalar k0 (K0 = k0 I, validated by the config)
     hysteresis = _per_run([c.hysteresis for c in configs])
     deta_min = _per_run([c.deta_min for c in configs])
-    q_WD = _initial_desired(configs)
-    template, anchored = _circle(first)
-    offsets = np.array([c.position_offset for c in configs], dtype=float)
-    if anchored:  # centre = p_d(0) − template(0) with p_d(0) = −position_offset
-        centre_rows = -offsets - template.point_at_phase(template.start_phase)
-    else:
-        centre_rows = np.tile(np.asarray(first.circle.centre, float), (n, 1))
-    centre = tuple(centre_rows[:, i].copy() for i in range(3))
+    q_WD, template, centre = _tasks(configs)
     zeros = np.zeros(n)
     q = (zeros + 1.0, zeros.copy(), zeros.copy(), zeros.copy())  # the hand starts at identity
     p = (zeros.copy(), zeros.copy(), zeros.copy())
@@ -250,21 +236,6 @@ def _shared_key(config) -> str:
     for name in PER_RUN:
         data.pop(name, None)
     return json.dumps(data, sort_keys=True)
-
-
-def _check_per_run(config) -> None:
-    """The checks of :func:`qfb_drake.config.validate` for the per-run fields (the gains are
-    checked when they are read, by ``gain_matrix``)."""
-    if not 0.0 < config.hysteresis < 1.0:
-        raise ValueError(f"config field 'hysteresis' must be in (0, 1); got {config.hysteresis}")
-    if not 0.0 < config.deta_min < 1.0:
-        raise ValueError(f"config field 'deta_min' must be in (0, 1); got {config.deta_min}")
-    for name in ("offset_axis", "position_offset"):
-        v = np.asarray(getattr(config, name), dtype=float)
-        if v.shape != (3,) or not np.all(np.isfinite(v)):
-            raise ValueError(f"config field '{name}' must be 3 finite numbers; got {getattr(config, name)!r}")
-    if not np.isfinite(config.offset_angle_deg):
-        raise ValueError(f"config field 'offset_angle_deg' must be finite; got {config.offset_angle_deg}")
 
 
 def _configs(spec, members: list) -> list:
