@@ -889,3 +889,63 @@ def test_inverse_dynamics_takes_desired_acceleration(arms, arm_name):
                 - plant.CalcGravityGeneralizedForces(pc))
     # O(1e3) N·m torques (500 kg links) from two O(n²)-flop routes: relative 1e-12.
     np.testing.assert_allclose(tau, expected, rtol=0, atol=1e-12 * np.linalg.norm(expected))
+
+
+# ----------------------------------------------------------------------------- fused laws alone
+
+
+@pytest.mark.parametrize("arm_name", ARM_NAMES)
+@pytest.mark.parametrize("form", FORMS)
+def test_fused_laws_alone_against_drake_and_numpy(arms, arm_name, form):
+    """FusedResolvedRate / FusedResolvedAcceleration with FixValue'd inputs, Eval'd outputs,
+    against the plant's pose, J and J̇v, Drake's Quaternion product for the error and numpy's
+    pseudo-inverse for eqs. 20 and 34 written out here."""
+    from pydrake.common.eigen_geometry import Quaternion
+
+    from qfb_drake import laws
+    from qfb_drake.hand_models import PlantHand
+    from qfb_drake.systems import FusedResolvedAcceleration, FusedResolvedRate
+
+    arm = arms[arm_name]
+    rng = np.random.default_rng(34)
+    Kp, K0, Kv, Kw = 1.3 * np.eye(3), np.diag([0.2, 0.3, 0.4]), 2.0 * np.eye(3), 2.5 * np.eye(3)
+    q = arm.well_conditioned_q(rng)
+    v = rng.normal(size=arm.nv)
+    X_WE = arm.pose(q)
+    q_WE = X_WE.rotation().ToQuaternion().wxyz()
+    q_WD = (RotationMatrix.MakeZRotation(0.7) @ X_WE.rotation()).ToQuaternion().wxyz()  # 0.7 rad off
+    p_d = X_WE.translation() + np.array([0.01, -0.02, 0.005])
+    V_d, A_d = rng.normal(size=6), rng.normal(size=6)
+    dQ = Quaternion(q_WD).inverse().multiply(Quaternion(q_WE)).wxyz()
+    sign = 1.0 if dQ[0] >= 0 else -1.0  # shortest
+    deta, dq_D = sign * dQ[0], sign * dQ[1:]
+    dq_W = RotationMatrix(Quaternion(q_WD)).matrix() @ dq_D
+    e0 = dq_W if form is FeedbackForm.QUATERNION else 2 * deta * dq_W
+    e_p = X_WE.translation() - p_d
+    J, J_pinv = arm.J(q), np.linalg.pinv(arm.J(q))
+    inputs = dict(X_WE_desired=RigidTransform(RotationMatrix(Quaternion(q_WD)), p_d),
+                  quaternion_desired=q_WD, V_WE_desired=V_d, A_WE_desired=A_d,
+                  estimated_state=np.concatenate((q, v)))
+
+    rate = FusedResolvedRate(PlantHand(arm.plant, arm.frame), True,
+                             laws.LawGains.make(Kp=Kp, K0=K0, feedback=form))
+    context = rate.CreateDefaultContext()
+    fix(rate, context, **inputs)
+    np.testing.assert_allclose(out(rate, context, "e0_W"), e0, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(out(rate, context, "deta"), [deta], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(out(rate, context, "e_p_W"), e_p, rtol=0, atol=1e-15)
+    command = J_pinv @ np.concatenate((V_d[:3] - K0 @ e0, V_d[3:] - Kp @ e_p))  # eq. 20
+    np.testing.assert_allclose(out(rate, context, "velocity_command"), command, rtol=1e-10, atol=1e-11)
+
+    k0 = 0.6
+    accel = FusedResolvedAcceleration(PlantHand(arm.plant, arm.frame), laws.LawGains.make(
+        Kp=Kp, K0=k0, Kv=Kv, Kw=Kw, feedback=form, scalar_K0=True))
+    context = accel.CreateDefaultContext()
+    fix(accel, context, **inputs)
+    V = J @ v
+    K0_used = k0 if form is FeedbackForm.QUATERNION else k0 / (2 * deta)  # eq. 40 / 44 (δη ≫ 1e-3)
+    A = np.concatenate((A_d[:3] - Kw @ (V[:3] - V_d[:3]) - K0_used * e0,
+                        A_d[3:] - Kv @ (V[3:] - V_d[3:]) - Kp @ e_p))  # eq. 34
+    expected = J_pinv @ (A - arm.bias(q, v))
+    np.testing.assert_allclose(out(accel, context, "desired_acceleration"), expected, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(out(accel, context, "V_WE_W"), V, rtol=0, atol=1e-12)
