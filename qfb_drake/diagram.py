@@ -110,6 +110,7 @@ class BuiltDiagram:
     X_WE0: RigidTransform = None  # the hand's pose at q0 (the task's anchor)
     loaded_arm: LoadedArm | None = None  # limits, locked joints, load summary (None: free hand)
     health_monitor: object = None  # qfb_drake.systems.health_monitor.HealthMonitor
+    closed_form_from_config: bool = True  # the monitor's closed form is the config's (no ω_d override)
 
     def set_gains(self, context, **gains) -> laws.LawGains:
         """Change the law's gains in ``context`` (a root context of ``diagram``); see
@@ -125,8 +126,9 @@ class BuiltDiagram:
 
     def reconfigure(self, context, config: SimulationConfig) -> None:
         """Apply to ``context`` what ``config`` changes that lives in the Context: the gains, the
-        initial desired orientation (offset axis, angle, flip) and the desired path's position
-        (position offset); ``built.q0`` is read by :func:`qfb_drake.simulate.initialize`.
+        initial desired orientation (offset axis, angle, flip), the desired path's position
+        (position offset) and the health monitor's closed form (it depends on K0, the initial
+        error and the duration); ``built.q0`` is read by :func:`qfb_drake.simulate.initialize`.
         Everything else must equal what the diagram was built for (ValueError names it)."""
         validate(config)
         context_fields = CONTEXT_FIELDS | {"nullspace_gain", "nullspace_damping"}
@@ -149,6 +151,8 @@ class BuiltDiagram:
                          "nullspace_damping")})
         if self.error is not law:
             self.error.set_feedback(self.error.GetMyMutableContextFromRoot(context), config.feedback)
+        if self.closed_form_from_config:
+            self.health_monitor.set_reference(context, closed_form_reference(config))
         task, built_task = place_task(self.X_WE0, config), place_task(self.X_WE0, built_for)
         self.set_task(context, task.q_WD0, task.circle.centre - built_task.circle.centre)
 
@@ -636,4 +640,5 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         trajectory=trajectory, kinematics=kinematics, error=error, law=law, servo=servo, zoh=zoh,
         visualizer=visualizer, free_hand=hand.free_hand, X_WE0=hand.X_WE0,
         loaded_arm=hand.loaded, health_monitor=health_monitor,
+        closed_form_from_config=angular_velocity is None,
     )

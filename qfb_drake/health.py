@@ -219,7 +219,8 @@ class ReferenceAngle:
 
     ``values[k]`` is the angle at ``k * step``; between grid points it is interpolated linearly
     (with step ≤ 1 ms and |φ̈| ≤ k²·φ0 of eq. 22's solution, the interpolation error is below
-    1e-7 rad, far under any gap threshold).
+    1e-7 rad, far under any gap threshold). ``values`` may also be (grid, runs), one column per
+    run on the same grid (the batch stepper): a scalar ``t`` then gives the runs' angles.
     """
 
     step: float
@@ -231,6 +232,10 @@ class ReferenceAngle:
         k = np.clip(np.floor(x).astype(int), 0, len(self.values) - 2)
         a = np.clip(x - k, 0.0, 1.0)
         return (self.values[k] * (1.0 - a) + self.values[k + 1] * a)[()]
+
+    def gap(self, angle, t):
+        """Rule 2's |φ − φ_closed form| of the physical angle(s) ``angle`` at time(s) ``t``."""
+        return np.abs(angle - self(t))
 
 
 def closed_form_reference(config, step: float | None = None) -> Optional[ReferenceAngle]:
@@ -254,6 +259,14 @@ def closed_form_reference(config, step: float | None = None) -> Optional[Referen
     if phi is None:
         return None
     return ReferenceAngle(step, physical_angle(phi))
+
+
+def running_peak(peak, peak_time, values, t):
+    """The larger of ``peak`` and ``values`` with its time, element-wise (floats or arrays over
+    runs): ``(peak, peak_time)`` kept where ``values ≤ peak``, else ``(values, t)``; so a NaN value
+    wins (it marks a diverged signal) and a tie keeps the earlier time."""
+    grew = ~(np.asarray(values) <= peak)
+    return np.where(grew, values, peak)[()], np.where(grew, t, peak_time)[()]
 
 
 def physical_angle(phi):

@@ -43,3 +43,7 @@ def test_a_reused_diagram_gives_a_fresh_build_s_logs():
         fresh = simulate(config)
         for name in ("dq_norm", "phi", "e_p_x", "q_joint5"):
             np.testing.assert_allclose(reused[name], fresh[name], rtol=0, atol=1e-12, err_msg=name)
+        # The health monitor's closed form is the run's (K0, initial error), not the structure's.
+        assert reused.health.closed_form and fresh.health.closed_form
+        assert reused.health.status == fresh.health.status
+        assert abs(reused.health.orientation_gap - fresh.health.orientation_gap) <= 1e-9

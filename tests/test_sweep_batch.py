@@ -12,6 +12,7 @@ from qfb_drake.config import SimulationConfig
 from qfb_drake.simulate import simulate
 from qfb_drake.sweep import from_dict, read_records, run_sweep
 from qfb_drake.sweep.batch import LOG_COLUMNS, simulate_batch, unsupported
+from qfb_drake.sweep.execute import health_columns
 
 # Three runs in one batch with different initial errors (one 0.1° from 180°, one with the
 # desired quaternion in the other hemisphere), gains, hysteresis and position offsets.
@@ -45,6 +46,52 @@ def test_batch_logs_equal_the_diagrams_to_rounding(law, feedback, policy):
                                        err_msg=f"{name} of run {j}")
 
 
+#: A run that does not close: 0.2 m off its path with Kp = 0.1 /s, still e^(-0.4) × 0.2 m off at 4 s.
+OFF_PATH = dict(offset_axis=[0.0, 0.0, 1.0], offset_angle_deg=30.0, Kp=0.1, K0=1.0, Kw=2.0, Kv=2.0,
+                position_offset=[0.2, 0.0, 0.0])
+#: Rate law only: an anisotropic K0 has no closed form (rule 3 instead of 2) in a batch of runs with one.
+ANISOTROPIC = dict(offset_axis=[0.0, 1.0, 0.0], offset_angle_deg=90.0, K0=[0.7, 1.0, 1.3], Kp=1.0)
+
+
+def assert_same_health(batch: dict, diagram: dict, what: str) -> None:
+    """The store's health columns (``health_status``, ``health`` JSON) of two executors: the same
+    strings; the same numbers to 1e-12 (× their size above 1), NaN where the other has NaN. The
+    time of a peak of rounding noise (the closed-form gap of a correct run under a hold, ~1e-15
+    rad: the exact sampled solution) is any tick's, so it is compared only for a gap above 1e-9."""
+    assert batch["health_status"] == diagram["health_status"], what
+    a, b = json.loads(batch["health"]), json.loads(diagram["health"])
+    assert a.keys() == b.keys(), what
+    for key, expected in b.items():
+        if key == "orientation_gap_time" and not b["orientation_gap"] > 1e-9:
+            continue
+        if isinstance(expected, float):
+            assert a[key] == pytest.approx(expected, rel=1e-12, abs=1e-12, nan_ok=True), f"{what}: {key}"
+        else:
+            assert a[key] == expected, f"{what}: {key}"
+
+
+@pytest.mark.parametrize("law", ["rate", "acceleration"])
+@pytest.mark.parametrize("policy", ["continuous", "hybrid"])
+def test_batch_health_equals_the_diagrams(law, policy):
+    """Each batch run's RunHealth (initial/final/peak ‖e_p‖, the final physical angle, the gap to
+    the closed form, ticks, rules, status and warnings) equals the diagram's free-hand run's, for
+    correct runs and one that ends off its path."""
+    runs = RUNS + [OFF_PATH] + ([ANISOTROPIC] if law == "rate" else [])
+    configs = [SimulationConfig(arm="free_hand", law=law, sign_policy=policy, duration=4.0,
+                                control_period=0.02, log_period=0.04, **run) for run in runs]
+    batch = simulate_batch(configs)
+    statuses = []
+    for j, config in enumerate(configs):
+        diagram = simulate(config).health
+        assert_same_health(health_columns(batch.health[j]), health_columns(diagram), f"run {j}")
+        assert batch.health[j].ticks == 201  # t = 0, 0.02, ..., 4 s
+        statuses.append(diagram.status)
+    assert "the hand ends" in statuses[3] and "off its path" in statuses[3]
+    if law == "rate":  # the closed form: rule 2 for the isotropic runs, rule 3 for the other
+        assert [h.closed_form for h in batch.health] == [True, True, True, True, False]
+        assert statuses[0] == "completed"
+
+
 def test_batch_records_equal_the_diagrams_and_unsupported_specs_go_to_the_diagram(tmp_path):
     spec = {"name": "b", "seed": 1, "draws": 3,
             "base": {"arm": "free_hand", "duration": 6.0, "control_period": 0.02, "log_period": 0.02},
@@ -56,7 +103,10 @@ def test_batch_records_equal_the_diagrams_and_unsupported_specs_go_to_the_diagra
     run_sweep(from_dict({**spec, "executor": "diagram"}), diagram, progress=False)
     for a, b in zip(read_records(batch), read_records(diagram), strict=True):
         assert (a["executor"], b["executor"]) == ("batch", "diagram")
-        assert a["health"] is None and b["health_status"] == json.loads(b["health"])["status"]
+        assert b["health_status"] == json.loads(b["health"])["status"]
+        assert_same_health(a, b, f"run {a['idx']}")
+        if a["law"] == "rate":  # the reused diagram's closed form is the run's, not the one it was built for
+            assert b["health_status"] == "completed", b["health_status"]
         for key in ("idx", "converged", "switches", "completed", "message", "sign_policy", "law"):
             assert a[key] == b[key], key
         for key in ("total_rotation_deg", "final_angle_deg", "deta0", "angle_deg"):

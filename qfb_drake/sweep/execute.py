@@ -70,9 +70,8 @@ def failed_record(spec: SweepSpec, index: int, reason: str) -> dict:
     return {**base_record(spec, index), "status": "failed", "error": reason}
 
 
-def _health(result) -> dict:
-    """The store's health columns from the run's RunHealth (qfb_drake.health), if it has one."""
-    health = result.health
+def health_columns(health) -> dict:
+    """The store's health columns from a run's RunHealth (qfb_drake.health), or None's."""
     if health is None:
         return {"health_status": None, "health": None}
     return {"health_status": health.status,
@@ -109,7 +108,7 @@ def run_diagram(spec: SweepSpec, index: int) -> dict:
         metrics = measure(result.t, result["deta"], result["h"], result["switch_count"],
                           quaternion_columns(result), result.completed, spec.tolerance_deg)
         record.update(status="done", completed=result.completed, message=result.message,
-                      wall_s=wall, executor="diagram", **_health(result), **metrics)
+                      wall_s=wall, executor="diagram", **health_columns(result.health), **metrics)
     except Exception as e:  # a run that cannot be set up or measured: failed, with the reason
         record.update(status="failed", error=f"{type(e).__name__}: {e}")
     return record

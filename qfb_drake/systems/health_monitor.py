@@ -43,7 +43,8 @@ end of the run.
 
 Discrete state: the scalar slots ``_SCALARS``, the per-joint blocks ``_PER_JOINT`` (n each),
 then the buffer: ``BATCH`` rows of ``[t, e_p (3), φ, x (2n), telemetry (6), τ (n)]``; the slot
-``fill`` counts the rows in use.
+``fill`` counts the rows in use. Abstract parameter: the closed-form reference
+(:meth:`HealthMonitor.set_reference`; a diagram reused for another run takes that run's).
 """
 
 from __future__ import annotations
@@ -51,11 +52,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 
 from qfb_drake.health import (
     Crossing, JacobianTick, JointLimits, ReferenceAngle, RunHealth, limit_excess, physical_angle,
-    singularity_between_ticks, speed_ratio,
+    running_peak, singularity_between_ticks, speed_ratio,
 )
 from qfb_drake.inverse import TELEMETRY
 
@@ -79,7 +81,9 @@ class HealthMonitor(LeafSystem):
                  reference: ReferenceAngle | None = None, with_torque: bool = False):
         LeafSystem.__init__(self)
         self._limits = limits
-        self._reference = reference
+        # The closed form lives in the Context (an abstract parameter, a 1-tuple holding the
+        # ReferenceAngle or None): a reused diagram takes each run's (:meth:`set_reference`).
+        self._reference = self.DeclareAbstractParameter(AbstractValue.Make((reference,)))
         self._small_ratio = float(small_ratio)
         n = len(limits.names) if limits is not None else 0
         self._n = n
@@ -149,9 +153,18 @@ class HealthMonitor(LeafSystem):
             s[start + first:start + stop] = port.Eval(context)
         s[_FILL] = fill + 1
         if fill + 1 == BATCH:
-            self._fold(s)
+            self._fold(s, self.reference(context))
 
-    def _fold(self, s: np.ndarray) -> None:
+    def reference(self, context) -> ReferenceAngle | None:
+        """The closed-form error angle the gap is taken against in ``context`` (None: none)."""
+        return context.get_abstract_parameter(self._reference).get_value()[0]
+
+    def set_reference(self, context, reference: ReferenceAngle | None) -> None:
+        """Take the gap against ``reference`` in ``context`` (a root context of the diagram)."""
+        own = self.GetMyMutableContextFromRoot(context)
+        own.get_mutable_abstract_parameter(self._reference).set_value((reference,))
+
+    def _fold(self, s: np.ndarray, reference: ReferenceAngle | None) -> None:
         """Fold the buffered rows of ``s`` into its peaks (vectorised over the rows); empty it."""
         k = int(s[_FILL])
         if k == 0:
@@ -169,8 +182,8 @@ class HealthMonitor(LeafSystem):
         s[_EP_FINAL] = ep[-1]
         angle = physical_angle(rows[:, 4])
         s[_FINAL_ANGLE] = angle[-1]
-        if self._reference is not None:
-            _peak(s, _GAP_PEAK, _GAP_PEAK_T, np.abs(angle - self._reference(t)), t)
+        if reference is not None:
+            _peak(s, _GAP_PEAK, _GAP_PEAK_T, reference.gap(angle, t), t)
         if self._limits is not None:
             self._fold_joints(s, rows, t, first)
 
@@ -238,7 +251,7 @@ class HealthMonitor(LeafSystem):
         except RuntimeError as error:  # the run's own stop again; a bug propagates
             if not is_simulation_failure(error):
                 raise
-        self._fold(s)
+        self._fold(s, self.reference(own))
         state.SetFromVector(s)
 
     def run_health(self, context, completed: bool, message: str, rules, simulated_time: float,
@@ -247,7 +260,8 @@ class HealthMonitor(LeafSystem):
         included; the context is not changed)."""
         own = self.GetMyContextFromRoot(context)
         s = own.get_discrete_state(self._state).CopyToVector()
-        self._fold(s)
+        reference = self.reference(own)
+        self._fold(s, reference)
         slot, block = self._slot, self._block
         ticks = int(s[_TICKS])
         get = lambda name: float(s[slot[name]]) if ticks else _NAN  # noqa: E731
@@ -271,8 +285,8 @@ class HealthMonitor(LeafSystem):
             initial_position_error=get("ep0"), final_position_error=get("ep_final"),
             peak_position_error=get("ep_peak"),
             peak_position_error_time=get("ep_peak_t"),
-            closed_form=self._reference is not None,
-            orientation_gap=get("gap_peak") if self._reference is not None else _NAN,
+            closed_form=reference is not None,
+            orientation_gap=get("gap_peak") if reference is not None else _NAN,
             orientation_gap_time=get("gap_peak_t"), final_angle=get("final_angle"),
             worst_sigma_ratio=worst_sigma if math.isfinite(worst_sigma) else _NAN,
             worst_sigma_time=get("sigma_worst_t"),
@@ -288,8 +302,7 @@ def _peak(s: np.ndarray, slot: int, time_slot: int, values: np.ndarray, t: np.nd
     """Keep the largest of ``values`` (and its time) in ``s[slot]`` if it beats the stored one;
     a NaN value wins (it marks a diverged signal)."""
     i = int(np.argmax(np.where(np.isnan(values), np.inf, values)))
-    if not values[i] <= s[slot]:
-        s[slot], s[time_slot] = values[i], t[i]
+    s[slot], s[time_slot] = running_peak(s[slot], s[time_slot], values[i], t[i])
 
 
 def _floats(values, ticks: int) -> tuple:
