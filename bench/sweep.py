@@ -129,7 +129,6 @@ class DrakeKinematics:
     """X_WE and J (Drake order [ω; v]) from Drake's MultibodyPlant."""
 
     def __init__(self, built):
-        from pydrake.multibody.plant import MultibodyPlant  # noqa: F401
         from pydrake.multibody.tree import JacobianWrtVariable
 
         self.plant = built.plant

@@ -69,7 +69,7 @@ from qfb_drake.config import InverseKind
 from qfb_drake.systems import (
     DesiredTrajectory, FreeHand, FusedResolvedAcceleration, FusedResolvedRate, HandKinematics,
     JointVelocityServo, OrientationNoise, QuaternionError, ResolvedAccelerationController,
-    ResolvedRateController, ZeroReferenceKinematics, constant_angular_velocity,
+    ResolvedRateController, constant_angular_velocity,
 )
 from qfb_drake.systems.orientation_noise import NoiseSequence
 from qfb_drake.telemetry import WXYZ, XYZ, add_logger, named, signal

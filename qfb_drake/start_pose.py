@@ -611,17 +611,9 @@ def _has_flag(parser: argparse.ArgumentParser, flag: str) -> bool:
 
 def configure_parser(parser: argparse.ArgumentParser) -> None:
     """Flags of ``qfb pose``: the configuration flags, then the search's own."""
-    try:
-        from qfb_drake.cli import add_config_arguments
-    except ImportError:
-        add_config_arguments = None
-    if add_config_arguments is not None:
-        add_config_arguments(parser)
-    else:
-        parser.add_argument("--config", help="YAML file with SimulationConfig fields")
-        parser.add_argument("--arm", help="registered arm name or a package:// URL / file path")
-        parser.add_argument("--ee-frame", help="end-effector frame name")
-        parser.add_argument("--q0", type=float, nargs="+", help="check this q0 (rad) instead of searching")
+    from qfb_drake.cli import add_config_arguments  # cli imports this module lazily
+
+    add_config_arguments(parser)
     if not _has_flag(parser, "--out"):
         parser.add_argument("--out", default="results/pose", help="output folder (default results/pose)")
     parser.add_argument("--cond-bound", type=float, default=DEFAULT_COND_BOUND,
@@ -644,14 +636,8 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
 
 
 def _config_from_args(args) -> SimulationConfig:
-    try:
-        from qfb_drake.cli import add_config_arguments, config_from_args  # noqa: F401
-    except ImportError:
-        data = cfg.to_dict(cfg.load_yaml(args.config)) if args.config else {}
-        for flag in ("arm", "ee_frame", "q0"):
-            if getattr(args, flag, None) is not None:
-                data[flag] = getattr(args, flag)
-        return cfg.from_dict(data)
+    from qfb_drake.cli import config_from_args
+
     return config_from_args(args)
 
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import qfb_drake.quaternion as quat
 from qfb_drake import formulas
 from qfb_drake import SimulationConfig, simulate
 from qfb_drake.closed_form import dq_norm as closed_form_dq_norm

@@ -17,7 +17,6 @@ import time
 
 import numpy as np
 import pytest
-from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RollPitchYaw
 
 from qfb_drake import SimulationConfig, closed_form
