@@ -72,9 +72,8 @@ def total_rotation(q: np.ndarray) -> float:
 def shortest_angle(q_WD: np.ndarray, q_WE: np.ndarray) -> np.ndarray:
     """Physical error angle in [0, π] between rows of q_WD and q_WE (sign of either ignored)."""
     q_WD, q_WE = np.atleast_2d(q_WD), np.atleast_2d(q_WE)
-    deta = np.sum(q_WD * q_WE, axis=1)
-    vec = q_WD[:, :1] * q_WE[:, 1:] - q_WE[:, :1] * q_WD[:, 1:] - np.cross(q_WD[:, 1:], q_WE[:, 1:])
-    return 2.0 * np.arctan2(np.linalg.norm(vec, axis=1), np.abs(deta))
+    deta, x, y, z = quat.relative_floats(tuple(q_WD.T), tuple(q_WE.T))  # eq. 13, per row
+    return quat.error_angle(np.abs(deta), (x, y, z))
 
 
 def true_hand_quaternions(result) -> np.ndarray:
