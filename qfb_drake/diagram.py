@@ -120,7 +120,8 @@ class BuiltDiagram:
     def set_task(self, context, q_WD0=None, path_offset=None) -> None:
         """Set the initial desired quaternion and/or an offset (W, m) added to the desired path,
         in ``context``, wherever the desired motion is computed."""
-        systems = [self.trajectory] + ([self.law] if getattr(self.law, "_task", None) is not None else [])
+        inline = isinstance(self.law, (FusedResolvedRate, FusedResolvedAcceleration)) and self.law.evaluates_path
+        systems = [self.trajectory] + ([self.law] if inline else [])
         for system in systems:
             system.set_task(system.GetMyMutableContextFromRoot(context), q_WD0, path_offset)
 
@@ -143,12 +144,7 @@ class BuiltDiagram:
                 raise ValueError(f"config field '{name}': the diagram was built without the "
                                  "null-space term; build a new diagram for it")
         law = self.law
-        gains = law_gains(config, law.num_velocities)
-        law.set_gains(law.GetMyMutableContextFromRoot(context), **{
-            name: getattr(gains, name) if name not in ("Kp", "K0", "Kv", "Kw")
-            else np.reshape(getattr(gains, name), (3, 3))
-            for name in ("Kp", "K0", "Kv", "Kw", "feedback", "deta_min", "nullspace_gain",
-                         "nullspace_damping")})
+        law.replace_gains(law.GetMyMutableContextFromRoot(context), law_gains(config, law.num_velocities))
         if self.error is not law:
             self.error.set_feedback(self.error.GetMyMutableContextFromRoot(context), config.feedback)
         if self.closed_form_from_config:

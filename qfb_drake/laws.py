@@ -11,7 +11,7 @@ themselves are in :mod:`qfb_drake.formulas`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.framework import BasicVector
@@ -93,13 +93,13 @@ def write_gains(context, index: int, scalar_K0: bool, **changes) -> LawGains:
     merged.update(changes)
     if scalar_K0 and np.ndim(merged["K0"]) == 2:
         merged["K0"] = merged["K0"][0, 0]
-    new = LawGains.make(**merged, scalar_K0=scalar_K0)
-    context.get_mutable_numeric_parameter(index).SetFromVector(new.to_vector())
-    return new
+    return store_gains(context, index, LawGains.make(**merged, scalar_K0=scalar_K0))
 
 
-def with_feedback(gains: LawGains, form) -> LawGains:
-    return replace(gains, feedback=FeedbackForm(form))
+def store_gains(context, index: int, gains: LawGains) -> LawGains:
+    """Put checked ``gains`` (a whole :class:`LawGains`) into ``context``."""
+    context.get_mutable_numeric_parameter(index).SetFromVector(gains.to_vector())
+    return gains
 
 
 def rate_command(inverse: ResolvedInverse, V_d, e0, e_p, gains: LawGains, q=None,

@@ -257,11 +257,21 @@ class FusedResolvedMotion(LeafSystem):
         """Change gains in ``context`` (as :meth:`ResolvedMotionLaw.set_gains`)."""
         return laws.write_gains(context, self._gains, self._scalar_K0, **gains)
 
+    def replace_gains(self, context, gains: laws.LawGains) -> laws.LawGains:
+        """Put a whole, already checked :class:`~qfb_drake.laws.LawGains` into ``context``."""
+        return laws.store_gains(context, self._gains, gains)
+
     def feedback(self, context=None):
         return self.gains(context if context is not None else self.CreateDefaultContext()).feedback
 
     def set_feedback(self, context, form) -> None:
         self.set_gains(context, feedback=form)
+
+    @property
+    def evaluates_path(self) -> bool:
+        """True when the desired motion is evaluated inside (``path`` given), so the task
+        anchor is this system's parameter too (:meth:`set_task`)."""
+        return self._task is not None
 
     def set_task(self, context, q_WD0=None, path_offset=None) -> None:
         """As :meth:`DesiredTrajectory.set_task` (only when the path is evaluated inside)."""

@@ -123,6 +123,10 @@ class ResolvedMotionLaw(LeafSystem):
         ``feedback``, ``deta_min``, ``nullspace_gain``, ``nullspace_damping``."""
         return laws.write_gains(context, self._gains, self._scalar_K0, **gains)
 
+    def replace_gains(self, context, gains: laws.LawGains) -> laws.LawGains:
+        """Put a whole, already checked :class:`~qfb_drake.laws.LawGains` into ``context``."""
+        return laws.store_gains(context, self._gains, gains)
+
     def set_feedback(self, context, form) -> None:
         """Switch the feedback form the law assumes (for ė0 and eq. 44's gain) in ``context``;
         :meth:`BuiltDiagram.set_feedback` also switches the QuaternionError that computes e0."""
