@@ -76,11 +76,11 @@ from pydrake.trajectories import PiecewisePolynomial
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 from tools import generate  # noqa: E402
-from qfb_drake.arms import load_arm, resolve_arm  # noqa: E402
-from qfb_drake.config import SimulationConfig  # noqa: E402
-from qfb_drake.diagram import _hand_pose, build_diagram  # noqa: E402
-from qfb_drake.task import place_task  # noqa: E402
-from qfb_drake.simulate import initialize  # noqa: E402
+from qfb_drake.robot.arms import load_arm, resolve_arm  # noqa: E402
+from qfb_drake.run.config import SimulationConfig  # noqa: E402
+from qfb_drake.run.diagram import _hand_pose, build_diagram  # noqa: E402
+from qfb_drake.task.placement import place_task  # noqa: E402
+from qfb_drake.run.simulate import initialize  # noqa: E402
 from qfb_drake.systems import DesiredTrajectory  # noqa: E402
 
 TICK = 1e-3  # s, the control period of every case
@@ -195,7 +195,7 @@ def diffik_case(name: str, arm: str, q0, log_period: float, fixed_target: bool =
 
 def joint_trajectory(config: SimulationConfig) -> PiecewisePolynomial:
     """q(t), v(t) of the qfb run ``config`` logged every 1 ms, as a cubic Hermite spline."""
-    from qfb_drake.simulate import simulate
+    from qfb_drake.run.simulate import simulate
 
     result = simulate(config)
     if not result.completed:

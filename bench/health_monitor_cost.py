@@ -38,9 +38,9 @@ def serve() -> int:
     """Worker: read ``arm variant duration`` lines from stdin, answer the AdvanceTo wall time."""
     from pydrake.systems.analysis import InitializeParams, Simulator
 
-    import qfb_drake.diagram as diagram
+    import qfb_drake.run.diagram as diagram
     from qfb_drake import SimulationConfig
-    from qfb_drake.simulate import initialize
+    from qfb_drake.run.simulate import initialize
 
     real = diagram.add_health_monitor
     print(json.dumps({"ready": str(Path(diagram.__file__).resolve())}), flush=True)

@@ -1,6 +1,6 @@
 """Per-call cost of the two kinematics backends: MultibodyPlant vs zero-reference (numpy).
 
-For each arm in qfb_drake.arms.ARMS, on the same fixed random states (q, v), three pairs:
+For each arm in qfb_drake.robot.arms.ARMS, on the same fixed random states (q, v), three pairs:
 
 * ``pose+J``: the plant's SetPositions + CalcRelativeTransform + CalcJacobianSpatialVelocity
   vs ``zero_reference.evaluate(desc, q)`` (R_WE, p_WE, J);
@@ -32,8 +32,8 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from qfb_drake import zero_reference as zr  # noqa: E402
-from qfb_drake.arms import ARMS, load_arm  # noqa: E402
+from qfb_drake.robot import zero_reference as zr  # noqa: E402
+from qfb_drake.robot.arms import ARMS, load_arm  # noqa: E402
 from qfb_drake.systems import HandKinematics, ZeroReferenceKinematics  # noqa: E402
 
 HERE = Path(__file__).resolve().parent

@@ -9,7 +9,7 @@ For the section-V task on ``t3_776`` (1 kHz, 5 s simulated) it times, interleave
   torque), InverseDynamics, the held command, the sign-memory event, the cache entry and the
   logger cost with no control computation; the difference is the tick's own cost;
 * ``diffik`` / ``diffik_fixed_target`` and ``idc``: the Drake anchors of ``control_loop.py``;
-* the per-tick pieces alone: the orientation error chain (qfb_drake.formulas on floats, as
+* the per-tick pieces alone: the orientation error chain (qfb_drake.core.formulas on floats, as
   both implementations run it), and J⁺ applied to two right-hand sides
   by ``np.linalg.pinv`` and ``ResolvedInverse`` (exact, damped, exact + null-space term).
 
@@ -49,7 +49,7 @@ def _zero_tick(self, context, abstract_value):
     """Stand-in for FusedResolvedMotion._calc_tick: read the state input, command zero."""
     from pydrake.math import RigidTransform
 
-    from qfb_drake.hand_models import KinematicsSample
+    from qfb_drake.robot.hand_models import KinematicsSample
 
     tick = abstract_value.get_mutable_value()
     tick.x = self._input.Eval(context)
@@ -77,14 +77,14 @@ def floor_case(name, config):
 
 def pieces(rounds: int = 15, calls: int = 2000) -> dict:
     """µs per call of the per-tick pieces, variants timed A B A B: the orientation error chain
-    (:mod:`qfb_drake.formulas` on floats, as both implementations run it), and J⁺ for two
+    (:mod:`qfb_drake.core.formulas` on floats, as both implementations run it), and J⁺ for two
     right-hand sides: ``np.linalg.pinv``, the exact and the damped ResolvedInverse (one SVD),
     and the exact one plus the null-space term (n = 7)."""
     from pydrake.math import RigidTransform, RotationMatrix
 
-    from qfb_drake import formulas as fm
-    from qfb_drake import quaternion as quat
-    from qfb_drake.inverse import InverseSettings, JointRanges, ResolvedInverse, joint_centring_gradient
+    from qfb_drake.core import formulas as fm
+    from qfb_drake.core import quaternion as quat
+    from qfb_drake.core.inverse import InverseSettings, JointRanges, ResolvedInverse, joint_centring_gradient
 
     rng = np.random.default_rng(0)
     X = RigidTransform(RotationMatrix(quat.to_rotation_matrix(quat.from_axis_angle([1, 2, 3], 1.0))),

@@ -12,7 +12,7 @@ run are comparable with each other):
    default fused diagram), ``duration`` s per run: ``simulate()`` per run (so the per-run
    overhead, building the diagram, is included and also timed alone), 1 and 2 workers; and two
    plain Python loops doing the same task with the same formula functions
-   (:mod:`qfb_drake.formulas`, :mod:`qfb_drake.laws`): one over Drake's MultibodyPlant
+   (:mod:`qfb_drake.core.formulas`, :mod:`qfb_drake.core.laws`): one over Drake's MultibodyPlant
    kinematics, one over Pinocchio's (the issue's peer), if ``pinocchio`` can be imported (or
    found in ``--pinocchio-site``). Their final joint positions are compared with the diagram's.
 
@@ -40,13 +40,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from qfb_drake import formulas as f  # noqa: E402
-from qfb_drake import laws  # noqa: E402
-from qfb_drake.config import SimulationConfig  # noqa: E402
-from qfb_drake.diagram import build_diagram, inverse_settings, law_gains  # noqa: E402
-from qfb_drake.inverse import ResolvedInverse  # noqa: E402
-from qfb_drake.quaternion import from_rotation_matrix_floats  # noqa: E402
-from qfb_drake.simulate import simulate  # noqa: E402
+from qfb_drake.core import formulas as f  # noqa: E402
+from qfb_drake.core import laws  # noqa: E402
+from qfb_drake.run.config import SimulationConfig  # noqa: E402
+from qfb_drake.run.diagram import build_diagram, inverse_settings, law_gains  # noqa: E402
+from qfb_drake.core.inverse import ResolvedInverse  # noqa: E402
+from qfb_drake.core.quaternion import from_rotation_matrix_floats  # noqa: E402
+from qfb_drake.run.simulate import simulate  # noqa: E402
 from qfb_drake.sweep import from_dict, run_sweep  # noqa: E402
 from qfb_drake.sweep.batch import run_batch  # noqa: E402
 
@@ -102,7 +102,7 @@ def bench_sweeps(args) -> list[dict]:
     for workers in (1, 2):
         with LocalCluster(n_workers=workers, processes=True, threads_per_worker=1, dashboard_address=None) as cluster, \
                 Client(cluster) as client:
-            client.run(lambda: __import__("qfb_drake.sweep.batch") and __import__("qfb_drake.simulate"))
+            client.run(lambda: __import__("qfb_drake.sweep.batch") and __import__("qfb_drake.run.simulate"))
             cases = (
                 ("free hand, batch", free_hand_spec("rate", args.free_hand_draws * workers, "batch")),
                 ("free hand, simulate()", free_hand_spec("rate", args.free_hand_diagram_draws * workers, "diagram")),
@@ -178,7 +178,7 @@ class PinocchioKinematics:
 
 def rate_loop(built, kinematics, ticks: int) -> np.ndarray:
     """Eq. 20 with ideal rate servos, one control tick per iteration, the same formula
-    functions as the diagram's laws (qfb_drake.formulas, qfb_drake.laws). Returns q(T)."""
+    functions as the diagram's laws (qfb_drake.core.formulas, qfb_drake.core.laws). Returns q(T)."""
     config = built.config
     gains = law_gains(config)
     settings = inverse_settings(config)

@@ -3,8 +3,8 @@
 The 7-DOF ``srs7`` arm, resolved-acceleration law (eq. 34 with eq. 40, k0 = 0.4, Kω = 2),
 computed torque (Drake's InverseDynamics) under gravity, the section-V task (90° about the
 vertical, circle). With a constant desired orientation the orientation error of the ideal loop
-obeys the fixed-axis equation ``φ̈ = −Kω φ̇ − k0 sin(φ/2)`` (:mod:`qfb_drake.analysis`,
-:func:`~qfb_drake.analysis.acceleration_law_angle`, RK4 to ~1e-12); the table gives how far the
+obeys the fixed-axis equation ``φ̈ = −Kω φ̇ − k0 sin(φ/2)`` (:mod:`qfb_drake.output.analysis`,
+:func:`~qfb_drake.output.analysis.acceleration_law_angle`, RK4 to ~1e-12); the table gives how far the
 simulated φ(t) strays from it, at the end and at worst, for each control period and both
 ``computed_torque_hold`` placements, and how far from the same law on ideal acceleration servos
 (``joint_level: kinematic``, θ̈ = θ̈_C held over the same period):
@@ -29,11 +29,12 @@ from pathlib import Path
 
 import numpy as np
 
-from qfb_drake.analysis import acceleration_law_angle, write_table
-from qfb_drake.config import HeldSignal, SimulationConfig
-from qfb_drake.health import physical_angle
-from qfb_drake.plots import save_figure
-from qfb_drake.simulate import simulate
+from qfb_drake.output.analysis import acceleration_law_angle, write_table
+from qfb_drake.core.choices import HeldSignal
+from qfb_drake.run.config import SimulationConfig
+from qfb_drake.run.health import physical_angle
+from qfb_drake.output.plots import save_figure
+from qfb_drake.run.simulate import simulate
 
 PERIODS = (2e-3, 1e-3, 5e-4, 0.0)
 

@@ -48,12 +48,13 @@ from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.solvers import IpoptSolver, SnoptSolver
 
-from qfb_drake import quaternion as quat
-from qfb_drake.arms import ARMS, load_arm
-from qfb_drake.config import FeedbackForm, SimulationConfig
-from qfb_drake.plots import plt, save_figure
-from qfb_drake.runner import run_to_folder
-from qfb_drake.simulate import SimulationResult
+from qfb_drake.core import quaternion as quat
+from qfb_drake.robot.arms import ARMS, load_arm
+from qfb_drake.core.choices import FeedbackForm
+from qfb_drake.run.config import SimulationConfig
+from qfb_drake.output.plots import plt, save_figure
+from qfb_drake.output.run_folder import run_to_folder
+from qfb_drake.run.simulate import SimulationResult
 
 ARM = "t3_776_offset"
 WRIST = ("joint4", "joint5", "joint6")

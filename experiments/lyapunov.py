@@ -11,9 +11,9 @@ Yuan's stability proofs rest on V̇ along the closed loop:
 Each run logs V (``V``, ``V_eq37``) and the quantities in the formulas; V̇ is taken from the
 log by central differences and compared with the formula at every interior sample. With
 continuous-time control (control_period = 0) the only differences are numerical, bounded by
-:func:`qfb_drake.analysis.derivative_tolerance`: the central difference's truncation
+:func:`qfb_drake.output.analysis.derivative_tolerance`: the central difference's truncation
 h²/6·max|V'''|, rounding 2 eps max|V|/h, and the integration error, measured by re-running at
-a 100× tighter integrator accuracy (:func:`qfb_drake.analysis.integration_contribution`). The
+a 100× tighter integrator accuracy (:func:`qfb_drake.output.analysis.integration_contribution`). The
 column ``ratio_2h`` is the discrepancy with every other sample (spacing 2h) over that with h:
 ≈ 4 shows the O(h²) truncation is all that is left, i.e. the formulas hold.
 
@@ -48,12 +48,12 @@ from pathlib import Path
 
 import numpy as np
 
-from qfb_drake.plots import save_figure
+from qfb_drake.output.plots import save_figure
 from pydrake.systems.analysis import SimulatorConfig
 
 from qfb_drake import SimulationConfig, simulate
-from qfb_drake import analysis as an
-from qfb_drake.control_terms import FeedbackForm
+from qfb_drake.output import analysis as an
+from qfb_drake.core.choices import FeedbackForm
 
 AXIS = (1.0, -1.0, 1.0)
 # (name, law, feedback, start angle, formulas compared)

@@ -8,7 +8,7 @@ Yuan (1988) sections III and IV: with e0 = δq (eq. 28/40) the error converges f
   t = (1/k) ln(tan(φ1/2)/tan(φ2/2)) to reach φ2: it escapes, slowly;
 * resolved acceleration with eq. 44, K0 = (2 δη)⁻¹: the gain grows without bound as δη → 0.
   qfb_drake bounds |δη| below by ``deta_min`` (1e-3, i.e. within 0.115° of 180°; see
-  :func:`qfb_drake.control_terms.euler_gain_scale`): the gain stops at k0/(2 δη_min) = 500 k0
+  :func:`qfb_drake.core.gains.euler_gain_scale`): the gain stops at k0/(2 δη_min) = 500 k0
   and K0 e0 = (|δη|/δη_min) δq there, a *reduced* feedback that vanishes at exactly 180°.
   So the bound turns exact 180° into an equilibrium of the acceleration law too (the unbounded
   law is 0·∞ there), and from inside the band it starts slower than δq feedback; outside the
@@ -30,10 +30,10 @@ through or near its wrist singularities (slow, inaccurate convergence), while sr
 keeps J well conditioned over all these rotations; with J of full rank the closed loop is exactly
 eq. 22/36, whatever the arm, so every axis must give the same φ(t).
 
-References: the rate law against its closed form (:func:`qfb_drake.closed_form.error_angle`,
-:func:`~qfb_drake.closed_form.travel_time`), the acceleration law against the
+References: the rate law against its closed form (:func:`qfb_drake.core.closed_form.error_angle`,
+:func:`~qfb_drake.core.closed_form.travel_time`), the acceleration law against the
 fixed-axis ODE φ̈ = −Kω φ̇ − |K0 e0|(φ) integrated by RK4
-(:func:`qfb_drake.analysis.acceleration_law_angle`), both with the same bounded eq. 44.
+(:func:`qfb_drake.output.analysis.acceleration_law_angle`), both with the same bounded eq. 44.
 
 Writes into ``--out``: ``rate.csv/.md``, ``acceleration.csv/.md``, ``gain.csv/.md`` (the
 eq. 44 sweep 179°, 179.9°, 179.99°, 180°), ``runs.npz`` (t, φ, δη, V, K0_used, … of every
@@ -50,12 +50,12 @@ from pathlib import Path
 
 import numpy as np
 
-from qfb_drake.plots import save_figure
-from qfb_drake.report import write_experiment_report
+from qfb_drake.output.plots import save_figure
+from qfb_drake.output.report import write_experiment_report
 from qfb_drake import SimulationConfig, simulate
-from qfb_drake import analysis as an
-from qfb_drake import closed_form
-from qfb_drake.control_terms import FeedbackForm
+from qfb_drake.output import analysis as an
+from qfb_drake.core import closed_form
+from qfb_drake.core.choices import FeedbackForm
 
 AXES = {"z": (0.0, 0.0, 1.0), "(1,1,0)/√2": (1.0, 1.0, 0.0), "(1,−1,1)/√3": (1.0, -1.0, 1.0)}
 ANGLES = (180.0, 179.0, 170.0)

@@ -22,7 +22,7 @@ time after which the *true* error (recomputed from the logged joint angles, with
 below 170°, beside the noiseless closed form (2/k) ln(tan 45° / tan 42.5°) = 0.350 s.
 
 Also per run the rotation the (true) hand travelled, Σ of the angles between successive logged
-orientations (:func:`qfb_drake.analysis.total_rotation`): chattering shows as travel beyond the
+orientations (:func:`qfb_drake.output.analysis.total_rotation`): chattering shows as travel beyond the
 180° − φ(T) that closing the error needs.
 
 Writes into ``--out``: ``runs.csv/.md`` (one row per run), ``table.csv/.md`` (per noise level
@@ -42,12 +42,12 @@ from pathlib import Path
 
 import numpy as np
 
-from qfb_drake.figures_180 import plot_rotation_travelled, plot_sign_switches, switch_times
-from qfb_drake.report import write_experiment_report
+from qfb_drake.output.figures_180 import plot_rotation_travelled, plot_sign_switches, switch_times
+from qfb_drake.output.report import write_experiment_report
 from qfb_drake import SimulationConfig, simulate
-from qfb_drake import analysis as an
-from qfb_drake import closed_form
-from qfb_drake.control_terms import FeedbackForm
+from qfb_drake.output import analysis as an
+from qfb_drake.core import closed_form
+from qfb_drake.core.choices import FeedbackForm
 
 AXIS = (1.0, -1.0, 1.0)
 LEVEL_DEG = 170.0

@@ -9,7 +9,7 @@ Writes into ``--out``: ``fig4_quaternion.*`` and ``fig5_euler.*`` (npz, csv, yam
 ``*_replay.html``, a meshcat replay that opens offline, and ``*.html``, each run's report
 page), ``comparison.png``, ``table.csv``/``table.md`` and ``index.html`` (the experiment's
 report page: the table, the figures, both replays); prints the table of ‖δq‖ at 10, 20, 30 s beside the closed form
-(:mod:`qfb_drake.closed_form`, derivation in its docstring).
+(:mod:`qfb_drake.core.closed_form`, derivation in its docstring).
 
     python experiments/section_v.py --out results/section_v
 """
@@ -23,10 +23,12 @@ from pathlib import Path
 
 import numpy as np
 
-from qfb_drake.config import FeedbackForm, SimulationConfig
-from qfb_drake.plots import plot_comparison
-from qfb_drake.report import write_experiment_report
-from qfb_drake.runner import fixed_axis_closed_form, run_to_folder
+from qfb_drake.core.choices import FeedbackForm
+from qfb_drake.run.config import SimulationConfig
+from qfb_drake.output.plots import plot_comparison
+from qfb_drake.output.report import write_experiment_report
+from qfb_drake.run.reference import fixed_axis_closed_form
+from qfb_drake.output.run_folder import run_to_folder
 
 FIGURES = {
     FeedbackForm.QUATERNION: ("fig4_quaternion", "Fig. 4: e0 = δq (eq. 28)"),

@@ -13,17 +13,17 @@ Runs (``inverse`` × control period):
 
 * exact, continuous time: the law's check stops the run at the singularity (σ_min/σ_max < 1e-6);
 * exact, 1 ms: the ticks step over it; the exact law's between-ticks check (sign of det J,
-  :func:`qfb_drake.inverse.crossed_singularity`) stops the run at the tick after the crossing,
+  :func:`qfb_drake.core.inverse.crossed_singularity`) stops the run at the tick after the crossing,
   where before it reported ``completed`` with the hand off its path;
 * damped (``inverse: damped``, damped least squares), continuous and 1 ms: the run survives,
   joint rates stay within the URDF limits, but the wrist stalls at the singular configuration
   instead of passing it, so the hand gives up orientation and position accuracy there; the run
-  health (:mod:`qfb_drake.health`, peaks per tick) says so (``completed with warnings``).
+  health (:mod:`qfb_drake.run.health`, peaks per tick) says so (``completed with warnings``).
 
 For each: status, peak ‖e_p‖, peak joint rate and its ratio to the velocity limit, worst
 σ_min/σ_max (per tick), det J sign changes between ticks, and ‖δq‖ against the closed form
-(:func:`qfb_drake.runner.fixed_axis_closed_form`). Writes per run ``<run>.npz/.csv/.yaml``
-(:func:`qfb_drake.output.save_logs`), ``singularity.png`` and ``table.csv``/``table.md`` into
+(:func:`qfb_drake.run.reference.fixed_axis_closed_form`). Writes per run ``<run>.npz/.csv/.yaml``
+(:func:`qfb_drake.output.files.save_logs`), ``singularity.png`` and ``table.csv``/``table.md`` into
 ``--out``; prints the table. ``--short`` simulates 8 s (the singularity is at ~6.3 s).
 
     python experiments/singularity.py --out results/singularity
@@ -37,12 +37,13 @@ from pathlib import Path
 
 import numpy as np
 
-from qfb_drake.analysis import write_table
-from qfb_drake.config import InverseKind, SimulationConfig
-from qfb_drake.output import save_logs
-from qfb_drake.plots import save_figure
-from qfb_drake.runner import fixed_axis_closed_form
-from qfb_drake.simulate import simulate
+from qfb_drake.output.analysis import write_table
+from qfb_drake.core.choices import InverseKind
+from qfb_drake.run.config import SimulationConfig
+from qfb_drake.output.files import save_logs
+from qfb_drake.output.plots import save_figure
+from qfb_drake.run.reference import fixed_axis_closed_form
+from qfb_drake.run.simulate import simulate
 
 OFFSET_AXIS = [0.0, -1.0, 0.0]
 OFFSET_ANGLE_DEG = 140.0
@@ -59,7 +60,7 @@ def sigma_ratio_along(result) -> np.ndarray:
     from pydrake.multibody.plant import MultibodyPlant
     from pydrake.multibody.tree import JacobianWrtVariable
 
-    from qfb_drake.arms import load_arm, resolve_arm
+    from qfb_drake.robot.arms import load_arm, resolve_arm
 
     arm = resolve_arm(result.config.arm)
     plant = MultibodyPlant(0.0)

@@ -16,10 +16,10 @@ Runs: the 6-DOF ``t3_776`` arm, the hand's position held (circle speed 0), error
 world vertical (the wrist roll: no singularity on the way, even for 330°), δq feedback, both
 laws (rate K0 = 0.5; acceleration k0 = 1, Kω = 2), 1 ms zero-order hold, log every 10 ms.
 The total rotation travelled by the hand is Σ 2 acos(|q_k · q_{k+1}|) over the logged measured
-hand quaternions (:func:`qfb_drake.analysis.total_rotation`). The axis is fixed, so the
+hand quaternions (:func:`qfb_drake.output.analysis.total_rotation`). The axis is fixed, so the
 travel must be φ(0) − φ(T) of the fixed-axis references: the closed form for the rate law
-(:func:`qfb_drake.closed_form.error_angle`, valid up to φ0 < 360°), the RK4 solution of
-φ̈ = −Kω φ̇ − sin(φ/2) for the acceleration law (:func:`~qfb_drake.analysis.acceleration_law_angle`).
+(:func:`qfb_drake.core.closed_form.error_angle`, valid up to φ0 < 360°), the RK4 solution of
+φ̈ = −Kω φ̇ − sin(φ/2) for the acceleration law (:func:`~qfb_drake.output.analysis.acceleration_law_angle`).
 
 Writes into ``--out``: ``table.csv/.md``, ``runs.npz``, ``unwinding.png``, ``rotation_travelled.png``
 (bars of the rotation travelled per law and policy, marked with the 30° − φ(T) closed) and
@@ -36,13 +36,13 @@ from pathlib import Path
 
 import numpy as np
 
-from qfb_drake.figures_180 import plot_rotation_travelled
-from qfb_drake.plots import save_figure
-from qfb_drake.report import write_experiment_report
+from qfb_drake.output.figures_180 import plot_rotation_travelled
+from qfb_drake.output.plots import save_figure
+from qfb_drake.output.report import write_experiment_report
 from qfb_drake import SimulationConfig, simulate
-from qfb_drake import analysis as an
-from qfb_drake import closed_form
-from qfb_drake.control_terms import FeedbackForm
+from qfb_drake.output import analysis as an
+from qfb_drake.core import closed_form
+from qfb_drake.core.choices import FeedbackForm
 
 POLICIES = ("continuous", "shortest", "hybrid")
 

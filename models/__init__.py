@@ -1,5 +1,5 @@
 """Robot model files for qfb_drake (installed as the package ``qfb_drake.models``).
 
 This folder holds ``package.xml`` (ROS package ``qfb_drake``) and the generated URDFs; use
-``qfb_drake.arms.load_arm`` to load them.  See README.md here for where every number comes from.
+``qfb_drake.robot.arms.load_arm`` to load them.  See README.md here for where every number comes from.
 """

@@ -1,6 +1,6 @@
 # t3_776: read off t3_776.urdf at q = 0 (hand frame 'hand') by
 # `python tools/write_zero_reference.py`; do not edit by hand.
-# Zero-reference-position description (Gupta 1986; qfb_drake.zero_reference): every
+# Zero-reference-position description (Gupta 1986; qfb_drake.robot.zero_reference): every
 # joint at zero, base coordinates, metres. axis = unit u_i, point = r_i on the axis;
 # hand frame x = normal n, y = a x n, z = approach a.
 name: t3_776

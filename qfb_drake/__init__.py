@@ -2,19 +2,18 @@
 
 Entry points: :func:`simulate` (run a :class:`SimulationConfig`), :func:`build_diagram`
 (the Diagram alone), the LeafSystems in :mod:`qfb_drake.systems`, the quaternion mathematics in
-:mod:`qfb_drake.quaternion`, and the ``qfb`` command (:mod:`qfb_drake.cli`).
+:mod:`qfb_drake.core.quaternion`, and the ``qfb`` command (:mod:`qfb_drake.apps.cli`).
 """
 
-from qfb_drake.config import CircleConfig, JointLevel, Law, SimulationConfig, load_yaml
-from qfb_drake.control_terms import FeedbackForm
-from qfb_drake.diagram import build_diagram
-from qfb_drake.simulate import SimulationResult, simulate
-from qfb_drake.systems import SignPolicy
+from qfb_drake.core.choices import FeedbackForm, JointLevel, Law, SignPolicy
+from qfb_drake.run.config import CircleConfig, SimulationConfig, load_yaml
+from qfb_drake.run.diagram import build_diagram
+from qfb_drake.run.simulate import SimulationResult, simulate
 
 __all__ = [
     "CircleConfig", "FeedbackForm", "JointLevel", "Law", "SignPolicy", "SimulationConfig",
     "SimulationResult", "build_diagram", "load_yaml", "simulate",
 ]
-from qfb_drake.config import distribution_version  # noqa: E402
+from qfb_drake.run.config import distribution_version  # noqa: E402
 
 __version__ = distribution_version("qfb_drake")

@@ -2,6 +2,6 @@
 
 import sys
 
-from qfb_drake.cli import main
+from qfb_drake.apps.cli import main
 
 sys.exit(main())

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from qfb_drake import SimulationConfig, simulate
-from qfb_drake.config import from_dict, load_yaml
-from qfb_drake.diagram import build_diagram
-from qfb_drake.output import load_csv
-from qfb_drake.paths import Circle
+from qfb_drake.run.config import from_dict, load_yaml
+from qfb_drake.run.diagram import build_diagram
+from qfb_drake.output.files import load_csv
+from qfb_drake.task.paths import Circle
 
 
 @pytest.mark.parametrize(
@@ -59,7 +59,7 @@ def test_model_dependent_fields_are_rejected_at_build_time(fields, message):
 
 
 def test_q0_by_joint_name_sets_only_those_joints():
-    from qfb_drake.arms import resolve_arm
+    from qfb_drake.robot.arms import resolve_arm
 
     q0 = list(resolve_arm("t3_776").q0)
     built = build_diagram(from_dict({"q0": {f"joint{i + 1}": v for i, v in enumerate(q0)}}))

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qfb_drake.cli import main
-from qfb_drake.closed_form import dq_norm
-from qfb_drake.output import load_csv
-from qfb_drake.simulate import LEADING_COLUMNS
+from qfb_drake.apps.cli import main
+from qfb_drake.core.closed_form import dq_norm
+from qfb_drake.output.files import load_csv
+from qfb_drake.run.simulate import LEADING_COLUMNS
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -1,7 +1,7 @@
 """The closed loop: the paper's convergence claims, measured, for both joint levels.
 
 With ω_d = 0 and ideal rate servos, eq. 22 has the fixed-axis closed form of
-:mod:`qfb_drake.closed_form`; the position error obeys eq. 21, e_p(t) = e^(−Kp t) e_p(0). Under
+:mod:`qfb_drake.core.closed_form`; the position error obeys eq. 21, e_p(t) = e^(−Kp t) e_p(0). Under
 computed torque on the exact plant (starting on the command) the same must hold. Continuous-time
 control (control_period = 0) with integrator accuracy 1e-8 gives errors ~1e-9; the tolerances
 below (1e-7 in ‖δq‖, 1e-7 m in e_p) leave a 100× margin yet are far below any modelling slip,
@@ -13,10 +13,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qfb_drake import formulas
+from qfb_drake.core import formulas
 from qfb_drake import SimulationConfig, simulate
-from qfb_drake.closed_form import dq_norm as closed_form_dq_norm
-from qfb_drake.control_terms import FeedbackForm
+from qfb_drake.core.closed_form import dq_norm as closed_form_dq_norm
+from qfb_drake.core.choices import FeedbackForm
 
 K0 = 0.5
 DURATION = 6.0
@@ -111,7 +111,7 @@ def test_acceleration_law_lyapunov_and_position_error(joint_level, feedback):
 def test_a_sign_or_frame_slip_is_caught(monkeypatch, slip, implementation):
     """The section V start (desired = tool down, R_WD = RotY(π); error about world z) maps
     δq_W = R_WD δq_D to −δq_D, so either slip reverses the feedback: the checks above fail.
-    Both implementations take the error from :mod:`qfb_drake.formulas`, so one slip there
+    Both implementations take the error from :mod:`qfb_drake.core.formulas`, so one slip there
     reaches both."""
     if slip == "dq_D used as if in W":
         monkeypatch.setattr(formulas, "rotate", lambda q_WD, dq_D: tuple(dq_D))

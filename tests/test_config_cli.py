@@ -16,14 +16,14 @@ from pydrake.common.yaml import yaml_load
 from pydrake.systems.analysis import SimulatorConfig
 
 from qfb_drake import SimulationConfig, simulate
-from qfb_drake.arms import ARMS
-from qfb_drake.cli import build_parser, config_from_args, experiments, main
-from qfb_drake.closed_form import dq_norm as closed_form_dq_norm
-from qfb_drake.config import (
-    FeedbackForm, Law, SignPolicy, from_dict, load_yaml, to_yaml, validate,
-)
-from qfb_drake.control_terms import gain_matrix
-from qfb_drake.runner import fixed_axis_closed_form, run_to_folder
+from qfb_drake.robot.arms import ARMS
+from qfb_drake.apps.cli import build_parser, config_from_args, experiments, main
+from qfb_drake.core.closed_form import dq_norm as closed_form_dq_norm
+from qfb_drake.core.choices import FeedbackForm, Law, SignPolicy
+from qfb_drake.run.config import from_dict, load_yaml, to_yaml, validate
+from qfb_drake.core.gains import gain_matrix
+from qfb_drake.run.reference import fixed_axis_closed_form
+from qfb_drake.output.run_folder import run_to_folder
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -103,8 +103,8 @@ def test_default_simulator_config_integrates_exactly_as_the_simulator_defaults()
     the first step target, the logs differ by ~1e-9)."""
     from pydrake.systems.analysis import Simulator
 
-    from qfb_drake.diagram import build_diagram
-    from qfb_drake.simulate import initialize
+    from qfb_drake.run.diagram import build_diagram
+    from qfb_drake.run.simulate import initialize
 
     config = SimulationConfig(joint_level="computed_torque", control_period=0.0, duration=1.0)
     built = build_diagram(config)
@@ -253,7 +253,7 @@ def test_replay_only_runs_in_parallel_use_their_own_loopback_servers(tmp_path):
 
 
 def test_a_live_run_without_replay_and_a_free_hand_start_no_meshcat(tmp_path, monkeypatch):
-    import qfb_drake.visualization as visualization
+    import qfb_drake.output.replay as visualization
 
     started = []
     monkeypatch.setattr(visualization, "_new_recorder", lambda: started.append(1) or 1 / 0)
@@ -330,10 +330,10 @@ def test_version_arms_and_experiments(capsys):
 def test_plugin_subcommands_get_the_config_flags(tmp_path, monkeypatch, capsys):
     """A subcommand module (configure_parser, run) is found, imported only when asked for, and
     reads the same configuration flags; a missing module is no subcommand at all."""
-    from qfb_drake import cli
+    from qfb_drake.apps import cli
 
     (tmp_path / "qfb_demo_plugin.py").write_text(
-        "from qfb_drake.cli import add_config_arguments, config_from_args\n"
+        "from qfb_drake.apps.cli import add_config_arguments, config_from_args\n"
         "def configure_parser(parser):\n"
         "    add_config_arguments(parser)\n"
         "def run(args):\n"

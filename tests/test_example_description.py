@@ -16,10 +16,10 @@ import pytest
 from pydrake.common.yaml import yaml_load
 from pydrake.multibody.plant import MultibodyPlant
 
-from qfb_drake.arms import load_arm
-from qfb_drake.cli import main
-from qfb_drake.config import load_yaml
-from qfb_drake.model_loading import LoadOptions
+from qfb_drake.robot.arms import load_arm
+from qfb_drake.apps.cli import main
+from qfb_drake.run.config import load_yaml
+from qfb_drake.robot.loading import LoadOptions
 
 TOOL = Path(__file__).resolve().parents[1] / "tools" / "example_description.py"
 

@@ -8,7 +8,7 @@ Tolerances
   of travel), plus the log period's interpolation (≤ 1 ms here, φ is smooth).
 * the acceleration law's reference is the fixed-axis ODE by RK4 (error ~1e-12); under the hold
   the same O(k h) relative error applies.
-* Lyapunov: the bound is computed by the experiment (:func:`qfb_drake.analysis.
+* Lyapunov: the bound is computed by the experiment (:func:`qfb_drake.output.analysis.
   derivative_tolerance`); the test checks the discrepancy is within it and that it scales as
   h² (ratio 4 ± 0.5 between spacings 2h and h), which a wrong formula (an O(1) error) cannot do.
 """
@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qfb_drake import closed_form
-from qfb_drake.analysis import read_table
+from qfb_drake.core import closed_form
+from qfb_drake.output.analysis import read_table
 
 REPO = Path(__file__).resolve().parents[1]
 H_CONTROL = 1e-3
@@ -165,8 +165,8 @@ def test_lyapunov(tmp_path):
 
 
 def test_total_rotation_counts_the_physical_path():
-    from qfb_drake import analysis as an
-    from qfb_drake import quaternion as quat
+    from qfb_drake.output import analysis as an
+    from qfb_drake.core import quaternion as quat
 
     axis = np.array([1.0, -1.0, 1.0])
     angles = np.radians(np.linspace(0.0, 330.0, 400))
@@ -179,8 +179,8 @@ def test_total_rotation_counts_the_physical_path():
 
 
 def test_reference_solutions_agree_with_each_other():
-    from qfb_drake import analysis as an
-    from qfb_drake.control_terms import FeedbackForm
+    from qfb_drake.output import analysis as an
+    from qfb_drake.core.choices import FeedbackForm
 
     for form, phi0 in ((FeedbackForm.QUATERNION, np.radians(330.0)), (FeedbackForm.EULER_ROTATION, np.radians(179.0))):
         t = closed_form.travel_time(phi0, np.radians(20.0), 0.5, form)

@@ -1,4 +1,4 @@
-"""qfb_drake.formulas alone: each formula against an independent computation, on floats and on
+"""qfb_drake.core.formulas alone: each formula against an independent computation, on floats and on
 arrays over runs (the same function, the same numbers to the bit).
 
 Independent references: Drake's Quaternion product and RotationMatrix (eq. 13, δq_W = R_WD δq_D),
@@ -14,8 +14,8 @@ import pytest
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RotationMatrix
 
-from qfb_drake import formulas as f
-from qfb_drake import quaternion as quat
+from qfb_drake.core import formulas as f
+from qfb_drake.core import quaternion as quat
 
 
 def unit_quaternions(rng, n):

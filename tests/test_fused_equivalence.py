@@ -1,7 +1,7 @@
 """``implementation: fused`` (the default) against ``modular``: the same logs to 1e-9.
 
-Both implementations call the same functions (:mod:`qfb_drake.formulas`, :mod:`qfb_drake.laws`,
-:mod:`qfb_drake.inverse`, :mod:`qfb_drake.hand_models`), each tested alone in
+Both implementations call the same functions (:mod:`qfb_drake.core.formulas`, :mod:`qfb_drake.core.laws`,
+:mod:`qfb_drake.core.inverse`, :mod:`qfb_drake.robot.hand_models`), each tested alone in
 tests/test_formulas.py and tests/test_inverse.py. What is left to guard here is the wiring:
 which inputs reach which function, the sign memory's events, the held command, the free
 hand's state and the noise sequence inside the fused tick. So the closed loop is compared column
@@ -114,7 +114,7 @@ def test_events_only_where_the_configuration_needs_them():
     discrete state and no event (the tick enters Python only when a port is evaluated); the sign
     memory, the det J sign (exact inverse, n = 6) and the held command each add state, all
     updated by one periodic event."""
-    from qfb_drake.diagram import build_diagram
+    from qfb_drake.run.diagram import build_diagram
 
     def law_of(**fields):
         built = build_diagram(SimulationConfig(**fields))
@@ -137,8 +137,8 @@ def test_one_built_diagram_reruns_with_other_gains():
     the logs of a diagram built for K0 = 0.5 (to rounding)."""
     from pydrake.systems.analysis import InitializeParams, Simulator
 
-    from qfb_drake.diagram import build_diagram
-    from qfb_drake.simulate import initialize
+    from qfb_drake.run.diagram import build_diagram
+    from qfb_drake.run.simulate import initialize
 
     def run(built, **gains):
         simulator = Simulator(built.diagram)
@@ -168,8 +168,8 @@ def test_reconfigure_a_built_diagram_equals_a_fresh_build(implementation):
     configuration is bit-identical."""
     from pydrake.systems.analysis import InitializeParams, Simulator
 
-    from qfb_drake.diagram import build_diagram
-    from qfb_drake.simulate import initialize
+    from qfb_drake.run.diagram import build_diagram
+    from qfb_drake.run.simulate import initialize
 
     def run(built, config=None):
         simulator = Simulator(built.diagram)
@@ -199,8 +199,8 @@ def test_reconfigure_a_built_diagram_equals_a_fresh_build(implementation):
 def test_set_feedback_switches_the_form_everywhere(implementation):
     """BuiltDiagram.set_feedback (the live view's switch) on a diagram built for e0 = δq gives
     the logs of one built for e0 = 2 δη δq (the modular error and law both switch)."""
-    from qfb_drake.diagram import build_diagram
-    from qfb_drake.simulate import initialize, make_simulator
+    from qfb_drake.run.diagram import build_diagram
+    from qfb_drake.run.simulate import initialize, make_simulator
     from pydrake.systems.analysis import InitializeParams
 
     def run(config, switch=None):

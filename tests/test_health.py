@@ -1,4 +1,4 @@
-"""Run health (qfb_drake.health, HealthMonitor): every rule flags a deliberately bad run and
+"""Run health (qfb_drake.run.health, HealthMonitor): every rule flags a deliberately bad run and
 stays quiet on the section-V run; peaks are taken per control tick; the singularity-between-
 ticks detector; the record's flat rows; computed_torque_hold.
 
@@ -23,16 +23,15 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource, VectorLogSink
 from pydrake.trajectories import PiecewisePolynomial
 
-from qfb_drake import SimulationConfig, laws, simulate
-from qfb_drake.arms import ARMS, load_arm, models_dir
-from qfb_drake.config import CircleConfig, HealthRules
-from qfb_drake.hand_models import PlantHand
-from qfb_drake.health import (
-    EXIT_WARNINGS, Crossing, JacobianTick, JointLimits, RunHealth, singularity_between_ticks,
-)
-from qfb_drake.inverse import TELEMETRY, InverseSettings
+from qfb_drake import SimulationConfig, simulate
+from qfb_drake.core import laws
+from qfb_drake.robot.arms import ARMS, load_arm, models_dir
+from qfb_drake.run.config import CircleConfig, HealthRules
+from qfb_drake.robot.hand_models import PlantHand
+from qfb_drake.run.health import EXIT_WARNINGS, Crossing, JacobianTick, JointLimits, RunHealth, singularity_between_ticks
+from qfb_drake.core.inverse import TELEMETRY, InverseSettings
 from qfb_drake.systems import FusedResolvedAcceleration
-from qfb_drake.systems.health_monitor import add_health_monitor
+from qfb_drake.run.health_monitor import add_health_monitor
 
 T3_Q0 = np.array(ARMS["t3_776"].q0)
 
@@ -343,7 +342,7 @@ def test_the_cli_reports_warnings_and_strict_makes_them_an_exit_code(tmp_path, c
     warning listed, exit 0; with --strict exit 3; run.yaml carries the record."""
     import yaml
 
-    from qfb_drake.cli import main
+    from qfb_drake.apps.cli import main
 
     plant, frame, context = t3_plant()
     plant.SetPositions(context, T3_Q0)
@@ -376,7 +375,7 @@ def test_the_closed_form_gap_is_taken_against_the_sampled_solution_under_a_hold(
     """The free hand at 10 ms with K0 = 5 (Euler form, 170°) follows the sampled recursion
     φ_(j+1) = φ_j − h K0 sin φ_j to rounding, while the continuous closed form is 4e-2 rad
     away: a correct run must not be flagged for the hold."""
-    from qfb_drake import closed_form
+    from qfb_drake.core import closed_form
 
     config = SimulationConfig(arm="free_hand", K0=5.0, control_period=0.01, duration=10.0,
                               feedback="euler", offset_angle_deg=170.0)

@@ -1,4 +1,4 @@
-"""qfb_drake.inverse alone: J⁺ exact and damped against their closed forms, the damping law,
+"""qfb_drake.core.inverse alone: J⁺ exact and damped against their closed forms, the damping law,
 the singularity checks (at a tick and between ticks), and the null-space terms."""
 
 from __future__ import annotations
@@ -6,12 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qfb_drake.control_terms import NonFiniteSignalError, SingularJacobianError
-from qfb_drake.health import JacobianTick, singularity_between_ticks
-from qfb_drake.inverse import (
-    TELEMETRY, InverseSettings, JointRanges, ResolvedInverse, crossed_singularity, damping,
-    joint_centring_gradient, solve_resolved,
-)
+from qfb_drake.core.errors import NonFiniteSignalError, SingularJacobianError
+from qfb_drake.run.health import JacobianTick, singularity_between_ticks
+from qfb_drake.core.inverse import TELEMETRY, InverseSettings, JointRanges, ResolvedInverse, crossed_singularity, damping, joint_centring_gradient, solve_resolved
 
 EXACT = InverseSettings()
 

@@ -2,7 +2,7 @@
 
 The hand starts at the desired orientation (offset 0) with its position held. A slider change
 makes a constant desired orientation at an angle φ0 from the hand; with ideal rate servos and
-ω_d = 0 the error then closes about a fixed axis, φ(t) = :func:`qfb_drake.closed_form.
+ω_d = 0 the error then closes about a fixed axis, φ(t) = :func:`qfb_drake.core.closed_form.
 error_angle` from the time of the change, for each feedback form. The 1 ms hold makes eq. 22 a
 forward-Euler step: the relative error of φ is at most ≈ k² h t / 2 (tests/test_experiments_
 issue3.py), i.e. k² h t φ0 / 2 at most. A change made between two simulator calls reaches the
@@ -19,11 +19,12 @@ import numpy as np
 import pytest
 from pydrake.math import RollPitchYaw
 
-from qfb_drake import SimulationConfig, closed_form
-from qfb_drake import analysis as an
-from qfb_drake.control_terms import FeedbackForm
-from qfb_drake.live import FEEDBACK, K0_SLIDER, KP_SLIDER, PITCH, ROLL, STOP, YAW, LiveView
-from qfb_drake.visualization import start_meshcat
+from qfb_drake import SimulationConfig
+from qfb_drake.core import closed_form
+from qfb_drake.output import analysis as an
+from qfb_drake.core.choices import FeedbackForm
+from qfb_drake.apps.live import FEEDBACK, K0_SLIDER, KP_SLIDER, PITCH, ROLL, STOP, YAW, LiveView
+from qfb_drake.output.replay import start_meshcat
 
 from browser import Browser, chromium_available
 

@@ -14,7 +14,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 
-from qfb_drake.arms import ARMS, load_arm, models_dir, resolve_arm
+from qfb_drake.robot.arms import ARMS, load_arm, models_dir, resolve_arm
 
 REPO = Path(__file__).resolve().parents[1]
 IN = 0.0254

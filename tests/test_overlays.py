@@ -2,7 +2,7 @@
 
 The run is section V's (rate law, ideal servos, 90° about the world vertical, K0 = 0.2, 1 ms hold):
 the error axis stays the world z axis and ‖δq‖(t) is eq. 22's closed form
-(:func:`qfb_drake.closed_form.dq_norm`). Over a 1 ms hold eq. 22 is a forward-Euler step, so the
+(:func:`qfb_drake.core.closed_form.dq_norm`). Over a 1 ms hold eq. 22 is a forward-Euler step, so the
 relative error of φ(T) is at most ≈ k² h T / 2 (tests/test_experiments_issue3.py); with
 ‖δq‖ = sin(φ/2), φ ≤ π/2, the absolute error of ‖δq‖ is below (π/8) k² h T < k² h T.
 """
@@ -14,10 +14,11 @@ import pytest
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RotationMatrix
 
-from qfb_drake import SimulationConfig, closed_form, simulate
-from qfb_drake.config import VisualConfig
-from qfb_drake.overlays import PREFIX
-from qfb_drake.visualization import start_meshcat
+from qfb_drake import SimulationConfig, simulate
+from qfb_drake.core import closed_form
+from qfb_drake.run.config import VisualConfig
+from qfb_drake.systems.task_overlay import PREFIX
+from qfb_drake.output.replay import start_meshcat
 
 from browser import animation_tracks, meshcat_commands
 

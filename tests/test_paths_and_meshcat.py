@@ -9,8 +9,8 @@ import numpy as np
 from pydrake.trajectories import PiecewisePolynomial
 
 from qfb_drake import SimulationConfig, simulate
-from qfb_drake.paths import Stationary, from_trajectory
-from qfb_drake.visualization import save_replay, start_meshcat
+from qfb_drake.task.paths import Stationary, from_trajectory
+from qfb_drake.output.replay import save_replay, start_meshcat
 
 
 def test_drake_trajectory_path_values_and_derivatives():
@@ -31,7 +31,7 @@ def test_drake_trajectory_path_values_and_derivatives():
 def test_closed_loop_holds_a_user_path():
     """A stationary desired point 1 cm from the start: e_p decays as e^(−Kp t) (eq. 21)."""
     config = SimulationConfig(duration=2.0, control_period=0.0, Kp=2.0, log_period=0.01)
-    from qfb_drake.diagram import build_diagram
+    from qfb_drake.run.diagram import build_diagram
 
     start = build_diagram(config)
     context = start.plant.CreateDefaultContext()

@@ -1,4 +1,4 @@
-"""Tests of qfb_drake.quaternion against Drake and against Yuan (1988) written out directly.
+"""Tests of qfb_drake.core.quaternion against Drake and against Yuan (1988) written out directly.
 
 Reference values come from Drake (RotationMatrix, Quaternion, AngleAxis, RollPitchYaw), from
 closed forms, or from finite differences, never from the module's own output.
@@ -16,7 +16,7 @@ import pytest
 from pydrake.common.eigen_geometry import AngleAxis, Quaternion
 from pydrake.math import RollPitchYaw, RotationMatrix
 
-from qfb_drake import quaternion as qm
+from qfb_drake.core import quaternion as qm
 
 EPS = np.finfo(float).eps
 TIGHT = 1e-14  # ~45 eps: O(1) values from O(10) flops, see the module docstring above.

@@ -2,7 +2,7 @@
 
 The browser part needs Debian's ``chromium`` (CI installs it) and skips without it. Colours:
 the arm's orange link is the model's ``0.95 0.45 0.08`` (models/t3_776.urdf); the overlays use
-:mod:`qfb_drake.overlays`' colours. Lit surfaces change brightness, not hue, so pixels are told
+:mod:`qfb_drake.systems.task_overlay`' colours. Lit surfaces change brightness, not hue, so pixels are told
 apart by hue bands rather than exact values.
 """
 
@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from qfb_drake import SimulationConfig
-from qfb_drake.report import write_experiment_report
-from qfb_drake.runner import run_to_folder
-from qfb_drake.visualization import start_meshcat
+from qfb_drake.output.report import write_experiment_report
+from qfb_drake.output.run_folder import run_to_folder
+from qfb_drake.output.replay import start_meshcat
 
 from browser import Browser, chromium_available, decode_png
 
@@ -63,7 +63,7 @@ def test_run_page_has_every_part_and_no_network_resource(run_folder):
     for link in links(page):  # every resource is a file beside the page
         assert not re.match(r"^[a-z]+:|^//", link), link
         assert (folder / link).exists(), link
-    # The run's own health record (qfb_drake.health), its summary line as the status.
+    # The run's own health record (qfb_drake.run.health), its summary line as the status.
     import html
 
     assert f"<p class=\"ok\"><b>{html.escape(result.health.summary_line())}</b></p>" in text
@@ -131,7 +131,7 @@ def test_report_page_renders_the_arm_overlays_and_animation(run_folder):
 
 
 class _Health:
-    """The interface of qfb_drake.health.RunHealth that the page reads."""
+    """The interface of qfb_drake.run.health.RunHealth that the page reads."""
 
     def __init__(self, status, warnings):
         self.status, self._warnings = status, warnings
@@ -147,7 +147,7 @@ class _Health:
 
 
 def test_run_page_shows_a_health_record(run_folder):
-    from qfb_drake.report import write_run_report
+    from qfb_drake.output.report import write_run_report
 
     folder, result = run_folder
     page = write_run_report(folder, result, "run", "t", health=_Health(

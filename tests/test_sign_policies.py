@@ -34,11 +34,12 @@ import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 
 from qfb_drake import SimulationConfig, simulate
-from qfb_drake import analysis as an
-from qfb_drake import closed_form
-from qfb_drake import quaternion as quat
-from qfb_drake.control_terms import FeedbackForm
-from qfb_drake.systems import QuaternionError, SignPolicy
+from qfb_drake.output import analysis as an
+from qfb_drake.core import closed_form
+from qfb_drake.core import quaternion as quat
+from qfb_drake.core.choices import FeedbackForm
+from qfb_drake.systems import QuaternionError
+from qfb_drake.core.choices import SignPolicy
 
 AXES = {"z": (0.0, 0.0, 1.0), "(1,1,0)/√2": (1.0, 1.0, 0.0), "(1,-1,1)/√3": (1.0, -1.0, 1.0)}
 POLICIES = tuple(SignPolicy)

@@ -14,8 +14,8 @@ import pytest
 from pydrake.multibody.tree import JacobianWrtVariable
 
 from qfb_drake import SimulationConfig, simulate
-from qfb_drake.diagram import build_diagram
-from qfb_drake.inverse import InverseSettings, JointRanges, ResolvedInverse
+from qfb_drake.run.diagram import build_diagram
+from qfb_drake.core.inverse import InverseSettings, JointRanges, ResolvedInverse
 
 THROUGH_THE_WRIST = dict(arm="t3_776", offset_axis=[1.0, 0.0, 0.0], offset_angle_deg=150.0,
                          K0=1.0, duration=20.0)

@@ -1,4 +1,4 @@
-"""Start poses (qfb_drake.start_pose) and the task's placement (qfb_drake.task), checked against
+"""Start poses (qfb_drake.task.start_pose) and the task's placement (qfb_drake.task.placement), checked against
 Drake's plant (FK, Jacobian), numpy's SVD, the DesiredTrajectory system and Drake's rotations.
 
 The user arm below is written here (a 6R arm with a spherical wrist, real inertias of solid
@@ -22,16 +22,16 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.analysis import Simulator
 
-from qfb_drake import config as cfg
-from qfb_drake.arms import ARMS, load_arm
-from qfb_drake.closed_form import dq_norm as closed_form_dq_norm
-from qfb_drake.config import CircleConfig, SimulationConfig, TaskFrame
-from qfb_drake.simulate import simulate
-from qfb_drake.start_pose import (
-    check_start_pose, configure_parser, find_start_pose, run, start_pose_for,
-)
+from qfb_drake.run import config as cfg
+from qfb_drake.robot.arms import ARMS, load_arm
+from qfb_drake.core.closed_form import dq_norm as closed_form_dq_norm
+from qfb_drake.run.config import CircleConfig, SimulationConfig
+from qfb_drake.core.choices import TaskFrame
+from qfb_drake.run.simulate import simulate
+from qfb_drake.task.start_pose import check_start_pose, find_start_pose, start_pose_for
+from qfb_drake.apps.pose import configure_parser, run
 from qfb_drake.systems import DesiredTrajectory, constant_angular_velocity
-from qfb_drake.task import place_task, sample_task
+from qfb_drake.task.placement import place_task, sample_task
 
 SHOULDER = np.array([0.0, 0.0, 0.4])
 REACH = 0.5 + 0.45 + 0.1

@@ -1,4 +1,4 @@
-"""The rule that tells a run that went wrong from a bug (qfb_drake.simulate.is_simulation_failure):
+"""The rule that tells a run that went wrong from a bug (qfb_drake.core.errors.is_simulation_failure):
 the project's own control failures and Drake's simulation failures stop the run with
 "stopped at t = …" and keep the log; a programming or wiring error propagates as itself."""
 
@@ -7,9 +7,9 @@ from __future__ import annotations
 import pytest
 
 from qfb_drake import SimulationConfig, simulate
-from qfb_drake import laws
-from qfb_drake.control_terms import NonFiniteSignalError, SingularJacobianError
-from qfb_drake.simulate import is_simulation_failure
+from qfb_drake.core import laws
+from qfb_drake.core.errors import NonFiniteSignalError, SingularJacobianError
+from qfb_drake.core.errors import is_simulation_failure
 
 
 def test_the_rule_on_messages():

@@ -8,11 +8,11 @@ import json
 import numpy as np
 import pytest
 
-from qfb_drake.config import SimulationConfig
-from qfb_drake.simulate import simulate
+from qfb_drake.run.config import SimulationConfig
+from qfb_drake.run.simulate import simulate
 from qfb_drake.sweep import from_dict, read_records, run_sweep
 from qfb_drake.sweep.batch import LOG_COLUMNS, simulate_batch, unsupported
-from qfb_drake.sweep.execute import health_columns
+from qfb_drake.sweep.records import health_columns
 
 # Three runs in one batch with different initial errors (one 0.1° from 180°, one with the
 # desired quaternion in the other hemisphere), gains, hysteresis and position offsets.

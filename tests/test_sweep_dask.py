@@ -74,7 +74,7 @@ def test_a_worker_killed_mid_run_has_its_run_redone_elsewhere(cluster, tmp_path)
     store = tmp_path / "runs.sqlite"
     with Client(cluster, timeout="30s") as client:
         client.wait_for_workers(2, timeout=60)
-        client.run(lambda: __import__("qfb_drake.simulate"))  # import Drake before the clock starts
+        client.run(lambda: __import__("qfb_drake.run.simulate"))  # import Drake before the clock starts
         outcome = {}
         thread = threading.Thread(target=lambda: outcome.update(state=run_sweep(spec, store, client=client,
                                                                                 progress=False)))

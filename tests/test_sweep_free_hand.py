@@ -10,9 +10,9 @@ from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 
-from qfb_drake import quaternion as quat
-from qfb_drake.config import SimulationConfig
-from qfb_drake.simulate import simulate
+from qfb_drake.core import quaternion as quat
+from qfb_drake.run.config import SimulationConfig
+from qfb_drake.run.simulate import simulate
 from qfb_drake.systems.free_hand import FreeHand, acceleration_step, rate_step
 
 RNG = np.random.default_rng(11)

@@ -63,7 +63,7 @@ def test_sigkill_at_any_instant_then_resume_is_bit_identical(tmp_path):
     spec_file.write_text(yaml.safe_dump(SPEC, sort_keys=False))
     store = tmp_path / "killed.sqlite"
     env = dict(os.environ, PYTHONPATH=str(ROOT), **{COMMIT_SLEEP_ENV: "0.04"})
-    command = [sys.executable, "-m", "qfb_drake.sweep.cli", "run", str(spec_file), "--store", str(store),
+    command = [sys.executable, "-m", "qfb_drake.apps.sweep", "run", str(spec_file), "--store", str(store),
                "--workers", "0", "--quiet"]
     rng = random.Random(7)
     kills, mid_commit, counts = 0, 0, []

@@ -10,7 +10,8 @@ import sqlite3
 import numpy as np
 import pytest
 
-from qfb_drake.sweep import cli, read_columns, read_records, run_sweep, status
+from qfb_drake.apps import sweep as cli
+from qfb_drake.sweep import read_columns, read_records, run_sweep, status
 from qfb_drake.sweep.spec import from_dict, uniform_initial_error, with_changes
 from qfb_drake.sweep.store import export_csv, open_store
 

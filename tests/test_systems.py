@@ -26,14 +26,12 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import DiagramBuilder
 
-from qfb_drake import paths
-from qfb_drake.arms import ARMS, load_arm, resolve_arm
-from qfb_drake.control_terms import FeedbackForm, NonFiniteSignalError, SingularJacobianError
-from qfb_drake.systems import (
-    DesiredTrajectory, HandKinematics, JointVelocityServo, QuaternionError,
-    ResolvedAccelerationController, ResolvedRateController, SignPolicy,
-    constant_angular_velocity,
-)
+from qfb_drake.task import paths
+from qfb_drake.robot.arms import ARMS, load_arm, resolve_arm
+from qfb_drake.core.choices import FeedbackForm
+from qfb_drake.core.errors import NonFiniteSignalError, SingularJacobianError
+from qfb_drake.systems import DesiredTrajectory, HandKinematics, JointVelocityServo, QuaternionError, ResolvedAccelerationController, ResolvedRateController, constant_angular_velocity
+from qfb_drake.core.choices import SignPolicy
 
 TIGHT = 1e-13  # ~450 eps, see the module docstring.
 COND_MAX = 30.0  # random configurations for the laws are rejected above this cond(J).
@@ -902,8 +900,8 @@ def test_fused_laws_alone_against_drake_and_numpy(arms, arm_name, form):
     pseudo-inverse for eqs. 20 and 34 written out here."""
     from pydrake.common.eigen_geometry import Quaternion
 
-    from qfb_drake import laws
-    from qfb_drake.hand_models import PlantHand
+    from qfb_drake.core import laws
+    from qfb_drake.robot.hand_models import PlantHand
     from qfb_drake.systems import FusedResolvedAcceleration, FusedResolvedRate
 
     arm = arms[arm_name]

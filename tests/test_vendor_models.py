@@ -2,7 +2,7 @@
 
 Each test writes a small 6-DOF arm (a PUMA-like chain with a spherical wrist and real
 inertias) into ``tmp_path`` carrying one published trait, loads it through
-``qfb_drake.simulate`` and checks the closed loop against eq. 22's fixed-axis closed form
+``qfb_drake.run.simulate`` and checks the closed loop against eq. 22's fixed-axis closed form
 (rate law, ideal servos or computed torque, continuous-time control): a loader that cut the
 chain wrongly, left a coupler constraint in, or lost an actuator cannot pass that. Geometry
 checks compare Drake's forward kinematics with poses composed independently.
@@ -23,10 +23,10 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import MultibodyPlant
 
 from qfb_drake import SimulationConfig, simulate
-from qfb_drake.arms import load_arm
-from qfb_drake.closed_form import dq_norm as closed_form_dq_norm
-from qfb_drake.diagram import build_diagram
-from qfb_drake.model_loading import LoadOptions
+from qfb_drake.robot.arms import load_arm
+from qfb_drake.core.closed_form import dq_norm as closed_form_dq_norm
+from qfb_drake.run.diagram import build_diagram
+from qfb_drake.robot.loading import LoadOptions
 
 # Joint name, parent, child, origin xyz, axis, lower, upper, effort, velocity.
 CHAIN = [
@@ -471,7 +471,7 @@ def test_mimic_joints_both_on_the_chain_are_refused(tmp_path):
 
 
 def test_the_replay_sends_converted_meshes_as_obj(tmp_path):
-    from qfb_drake.visualization import start_meshcat
+    from qfb_drake.output.replay import start_meshcat
 
     stl_meshes(tmp_path / "meshes", ["base_link"] + [f"link{i}" for i in range(1, 7)])
     urdf = write(tmp_path / "arm.urdf", arm_urdf(visual=mesh_visual("meshes")))

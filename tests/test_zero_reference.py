@@ -1,4 +1,4 @@
-"""Zero-reference-position kinematics (qfb_drake.zero_reference) against MultibodyPlant.
+"""Zero-reference-position kinematics (qfb_drake.robot.zero_reference) against MultibodyPlant.
 
 Tolerance 1e-12. Both sides are exact algorithms in double precision (a product of exact
 rotations; Drake's recursive kinematics), so they differ by rounding only: a chain of n ≤ 7
@@ -26,11 +26,11 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable, PrismaticJoint, RevoluteJoint, SpatialInertia
 
 from qfb_drake import SimulationConfig, simulate
-from qfb_drake import zero_reference as zr
-from qfb_drake.arms import ARMS, load_arm
-from qfb_drake.cli import main as qfb_main
-from qfb_drake.config import from_dict
-from qfb_drake.diagram import build_diagram
+from qfb_drake.robot import zero_reference as zr
+from qfb_drake.robot.arms import ARMS, load_arm
+from qfb_drake.apps.cli import main as qfb_main
+from qfb_drake.run.config import from_dict
+from qfb_drake.run.diagram import build_diagram
 from qfb_drake.systems import HandKinematics, ZeroReferenceKinematics
 
 REPO = Path(__file__).resolve().parents[1]

@@ -2,7 +2,7 @@
 that is not one of qfb_drake's own (README section "Your own arm").
 
 The package looks like what arm vendors publish (ROS-Industrial style), with the traits the
-model loader (:mod:`qfb_drake.model_loading`) has to deal with::
+model loader (:mod:`qfb_drake.robot.loading`) has to deal with::
 
     acme_arm_description/
       package.xml

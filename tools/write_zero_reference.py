@@ -1,6 +1,6 @@
 """Write models/<arm>.zrp.yaml, the zero-reference description of every registered arm (dev tool).
 
-Each file is read off the arm's URDF at q = 0 by ``qfb_drake.zero_reference.from_plant`` and
+Each file is read off the arm's URDF at q = 0 by ``qfb_drake.robot.zero_reference.from_plant`` and
 written by ``dumps`` (shortest round-trip floats; entries below 1e-14 written as 0).
 
     python tools/write_zero_reference.py          # rewrite the files
@@ -14,8 +14,8 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from qfb_drake import zero_reference as zr  # noqa: E402
-from qfb_drake.arms import ARMS  # noqa: E402
+from qfb_drake.robot import zero_reference as zr  # noqa: E402
+from qfb_drake.robot.arms import ARMS  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -6,7 +6,7 @@
 * :mod:`~qfb_drake.sweep.batch` — many free-hand runs per tick with numpy arrays over runs;
 * :mod:`~qfb_drake.sweep.metrics`, :mod:`~qfb_drake.sweep.report` — per-run measurements,
   per-case tables and figures;
-* :mod:`~qfb_drake.sweep.cli` — ``qfb sweep run | status | export | report``.
+* :mod:`~qfb_drake.apps.sweep` — ``qfb sweep run | status | export | report``.
 """
 
 from qfb_drake.sweep.execute import run_sweep

@@ -5,14 +5,14 @@ tick t_k = k h (the order of Drake's Simulator: the log at t_k sees the state be
 updates at t_k, and every update at t_k reads that same state):
 
 1. the measured quaternion, kept on the sign nearest the last update's
-   (:func:`qfb_drake.formulas.nearest_sign`), and the error with the policy's sign
-   (:func:`~qfb_drake.formulas.signed_error`: eq. 13, R_WD δq_D), e0
-   (:func:`~qfb_drake.formulas.feedback`, eqs. 28/30), e_p (eq. 2);
+   (:func:`qfb_drake.core.formulas.nearest_sign`), and the error with the policy's sign
+   (:func:`~qfb_drake.core.formulas.signed_error`: eq. 13, R_WD δq_D), e0
+   (:func:`~qfb_drake.core.formulas.feedback`, eqs. 28/30), e_p (eq. 2);
 2. the logged sample, if t_k is a log time;
-3. the law: eq. 20's bracket (:func:`~qfb_drake.formulas.rate_twist`) or eq. 34's
-   (:func:`~qfb_drake.formulas.acceleration_twist` with :func:`~qfb_drake.formulas.k0_used`,
+3. the law: eq. 20's bracket (:func:`~qfb_drake.core.formulas.rate_twist`) or eq. 34's
+   (:func:`~qfb_drake.core.formulas.acceleration_twist` with :func:`~qfb_drake.core.formulas.k0_used`,
    eq. 40/44); with J = I it is the hand's twist or spatial acceleration;
-4. the sign memory update (:func:`~qfb_drake.formulas.sign_memory_update`) and the exact
+4. the sign memory update (:func:`~qfb_drake.core.formulas.sign_memory_update`) and the exact
    free-hand step over the held period (:func:`qfb_drake.systems.free_hand.rate_step`,
    :func:`~qfb_drake.systems.free_hand.acceleration_step`).
 
@@ -21,8 +21,8 @@ over runs (component-wise), so the batch's logs equal the diagram's to rounding
 (tests/test_sweep_batch.py checks 1e-12). At every tick (step 1's state, as the diagram's
 HealthMonitor reads it) each run's health peaks are taken too (:class:`_HealthPeaks`: what the
 monitor keeps of a free hand, ‖e_p‖ and the physical error angle, with the gap to
-:func:`qfb_drake.health.closed_form_reference`), so each run gets the diagram's
-:class:`~qfb_drake.health.RunHealth` (``BatchResult.health``). The runs of a batch share
+:func:`qfb_drake.run.health.closed_form_reference`), so each run gets the diagram's
+:class:`~qfb_drake.run.health.RunHealth` (``BatchResult.health``). The runs of a batch share
 everything but the per-run fields :data:`PER_RUN` (the initial error, the gains, the
 hysteresis, eq. 44's bound, the position offset); :func:`run_batch` groups a task's runs by the
 rest.
@@ -43,13 +43,14 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.math import RigidTransform
 
-from qfb_drake import config as cfg
-from qfb_drake import formulas as f
-from qfb_drake import paths
-from qfb_drake.health import ReferenceAngle, RunHealth, closed_form_reference, physical_angle, running_peak
-from qfb_drake.task import place_task
-from qfb_drake.control_terms import gain_matrix
+from qfb_drake.run import config as cfg
+from qfb_drake.core import formulas as f
+from qfb_drake.task import paths
+from qfb_drake.run.health import ReferenceAngle, RunHealth, closed_form_reference, physical_angle, running_peak
+from qfb_drake.task.placement import place_task
+from qfb_drake.core.gains import gain_matrix
 from qfb_drake.sweep.metrics import measure
+from qfb_drake.sweep.records import base_record, failed_record, health_columns
 from qfb_drake.systems.free_hand import acceleration_step, rate_step
 
 #: Fields that may differ between the runs of one batch (arrays over runs).
@@ -110,11 +111,11 @@ class BatchResult:
     samples: np.ndarray  # per run, the number of valid log samples (all, unless stopped)
     wall_time: float = 0.0
     configs: list = field(default_factory=list)
-    health: list = field(default_factory=list)  # per run, its RunHealth (qfb_drake.health)
+    health: list = field(default_factory=list)  # per run, its RunHealth (qfb_drake.run.health)
 
 
 class _HealthPeaks:
-    """What :class:`qfb_drake.systems.health_monitor.HealthMonitor` keeps of a free-hand run (no
+    """What :class:`qfb_drake.run.health_monitor.HealthMonitor` keeps of a free-hand run (no
     joints: rules 1-3), for the runs of a batch as arrays, one :meth:`tick` per control tick."""
 
     def __init__(self, configs: list):
@@ -175,7 +176,7 @@ def _per_run(values) -> np.ndarray | float:
 
 
 def _tasks(configs):
-    """Each run's task as the diagram places it (:func:`qfb_drake.task.place_task`), the free
+    """Each run's task as the diagram places it (:func:`qfb_drake.task.placement.place_task`), the free
     hand starting at the world origin aligned with W; and the shared circle with its centre at
     the origin (the runs differ only in the centre)."""
     tasks = [place_task(RigidTransform(), c) for c in configs]
@@ -316,8 +317,6 @@ def _configs(spec, members: list) -> list:
 def run_batch(spec, indices: list[int]) -> list[dict]:
     """The records of runs ``indices`` of ``spec`` (as :func:`qfb_drake.sweep.execute.run_diagram`
     gives them, ``executor = batch``; ``wall_s`` is the batch's time divided among its runs)."""
-    from qfb_drake.sweep.execute import base_record, failed_record, health_columns
-
     records = {}
     groups: dict[str, list] = {}
     for i in indices:

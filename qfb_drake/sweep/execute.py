@@ -17,7 +17,7 @@ records, and the store's primary key keeps one record per run. A task Dask gives
 raised is recorded as ``failed`` with the reason and is run again by the next
 :func:`run_sweep` on the same store.
 
-Executors (the spec's ``executor``): ``diagram`` runs :func:`qfb_drake.simulate.simulate` per
+Executors (the spec's ``executor``): ``diagram`` runs :func:`qfb_drake.run.simulate.simulate` per
 run (any arm, law, joint level, kinematics; the diagram is built anew for each run);
 ``batch`` advances all the runs of a task together with :mod:`qfb_drake.sweep.batch` (the free
 hand); ``auto`` takes ``batch`` when the batch stepper supports the spec.
@@ -31,6 +31,7 @@ import signal
 import sys
 import time
 
+from qfb_drake.sweep.records import base_record, failed_record, health_columns
 from qfb_drake.sweep.spec import SweepSpec, from_dict
 from qfb_drake.sweep.store import open_store
 
@@ -60,30 +61,12 @@ def default_chunk(spec: SweepSpec, executor: str) -> int:
     return spec.chunk or (200 if executor == "batch" else 1)
 
 
-def base_record(spec: SweepSpec, index: int) -> dict:
-    """What identifies run ``index``: its index, case, draw and varied values."""
-    case, draw = spec.locate(index)
-    return {"idx": index, "case_index": case, "draw": draw, **spec.varied_values(index)}
-
-
-def failed_record(spec: SweepSpec, index: int, reason: str) -> dict:
-    return {**base_record(spec, index), "status": "failed", "error": reason}
-
-
-def health_columns(health) -> dict:
-    """The store's health columns from a run's RunHealth (qfb_drake.health), or None's."""
-    if health is None:
-        return {"health_status": None, "health": None}
-    return {"health_status": health.status,
-            "health": json.dumps(health.to_dict(), sort_keys=True, default=str)}
-
-
 def built_diagram_for(config):
     """The one diagram of this process for ``config``'s structure
-    (:func:`qfb_drake.diagram.structure_of`), built on first use and reused: gains, initial
+    (:func:`qfb_drake.run.diagram.structure_of`), built on first use and reused: gains, initial
     error, position offset and duration reach it through its Context."""
-    from qfb_drake.config import to_yaml
-    from qfb_drake.diagram import build_diagram, structure_of
+    from qfb_drake.run.config import to_yaml
+    from qfb_drake.run.diagram import build_diagram, structure_of
 
     structure = structure_of(config)
     key = to_yaml(structure)
@@ -95,8 +78,8 @@ def built_diagram_for(config):
 def run_diagram(spec: SweepSpec, index: int) -> dict:
     """Simulate run ``index`` with the Drake diagram (one per structure and process, reset
     rather than rebuilt) and measure it; never raises."""
-    from qfb_drake.analysis import quaternion_columns
-    from qfb_drake.simulate import simulate
+    from qfb_drake.output.analysis import quaternion_columns
+    from qfb_drake.run.simulate import simulate
     from qfb_drake.sweep.metrics import measure
 
     record = base_record(spec, index)

@@ -4,7 +4,7 @@
   tolerance at T;
 * ``t_converge``: the last time φ was at or above the tolerance (the next log sample), NaN
   when not converged;
-* ``total_rotation_deg``: the rotation the hand travelled (:func:`qfb_drake.analysis.total_rotation`);
+* ``total_rotation_deg``: the rotation the hand travelled (:func:`qfb_drake.output.analysis.total_rotation`);
 * ``final_angle_deg``: φ(T); ``switches``: sign switches of the policy; ``deta0``: δη(0) before
   the policy's sign.
 """
@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from qfb_drake.analysis import total_rotation
+from qfb_drake.output.analysis import total_rotation
 
 #: Metric columns of every record, in order.
 METRICS = ("converged", "t_converge", "total_rotation_deg", "final_angle_deg", "switches", "deta0")

@@ -23,8 +23,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from qfb_drake.analysis import write_table  # noqa: E402
-from qfb_drake.plots import save_figure  # noqa: E402
+from qfb_drake.output.analysis import write_table  # noqa: E402
+from qfb_drake.output.plots import save_figure  # noqa: E402
 from qfb_drake.sweep.spec import SweepSpec  # noqa: E402
 from qfb_drake.sweep.store import read_columns, read_spec  # noqa: E402
 

@@ -5,7 +5,7 @@ A spec file::
     name: monte_carlo
     seed: 0
     draws: 1000               # random draws per case (runs = cases × draws)
-    base:                     # any SimulationConfig fields (qfb_drake.config)
+    base:                     # any SimulationConfig fields (qfb_drake.run.config)
       arm: free_hand
       duration: 30.0
       control_period: 0.01
@@ -52,7 +52,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from qfb_drake import config as cfg
+from qfb_drake.run import config as cfg
 
 EXECUTORS = ("auto", "diagram", "batch")
 DISTRIBUTIONS = ("uniform", "log_uniform", "integers", "choice")

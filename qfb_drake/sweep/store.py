@@ -17,7 +17,7 @@ r"""The sweep store: one SQLite file (standard library), one row per run, nothin
 Columns: ``idx`` (primary key), ``case_index``, ``draw``, ``status`` (``done``/``failed``),
 ``error`` (why a run failed), the varied values (:meth:`SweepSpec.varied_values`), ``completed``
 and ``message`` (the simulation's), ``health_status`` and ``health`` (the run's
-``qfb_drake.health.RunHealth``: its ``status`` and the JSON of its ``to_dict()``, from either
+``qfb_drake.run.health.RunHealth``: its ``status`` and the JSON of its ``to_dict()``, from either
 executor: the batch stepper's equals the diagram's), the metrics (:data:`qfb_drake.sweep.metrics.METRICS`),
 ``wall_s`` and ``executor``. SQLite stores NaN as NULL; :func:`read_columns` gives NaN back for
 REAL columns.

@@ -7,13 +7,13 @@ from qfb_drake.systems.fused_resolved_rate import FusedResolvedRate
 from qfb_drake.systems.hand_kinematics import HandKinematics
 from qfb_drake.systems.joint_velocity_servo import JointVelocityServo
 from qfb_drake.systems.orientation_noise import OrientationNoise
-from qfb_drake.systems.quaternion_error import QuaternionError, SignPolicy
+from qfb_drake.systems.quaternion_error import QuaternionError
 from qfb_drake.systems.resolved_acceleration import ResolvedAccelerationController
 from qfb_drake.systems.resolved_rate import ResolvedRateController
 from qfb_drake.systems.zero_reference_kinematics import ZeroReferenceKinematics
 
 __all__ = [
     "DesiredTrajectory", "constant_angular_velocity", "FreeHand", "FusedResolvedAcceleration", "FusedResolvedRate", "HandKinematics", "JointVelocityServo", "OrientationNoise",
-    "QuaternionError", "SignPolicy", "ResolvedAccelerationController", "ResolvedRateController",
+    "QuaternionError", "ResolvedAccelerationController", "ResolvedRateController",
     "ZeroReferenceKinematics",
 ]

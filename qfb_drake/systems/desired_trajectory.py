@@ -9,10 +9,10 @@
     - V_WE_desired        (6: [w_WD_W; ṗ_d])
     - A_WE_desired        (6: [ẇ_WD_W; p̈_d])
 
-Position comes from a path ``p_d(t) -> (p_d, ṗ_d, p̈_d)`` (:mod:`qfb_drake.paths`).
+Position comes from a path ``p_d(t) -> (p_d, ṗ_d, p̈_d)`` (:mod:`qfb_drake.task.paths`).
 Orientation is either constant (``angular_velocity=None``) or integrated on line from a given
 ``w_WD_W(t) -> (w, ẇ)`` by eq. 23, ``d/dt q_WD = 1/2 (0, w_WD_W) ⊗ q_WD`` (W form of eq. 23, see
-:mod:`qfb_drake.quaternion`). The integrated quaternion is discrete state in the Context,
+:mod:`qfb_drake.core.quaternion`). The integrated quaternion is discrete state in the Context,
 ``[t_k, q_WD(t_k)]``, advanced every ``period`` by the exact rotation step with ω at the step's
 midpoint (exact for constant ω; second order otherwise; ‖q‖ stays 1 to rounding). Between
 updates the output is the same step taken from t_k to t, so it is continuous in t.
@@ -37,8 +37,8 @@ from pydrake.systems.framework import (
     BasicVector, EventStatus, LeafSystem, NumericParameterIndex, ValueProducer,
 )
 
-from qfb_drake import quaternion as quat
-from qfb_drake.paths import PositionPath
+from qfb_drake.core import quaternion as quat
+from qfb_drake.task.paths import PositionPath
 
 AngularVelocity = Callable[[float], tuple[np.ndarray, np.ndarray]]
 

@@ -58,10 +58,10 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import EventStatus, LeafSystem
 
-from qfb_drake import quaternion as quat
-from qfb_drake.control_terms import NonFiniteSignalError
+from qfb_drake.core import quaternion as quat
+from qfb_drake.core.errors import NonFiniteSignalError
 
-rotate_by = quat.rotate_by  # exp(r/2) ⊗ q on components (qfb_drake.quaternion)
+rotate_by = quat.rotate_by  # exp(r/2) ⊗ q on components (qfb_drake.core.quaternion)
 
 
 def rate_step(q_WE, p_WE_W, w_WE_W, v_WE_W, h):

@@ -16,20 +16,20 @@
 
 The same numbers as :class:`~qfb_drake.systems.ResolvedAccelerationController` fed by
 HandKinematics and QuaternionError, from the same function
-(:func:`qfb_drake.laws.acceleration_command`)::
+(:func:`qfb_drake.core.laws.acceleration_command`)::
 
     θ̈_C = J⁺ ([ω̇_d − Kw (ω − ω_d) − K0 e0 ; p̈_d − Kv (ṗ − ṗ_d) − Kp e_p] − J̇θ̇)   (eq. 34)
           (− (I − J⁺J) K_n θ̇)
 
 with K0 = k0 (eq. 40) or k0 (2 δη)⁻¹ bounded by ``deta_min`` (eq. 44,
-:func:`qfb_drake.formulas.k0_used`).
+:func:`qfb_drake.core.formulas.k0_used`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from qfb_drake import laws
+from qfb_drake.core import laws
 from qfb_drake.systems.fused_resolved_motion import FusedResolvedMotion
 
 _EYE = np.eye(3).ravel()

@@ -6,11 +6,11 @@ what the modular chain ``HandKinematics → (OrientationNoise →) QuaternionErr
 ResolvedRateController`` (or ``ResolvedAccelerationController``) computes, under the same output
 port names, so the diagram's logger and joint level connect unchanged. They are thin
 compositions of the same functions the modular systems call: a hand model's sample
-(:mod:`qfb_drake.hand_models`: a plant, a zero-reference description or the free hand), the
+(:mod:`qfb_drake.robot.hand_models`: a plant, a zero-reference description or the free hand), the
 noise sequence (:class:`~qfb_drake.systems.orientation_noise.NoiseSequence`), the error and
-sign memory (:mod:`qfb_drake.formulas`, :func:`~qfb_drake.systems.quaternion_error.initial_memory`,
-:func:`~qfb_drake.systems.quaternion_error.updated_memory`), J⁺ (:mod:`qfb_drake.inverse`) and the
-law (:mod:`qfb_drake.laws`).
+sign memory (:mod:`qfb_drake.core.formulas`, :func:`~qfb_drake.systems.quaternion_error.initial_memory`,
+:func:`~qfb_drake.systems.quaternion_error.updated_memory`), J⁺ (:mod:`qfb_drake.core.inverse`) and the
+law (:mod:`qfb_drake.core.laws`).
 
 .. pydrake_system::
 
@@ -53,14 +53,13 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem, ValueProducer
 
-from qfb_drake import formulas as f
-from qfb_drake import laws
-from qfb_drake import quaternion as quat
-from qfb_drake.control_terms import check_law_arguments
-from qfb_drake.inverse import TELEMETRY, InverseSettings, ResolvedInverse
-from qfb_drake.systems.quaternion_error import (
-    SignPolicy, check_memory_arguments, initial_memory, needs_sign_memory, updated_memory,
-)
+from qfb_drake.core import formulas as f
+from qfb_drake.core import laws
+from qfb_drake.core import quaternion as quat
+from qfb_drake.core.gains import check_law_arguments
+from qfb_drake.core.inverse import TELEMETRY, InverseSettings, ResolvedInverse
+from qfb_drake.core.choices import SignPolicy
+from qfb_drake.systems.quaternion_error import check_memory_arguments, initial_memory, needs_sign_memory, updated_memory
 from qfb_drake.systems.resolved_motion import check_crossing
 
 _H, _SWITCHES = 4, 5  # the memory layout of QuaternionError: [q_WE (4), h, switch count]
@@ -258,7 +257,7 @@ class FusedResolvedMotion(LeafSystem):
         return laws.write_gains(context, self._gains, self._scalar_K0, **gains)
 
     def replace_gains(self, context, gains: laws.LawGains) -> laws.LawGains:
-        """Put a whole, already checked :class:`~qfb_drake.laws.LawGains` into ``context``."""
+        """Put a whole, already checked :class:`~qfb_drake.core.gains.LawGains` into ``context``."""
         return laws.store_gains(context, self._gains, gains)
 
     def feedback(self, context=None):

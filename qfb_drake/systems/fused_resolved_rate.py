@@ -18,8 +18,8 @@
       twist V = J θ̇_C, as in ResolvedRateController)
 
 The same numbers as :class:`~qfb_drake.systems.ResolvedRateController` fed by HandKinematics
-and QuaternionError, from the same functions (:func:`qfb_drake.laws.rate_command`,
-:func:`~qfb_drake.laws.rate_feedforward`, :func:`qfb_drake.formulas.velocity_servo`)::
+and QuaternionError, from the same functions (:func:`qfb_drake.core.laws.rate_command`,
+:func:`~qfb_drake.core.laws.rate_feedforward`, :func:`qfb_drake.core.formulas.velocity_servo`)::
 
     θ̇_C  = J⁺ [ω_d − K0 e0 ;  ṗ_d − Kp e_p]   (+ (I − J⁺J) k ∇H)     (eq. 20)
     θ̈_ff = J⁺ ([ω̇_d − K0 ė0 ; p̈_d − Kp ė_p] − J̇θ̇)
@@ -31,14 +31,14 @@ evaluated each tick.
 
 from __future__ import annotations
 
-from qfb_drake import formulas as f
-from qfb_drake import laws
-from qfb_drake.control_terms import positive_scalar
+from qfb_drake.core import formulas as f
+from qfb_drake.core import laws
+from qfb_drake.core.gains import positive_scalar
 from qfb_drake.systems.fused_resolved_motion import FusedResolvedMotion
 
 
 class FusedResolvedRate(FusedResolvedMotion):
-    """Eq. 20, fused (module docstring). ``gains``: :class:`qfb_drake.laws.LawGains`; the other
+    """Eq. 20, fused (module docstring). ``gains``: :class:`qfb_drake.core.gains.LawGains`; the other
     keywords are :class:`FusedResolvedMotion`'s."""
 
     def __init__(self, model, with_velocity: bool, gains: laws.LawGains, Kv_joint: float | None = None,

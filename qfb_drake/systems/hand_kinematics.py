@@ -17,7 +17,7 @@ Eq. 18 in Drake's order: ``V_WE_W = [w_WE_W; v_WE_W] = Jv_V_WE_W v``; eq. 33's `
 Drake's bias spatial acceleration ``AsBias_WE_W``, so ``A_WE_W = Jv_V_WE_W v̇ + AsBias_WE_W``.
 Both are of the origin of frame E, measured and expressed in W.
 
-The sample comes from a hand model of :mod:`qfb_drake.hand_models` (the plant's kinematics, or
+The sample comes from a hand model of :mod:`qfb_drake.robot.hand_models` (the plant's kinematics, or
 the zero-reference description in :class:`~qfb_drake.systems.ZeroReferenceKinematics`), the
 same code the fused laws call inside their tick.
 
@@ -34,14 +34,14 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from qfb_drake.hand_models import PlantHand
+from qfb_drake.robot.hand_models import PlantHand
 
 
 class HandKinematics(LeafSystem):
     """Forward kinematics of frame ``frame_E`` of ``plant`` (see the module docstring).
 
     ``HandKinematics(plant, frame_E, with_velocity)``, or ``HandKinematics.of_model(model,
-    with_velocity)`` for any hand model of :mod:`qfb_drake.hand_models`.
+    with_velocity)`` for any hand model of :mod:`qfb_drake.robot.hand_models`.
     """
 
     def __init__(self, plant, frame_E, with_velocity: bool, model=None):

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 from pydrake.systems.framework import LeafSystem
 
-from qfb_drake.control_terms import positive_scalar
-from qfb_drake.formulas import velocity_servo
+from qfb_drake.core.gains import positive_scalar
+from qfb_drake.core.formulas import velocity_servo
 
 
 class JointVelocityServo(LeafSystem):

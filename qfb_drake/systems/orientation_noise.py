@@ -21,7 +21,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem
 
-from qfb_drake import quaternion as quat
+from qfb_drake.core import quaternion as quat
 
 _CHUNK = 4096
 

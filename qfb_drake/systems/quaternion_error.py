@@ -47,33 +47,22 @@ measurement noise); without it ``h`` is the sign applied now, ``switch_count`` s
 ``quaternion_measured`` is the canonical quaternion (w ≥ 0). (Without noise, φ is
 non-increasing under either law from δη(0) ≥ 0, so δη does not cross 0.)
 
-The formulas are :mod:`qfb_drake.formulas` (``signed_error``, ``feedback``,
+The formulas are :mod:`qfb_drake.core.formulas` (``signed_error``, ``feedback``,
 ``sign_memory_update``, …), the same functions the fused laws call. The feedback form is a
 numeric parameter (:meth:`set_feedback`), so a built diagram can switch it.
 """
 
 from __future__ import annotations
 
-from enum import StrEnum
-
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem, ValueProducer
 
-from qfb_drake import formulas as f
-from qfb_drake import quaternion as quat
-from qfb_drake.control_terms import FeedbackForm
+from qfb_drake.core import formulas as f
+from qfb_drake.core import quaternion as quat
+from qfb_drake.core.choices import FEEDBACK_FORMS, FeedbackForm, SignPolicy
 
-_FORMS = (FeedbackForm.QUATERNION, FeedbackForm.EULER_ROTATION)
-
-
-class SignPolicy(StrEnum):
-    """How the double cover q ≡ −q is resolved in the error (module docstring)."""
-
-    SHORTEST = "shortest"
-    CONTINUOUS = "continuous"
-    HYBRID = "hybrid"
 
 
 # Layout of the discrete state: [q_WE at the last update (4), h, switch count].
@@ -140,7 +129,7 @@ class QuaternionError(LeafSystem):
         self._sign_policy = SignPolicy(sign_policy)
         self._delta = float(hysteresis)
         check_memory_arguments(hysteresis, update_period)
-        self._form = self.DeclareNumericParameter(BasicVector([float(_FORMS.index(FeedbackForm(feedback)))]))
+        self._form = self.DeclareNumericParameter(BasicVector([float(FEEDBACK_FORMS.index(FeedbackForm(feedback)))]))
         self._X_WE = self.DeclareAbstractInputPort("X_WE", AbstractValue.Make(RigidTransform()))
         self._q_WD = self.DeclareVectorInputPort("quaternion_desired", 4)
         self._memory = None
@@ -172,11 +161,11 @@ class QuaternionError(LeafSystem):
     def feedback(self, context=None) -> FeedbackForm:
         """The feedback form in ``context`` (the default one if None)."""
         context = context if context is not None else self.CreateDefaultContext()
-        return _FORMS[int(context.get_numeric_parameter(self._form).GetAtIndex(0))]
+        return FEEDBACK_FORMS[int(context.get_numeric_parameter(self._form).GetAtIndex(0))]
 
     def set_feedback(self, context, form) -> None:
         """Switch the feedback form (e0 = δq or 2 δη δq) in ``context``."""
-        context.get_mutable_numeric_parameter(self._form).SetAtIndex(0, float(_FORMS.index(FeedbackForm(form))))
+        context.get_mutable_numeric_parameter(self._form).SetAtIndex(0, float(FEEDBACK_FORMS.index(FeedbackForm(form))))
 
     @property
     def sign_policy(self) -> SignPolicy:

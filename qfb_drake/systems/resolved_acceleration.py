@@ -15,13 +15,13 @@
     - K0_used               (9)
     - inverse_telemetry     (6: σ_min, σ_max, λ², sign det J, ‖J θ̇‖, row-space ‖θ̇‖)
 
-Eq. 34 in Drake's order (:func:`qfb_drake.laws.acceleration_command`)::
+Eq. 34 in Drake's order (:func:`qfb_drake.core.laws.acceleration_command`)::
 
     θ̈_C = J⁺ ([ω̇_d − Kω (ω − ω_d) − K0 e0 ;  p̈_d − Kv (ṗ − ṗ_d) − Kp e_p] − J̇θ̇)
            (− (I − J⁺J) K_n θ̇ with a null-space damping, n > 6)
 
 K0 is chosen by the feedback form so that V of eq. 37 satisfies eq. 41,
-``V̇ = −(ω − ω_d)ᵀ Kω (ω − ω_d)`` (:func:`qfb_drake.formulas.k0_used`):
+``V̇ = −(ω − ω_d)ᵀ Kω (ω − ω_d)`` (:func:`qfb_drake.core.formulas.k0_used`):
 
 * QUATERNION, e0 = δq: ``K0 = k0 I`` (eq. 40 is k0 = 1, the default; a scalar k0 scales the
   quaternion part of V).
@@ -35,10 +35,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from qfb_drake import formulas as f
-from qfb_drake import laws
-from qfb_drake.control_terms import FeedbackForm
-from qfb_drake.inverse import InverseSettings
+from qfb_drake.core import formulas as f
+from qfb_drake.core import laws
+from qfb_drake.core.choices import FeedbackForm
+from qfb_drake.core.inverse import InverseSettings
 from qfb_drake.systems.resolved_motion import ResolvedMotionLaw
 
 

@@ -12,16 +12,16 @@ Not used on its own. It declares the ports both laws read (all in W, Drake order
 - ``dq_W`` (3: δq_W, for d e0/dt)
 
 and the outputs ``e_p_W`` (3, eq. 2), ``K0_used`` (9, the 3×3 gain applied to e0, row-major)
-and ``inverse_telemetry`` (6, :data:`qfb_drake.inverse.TELEMETRY`: σ_min, σ_max of J, the
+and ``inverse_telemetry`` (6, :data:`qfb_drake.core.inverse.TELEMETRY`: σ_min, σ_max of J, the
 damping λ² used, sign det J, and ‖V‖ and the row-space speed of the tick's joint rates, V = J θ̇:
 the rate law's command θ̇_C, the acceleration law's measured θ̇; the health monitor reads these
 instead of J). Subclasses add their own inputs and command outputs.
 
-The gains are one numeric parameter (:class:`qfb_drake.laws.LawGains`; :meth:`set_gains`),
-J⁺ one cache entry per J (:class:`qfb_drake.inverse.ResolvedInverse`, exact or damped). With
+The gains are one numeric parameter (:class:`qfb_drake.core.gains.LawGains`; :meth:`set_gains`),
+J⁺ one cache entry per J (:class:`qfb_drake.core.inverse.ResolvedInverse`, exact or damped). With
 the exact inverse on a 6-joint arm, the sign of det J at the last control update is discrete
 state, and a command whose J has the other sign stops the run: a singularity was passed between
-two ticks (:func:`qfb_drake.inverse.crossed_singularity`).
+two ticks (:func:`qfb_drake.core.inverse.crossed_singularity`).
 """
 
 from __future__ import annotations
@@ -31,10 +31,11 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import EventStatus, LeafSystem, ValueProducer
 
-from qfb_drake import formulas as f
-from qfb_drake import laws
-from qfb_drake.control_terms import SingularJacobianError, check_law_arguments
-from qfb_drake.inverse import TELEMETRY, InverseSettings, ResolvedInverse, crossed_singularity
+from qfb_drake.core import formulas as f
+from qfb_drake.core import laws
+from qfb_drake.core.errors import SingularJacobianError
+from qfb_drake.core.gains import check_law_arguments
+from qfb_drake.core.inverse import TELEMETRY, InverseSettings, ResolvedInverse, crossed_singularity
 
 
 def declare_crossing_memory(system: LeafSystem, update_period: float, current_sign):
@@ -124,7 +125,7 @@ class ResolvedMotionLaw(LeafSystem):
         return laws.write_gains(context, self._gains, self._scalar_K0, **gains)
 
     def replace_gains(self, context, gains: laws.LawGains) -> laws.LawGains:
-        """Put a whole, already checked :class:`~qfb_drake.laws.LawGains` into ``context``."""
+        """Put a whole, already checked :class:`~qfb_drake.core.gains.LawGains` into ``context``."""
         return laws.store_gains(context, self._gains, gains)
 
     def set_feedback(self, context, form) -> None:

@@ -16,18 +16,18 @@
     - K0_used                   (9)
     - inverse_telemetry         (6: σ_min, σ_max, λ², sign det J, ‖J θ̇_C‖, row-space ‖θ̇_C‖)
 
-Eq. 20 in Drake's order (:func:`qfb_drake.laws.rate_command`)::
+Eq. 20 in Drake's order (:func:`qfb_drake.core.laws.rate_command`)::
 
     θ̇_C = J⁺ [ω_d − K0 e0 ;  ṗ_d − Kp e_p]   (+ (I − J⁺J) k ∇H, Liégeois 1977, n > 6)
 
 J⁺ is the inverse for n = 6 and the Moore–Penrose inverse for n > 6 (eq. 19's remark), or the
-damped least-squares inverse (:mod:`qfb_drake.inverse`). Kp and K0 are scalars or symmetric
+damped least-squares inverse (:mod:`qfb_drake.core.inverse`). Kp and K0 are scalars or symmetric
 positive-definite 3×3 (K0 acts on e0 in W), kept in the Context (:meth:`set_gains`). Applied
 to ideal rate servos this gives eqs. 21–22, ``ṗ = ṗ_d − Kp e_p``, ``ω = ω_d − K0 e0``.
 
 For computed torque (section III, "dynamic control") the servo also needs the command's rate:
 ``θ̈_ff = J⁺([ω̇_d − K0 ė0 ; p̈_d − Kp ė_p] − J̇θ̇)`` with ``ė_p = ṗ − ṗ_d`` and ė0 from the
-measured ω (:func:`qfb_drake.laws.rate_feedforward`). For n = 6 and θ̇ = θ̇_C this is exactly
+measured ω (:func:`qfb_drake.core.laws.rate_feedforward`). For n = 6 and θ̇ = θ̇_C this is exactly
 d θ̇_C/dt; for n > 6 it omits the rate of change of J⁺ itself.
 """
 
@@ -35,10 +35,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from qfb_drake import formulas as f
-from qfb_drake import laws
-from qfb_drake.control_terms import FeedbackForm
-from qfb_drake.inverse import InverseSettings, JointRanges
+from qfb_drake.core import formulas as f
+from qfb_drake.core import laws
+from qfb_drake.core.choices import FeedbackForm
+from qfb_drake.core.inverse import InverseSettings, JointRanges
 from qfb_drake.systems.resolved_motion import ResolvedMotionLaw
 
 

@@ -14,8 +14,8 @@
     - AsBias_WE_W       (6, only with_velocity)
 
 The same ports, meanings and order as :class:`~qfb_drake.systems.HandKinematics` (a drop-in
-replacement), computed by :mod:`qfb_drake.zero_reference` from the joint axes at q = 0 alone
-(:class:`qfb_drake.hand_models.ZeroReferenceHand`): ``R_WE = R_1⋯R_n [n, a × n, a]`` and
+replacement), computed by :mod:`qfb_drake.robot.zero_reference` from the joint axes at q = 0 alone
+(:class:`qfb_drake.robot.hand_models.ZeroReferenceHand`): ``R_WE = R_1⋯R_n [n, a × n, a]`` and
 ``p_WE`` by successive rotations about the zero-position axes; eq. 18's Jacobian with columns
 ``[u'_i; u'_i × (p − r'_i)]`` (Drake's [rotation; translation]); ``V_WE_W = J v``; eq. 33's
 ``J̇ θ̇ = AsBias_WE_W``. Everything comes from one cache entry, evaluated once per input change.
@@ -23,13 +23,13 @@ replacement), computed by :mod:`qfb_drake.zero_reference` from the joint axes at
 
 from __future__ import annotations
 
-from qfb_drake import zero_reference as zr
-from qfb_drake.hand_models import ZeroReferenceHand
+from qfb_drake.robot import zero_reference as zr
+from qfb_drake.robot.hand_models import ZeroReferenceHand
 from qfb_drake.systems.hand_kinematics import HandKinematics
 
 
 class ZeroReferenceKinematics(HandKinematics):
-    """Hand kinematics of a :class:`~qfb_drake.zero_reference.ZeroReferenceDescription`."""
+    """Hand kinematics of a :class:`~qfb_drake.robot.zero_reference.ZeroReferenceDescription`."""
 
     def __init__(self, description: zr.ZeroReferenceDescription, with_velocity: bool):
         HandKinematics.__init__(self, None, None, with_velocity, model=ZeroReferenceHand(description))

@@ -1,0 +1,1 @@
+"""The ``qfb`` command and its subcommands: run, experiment, arms, pose, sweep, live."""

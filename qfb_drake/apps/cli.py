@@ -1,0 +1,416 @@
+"""``qfb`` / ``python -m qfb_drake``: run any configuration from flags or a YAML file.
+
+Subcommands (``run`` is the default, so ``qfb --config x.yaml`` runs it)::
+
+    qfb run [config flags] [--out DIR] [--meshcat] [--strict] [--print-config]
+    qfb experiment --list | qfb experiment NAME [its flags]
+    qfb arms [NAME ...]
+    qfb pose | sweep | live ...     (when those modules are installed)
+    qfb --version
+
+Configuration: defaults (the section V run, Fig. 4) < ``--config`` file (a bare configuration
+or a run's ``run.yaml``) < flags < ``--set field=value``. Every top-level field of
+:class:`~qfb_drake.run.config.SimulationConfig` has a flag generated from the schema
+(``offset_angle_deg`` → ``--offset-angle-deg``); nested ones (``circle.radius``,
+``simulator.accuracy``, ``health.*``, ``visual.*``) and any other are reachable with
+``--set name=value`` (the value is read as YAML: ``0.3``, ``[1, 0, 0]``, ``true``).
+A run writes ``run.npz``, ``run.csv``, ``run.yaml``, ``run.png`` and ``run_replay.html`` into
+``--out``.
+
+Examples::
+
+    qfb --out results/fig5 --feedback euler
+    qfb --config my_run.yaml --law acceleration --joint-level computed_torque --meshcat
+    qfb --config results/run/run.yaml --set circle.radius=0.3 --print-config
+"""
+
+import argparse
+import dataclasses
+import importlib
+import importlib.util
+import os
+import pkgutil
+import sys
+import typing
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from qfb_drake.run import config as cfg
+
+#: Subcommands other modules provide: name → module exposing configure_parser(parser), run(args).
+PLUGIN_COMMANDS = {
+    "pose": ("qfb_drake.apps.pose", "find a start pose for an arm and a task"),
+    "sweep": ("qfb_drake.apps.sweep", "run a sweep of configurations"),
+    "live": ("qfb_drake.apps.live", "run in meshcat and steer it while it runs"),
+}
+#: Older flag names kept working.
+ALIASES = {"offset_angle_deg": ["--offset-angle"]}
+#: The field's entries on the command line, for list fields.
+_GAINS = ("Kp", "K0", "Kv", "Kw")
+
+
+# ----------------------------------------------------------------------------- config flags
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _q0_tokens(tokens: list[str]):
+    """``--q0 0.1 0.2 …`` (plant order) or ``--q0 joint1=0.1 joint3=-0.4`` (by name)."""
+    named = [t for t in tokens if "=" in t]
+    if named and len(named) != len(tokens):
+        raise ValueError(f"flag --q0: give all angles in plant order or all as name=value; got {tokens}")
+    try:
+        if named:
+            return {k: float(v) for k, v in (t.split("=", 1) for t in tokens)}
+        return [float(t) for t in tokens]
+    except ValueError:
+        raise ValueError(f"flag --q0: angles must be numbers (rad); got {tokens}") from None
+
+
+def _dotted(assignments: list[str], flag: str) -> dict:
+    """``["circle.radius=0.3", "Kp=[1, 2, 3]"]`` → nested mapping, values read as YAML."""
+    data: dict = {}
+    for item in assignments:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"flag {flag}: expected name=value; got {item!r}")
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError as e:
+            raise ValueError(f"flag {flag} {key}: {text!r} is not a YAML value: {e}") from None
+        *parents, leaf = key.split(".")
+        node = data
+        for p in parents:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ValueError(f"flag {flag}: {key} sets a field inside a value")
+        node[leaf] = value
+    return data
+
+
+def _default_text(value) -> str:
+    if isinstance(value, np.ndarray):
+        return str(value.tolist())
+    return str(value.value if hasattr(value, "value") else value)
+
+
+def add_config_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--config``, one flag per top-level SimulationConfig field (generated from the
+    schema, defaults in the help), ``--package``, ``--set``, ``--realtime-rate`` and
+    ``--print-config``. Read them back with :func:`config_from_args`."""
+    group = parser.add_argument_group(
+        "configuration", "defaults < --config file < flags < --set (nested fields: --set circle.radius=0.3)")
+    group.add_argument("--config", metavar="YAML",
+                       help="a configuration file, or a run.yaml a run wrote (its config: block)")
+    defaults = cfg.SimulationConfig()
+    helps = cfg.field_help(cfg.SimulationConfig)
+    hints = typing.get_type_hints(cfg.SimulationConfig)
+    for f in dataclasses.fields(cfg.SimulationConfig):
+        annotation, default = hints[f.name], getattr(defaults, f.name)
+        help_text = helps.get(f.name, "")
+        names = [_flag(f.name) if f.name not in _GAINS else f"--{f.name}"] + ALIASES.get(f.name, [])
+        kwargs = dict(dest=f"cfg_{f.name}", default=None)
+        choices = cfg.field_choices(cfg.SimulationConfig, f.name)
+        if dataclasses.is_dataclass(annotation) or annotation is type(defaults.simulator):
+            continue  # nested: --set name.field=value
+        if f.name == "packages":
+            group.add_argument("--package", action="append", metavar="NAME=PATH", dest="cfg_packages",
+                               help="folder of package://NAME (repeatable); " + help_text)
+            continue
+        if f.name == "q0":
+            kwargs.update(nargs="+", metavar="ANGLE|JOINT=ANGLE")
+        elif f.name in _GAINS:
+            kwargs.update(nargs="+", type=float, metavar="K",
+                          help_suffix="1, 3 (diagonal) or 9 (row-major) numbers")
+        elif choices is not None:
+            kwargs.update(choices=[m.value for m in choices])
+        elif annotation is bool:
+            kwargs.update(action=argparse.BooleanOptionalAction)
+        elif annotation in (float, int):
+            kwargs.update(type=annotation, metavar="N" if annotation is int else "X")
+        elif annotation in (str, typing.Optional[str]):
+            kwargs.update(metavar="NAME")
+        elif annotation == list[float]:
+            kwargs.update(nargs=len(default), type=float, metavar="X")
+        elif annotation == list[str]:
+            kwargs.update(nargs="*", metavar="NAME")
+        suffix = kwargs.pop("help_suffix", None)
+        help_text = "; ".join(p for p in (help_text, suffix) if p)
+        shown = "none" if default is None else _default_text(default)
+        kwargs["help"] = f"{help_text} (default: {shown})".lstrip()
+        group.add_argument(*names, **kwargs)
+    group.add_argument("--realtime-rate", type=float, metavar="RATE",
+                       help="= --set simulator.target_realtime_rate=RATE (default: 1 with "
+                            "--meshcat, else 0: as fast as possible)")
+    group.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="cfg_set",
+                       help="any field, nested ones by dotted name (circle.radius=0.3, "
+                            "simulator.accuracy=1e-10); the value is read as YAML")
+    group.add_argument("--print-config", action="store_true",
+                       help="print the resolved configuration as YAML and exit")
+
+
+def config_from_args(args) -> cfg.SimulationConfig:
+    """Defaults < ``--config`` file < flags < ``--set``; validated (ValueError names the field)."""
+    base = cfg.load_yaml(args.config) if getattr(args, "config", None) else cfg.SimulationConfig()
+    overrides: dict = {}
+    for f in dataclasses.fields(cfg.SimulationConfig):
+        value = getattr(args, f"cfg_{f.name}", None)
+        if value is None:
+            continue
+        if f.name == "q0":
+            value = _q0_tokens(value)
+        elif f.name == "packages":
+            value = _dotted(value, "--package")
+            if any(isinstance(v, dict) for v in value.values()):
+                raise ValueError("flag --package: a package name has no dots")
+            # absolute, so that the run.yaml reruns from any folder
+            value = {k: str(Path(str(v)).expanduser().resolve()) for k, v in value.items()}
+        elif f.name in _GAINS and len(value) == 1:
+            value = value[0]
+        overrides[f.name] = value
+    if getattr(args, "realtime_rate", None) is not None:
+        overrides["simulator"] = {"target_realtime_rate": args.realtime_rate}
+    for key, value in _dotted(getattr(args, "cfg_set", []), "--set").items():
+        if isinstance(value, dict) and isinstance(overrides.get(key), dict):
+            overrides[key] = {**overrides[key], **value}
+        else:
+            overrides[key] = value
+    return cfg.merge(overrides, defaults=base)
+
+
+def print_config(config: cfg.SimulationConfig) -> None:
+    print(cfg.to_yaml(config), end="")
+
+
+# ----------------------------------------------------------------------------- qfb run
+
+
+def _configure_run(p: argparse.ArgumentParser) -> None:
+    add_config_arguments(p)
+    out = p.add_argument_group("output and view")
+    out.add_argument("--out", default="results/run", help="output folder (default: results/run)")
+    out.add_argument("--meshcat", action="store_true", help="watch live in meshcat (real time)")
+    out.add_argument("--host", default="localhost", help="live meshcat host (default: localhost)")
+    out.add_argument("--port", type=int, help="live meshcat port (default: first free from 7000)")
+    out.add_argument("--no-replay", action="store_true", help="do not write the meshcat replay")
+    out.add_argument("--quiet", action="store_true", help="no progress output")
+    out.add_argument("--strict", action="store_true",
+                     help="exit 3 when the run completed with health warnings (a stopped run exits 1 anyway)")
+
+
+def _run(args) -> int:
+    from qfb_drake.output.run_folder import run_to_folder
+    from qfb_drake.output.replay import has_geometry, start_meshcat
+
+    config = config_from_args(args)
+    live = args.meshcat and has_geometry(config)
+    if args.meshcat and not live:
+        print(f"qfb: {config.arm} has no geometry to show; running without meshcat", file=sys.stderr)
+    if live and args.realtime_rate is None and config.simulator.target_realtime_rate == 0.0:
+        config = cfg.merge({"simulator": {"target_realtime_rate": 1.0}}, defaults=config)
+    if args.print_config:
+        print_config(config)
+        return 0
+    meshcat = start_meshcat(args.host, args.port) if live else None
+    if meshcat is not None:
+        print(f"meshcat: open {meshcat.web_url()}", file=sys.stderr)
+    title = f"{config.arm}: {config.law.value} law, e0 = {config.feedback.value}, {config.joint_level.value}"
+    result = run_to_folder(config, args.out, "run", title, meshcat=meshcat,
+                           replay=not args.no_replay, progress=not args.quiet)
+    if len(result.t):
+        final = (f"final ‖δq‖ = {result['dq_norm'][-1]:.3g}, "
+                 f"‖e_p‖ = {np.linalg.norm(result.vectors('e_p')[-1]):.3g} m")
+    else:
+        final = "nothing was logged"
+    status = result.health.status if result.health is not None else result.message
+    print(f"{status}; simulated {result.simulated_time:g} s in {result.wall_time:.1f} s "
+          f"wall; {final}")
+    if result.health is not None:
+        print(f"health: {result.health.summary_line()}")
+        for warning in result.health.warnings():
+            print(f"  warning: {warning}")
+    for kind, path in result.extras["files"].items():
+        print(f"  {kind}: {path}")
+    if "html" not in result.extras["files"] and not args.no_replay:
+        print(f"  (no replay: {config.arm} has no geometry)")
+    if result.health is not None:
+        return result.health.exit_code(args.strict)
+    return 0 if result.completed else 1
+
+
+# ----------------------------------------------------------------------------- qfb experiment
+
+
+def experiments() -> dict[str, object]:
+    """Experiment name → a loader of its module (``qfb_drake.experiments`` when installed, the
+    source tree's ``experiments/`` folder otherwise)."""
+    try:
+        package = importlib.import_module("qfb_drake.experiments")
+        folders = list(package.__path__)
+    except ImportError:
+        folders = [str(Path(__file__).resolve().parents[2] / "experiments")]
+    found = {}
+    for folder in folders:
+        for info in pkgutil.iter_modules([folder]):
+            if not info.name.startswith("_"):
+                found[info.name] = Path(folder) / f"{info.name}.py"
+    return dict(sorted(found.items()))
+
+
+def _load_experiment(path: Path):
+    spec = importlib.util.spec_from_file_location(f"qfb_drake.experiments.{path.stem}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _summary(path: Path) -> str:
+    import ast
+
+    doc = ast.get_docstring(ast.parse(path.read_text())) or ""
+    return doc.strip().split("\n\n")[0].replace("\n", " ")
+
+
+def _configure_experiment(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--list", action="store_true", help="list the experiments and exit")
+    p.add_argument("name", nargs="?", help="the experiment to run")
+    p.add_argument("args", nargs=argparse.REMAINDER, help="its flags (qfb experiment NAME --help)")
+
+
+def _experiment(args) -> int:
+    found = experiments()
+    if args.list or not args.name:
+        for name, path in found.items():
+            print(f"{name:24s} {_summary(path)}")
+        return 0 if args.list or found else 2
+    if args.name not in found:
+        raise ValueError(f"no experiment named {args.name!r}; known: {', '.join(found)}")
+    return int(_load_experiment(found[args.name]).main(args.args) or 0)
+
+
+# ----------------------------------------------------------------------------- qfb arms
+
+
+def describe_arm(name: str) -> str:
+    """Joints (type, position and velocity limits) and hand frame of a registered arm, read
+    from its parsed MultibodyPlant."""
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from qfb_drake.robot.arms import FREE_HAND, load_arm, resolve_arm
+
+    arm = resolve_arm(name)
+    lines = [f"{arm.name}: {arm.description}"]
+    if arm is FREE_HAND:
+        return "\n".join(lines + ["  no model: the hand moves as commanded (J = I)"])
+    plant = MultibodyPlant(0.0)
+    load_arm(plant, arm.url)
+    plant.Finalize()
+    lines.append(f"  model: {arm.url}; hand frame: {arm.ee_frame} "
+                 f"(on body {plant.GetFrameByName(arm.ee_frame).body().name()})")
+    for index in plant.GetJointIndices():
+        joint = plant.get_joint(index)
+        if joint.num_positions() != 1:
+            continue
+        low, high = np.degrees(joint.position_lower_limits()[0]), np.degrees(joint.position_upper_limits()[0])
+        speed = np.degrees(joint.velocity_upper_limits()[0])
+        lines.append(f"  {joint.name():12s} {joint.type_name():10s} [{low:8.1f}, {high:8.1f}] deg"
+                     f"  |v| ≤ {speed:.1f} deg/s")
+    if arm.q0:
+        lines.append(f"  start pose q0 (rad): {', '.join(f'{q:.4f}' for q in arm.q0)}")
+    return "\n".join(lines)
+
+
+def _configure_arms(p: argparse.ArgumentParser) -> None:
+    p.add_argument("names", nargs="*", help="arms to describe (default: all registered)")
+
+
+def _arms(args) -> int:
+    from qfb_drake.robot.arms import ARMS
+
+    print("\n\n".join(describe_arm(n) for n in (args.names or [*ARMS, "free_hand"])))
+    return 0
+
+
+# ----------------------------------------------------------------------------- the parser
+
+
+COMMANDS = {
+    "run": (_configure_run, _run, "simulate one configuration (the default command)"),
+    "experiment": (_configure_experiment, _experiment, "run or list the paper's experiments"),
+    "arms": (_configure_arms, _arms, "list the registered arms: joints, limits, hand frames"),
+}
+
+
+def _plugins() -> dict:
+    """The PLUGIN_COMMANDS whose module is installed, imported only when present."""
+    found = {}
+    for name, (module, summary) in PLUGIN_COMMANDS.items():
+        try:
+            present = importlib.util.find_spec(module) is not None
+        except ModuleNotFoundError:  # its parent package is missing
+            present = False
+        if present:
+            found[name] = module, summary
+    return found
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``qfb`` parser. A plugin subcommand's module is imported only when ``command`` is it
+    (its summary is listed without importing it)."""
+    parser = argparse.ArgumentParser(
+        prog="qfb", description="Yuan's quaternion-feedback control in Drake.",
+        epilog="Without a subcommand, qfb runs `qfb run` (see `qfb run --help` for its flags).")
+    parser.add_argument("--version", action="version",
+                        version=f"qfb_drake {cfg.distribution_version('qfb_drake')} "
+                                f"(drake {cfg.distribution_version('drake')})")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (configure, run, summary) in COMMANDS.items():
+        sub = subparsers.add_parser(name, help=summary, description=summary)
+        configure(sub)
+        sub.set_defaults(handler=run)
+    for name, (module_name, summary) in _plugins().items():
+        sub = subparsers.add_parser(name, help=summary, description=summary)
+        if name == command:
+            module = importlib.import_module(module_name)
+            module.configure_parser(sub)
+            sub.set_defaults(handler=module.run)
+    return parser
+
+
+def _with_default_command(argv: list[str]) -> list[str]:
+    commands = set(COMMANDS) | set(_plugins())
+    if argv and (argv[0] in commands or argv[0] in ("-h", "--help", "--version")):
+        return argv
+    return ["run", *argv]
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in PLUGIN_COMMANDS and argv[0] not in _plugins():
+        print(f"qfb: `qfb {argv[0]}` needs {PLUGIN_COMMANDS[argv[0]][0]}, which is not installed",
+              file=sys.stderr)
+        return 2
+    argv = _with_default_command(argv)
+    args = build_parser(argv[0]).parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except ValueError as e:  # bad input: named, before any simulation step
+        print(f"qfb: invalid configuration: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("qfb: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # noqa: BLE001 - a bug: say so, without a traceback
+        if os.environ.get("QFB_DEBUG"):
+            raise
+        print(f"qfb: internal error ({type(e).__name__}: {e}); rerun with QFB_DEBUG=1 for the "
+              "traceback and please report it", file=sys.stderr)
+        return 4
+
+
+if __name__ == "__main__":
+    sys.exit(main())

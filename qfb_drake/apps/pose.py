@@ -1,0 +1,109 @@
+"""``qfb pose``: check or search a start pose q0 for an arm and a task, and save it.
+
+The search is :mod:`qfb_drake.task.start_pose`; this module prints its table and writes
+``<out>/start_pose.yaml``, a configuration with ``q0`` by joint name for ``qfb --config``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from qfb_drake.robot.arms import resolve_arm
+from qfb_drake.apps.cli import add_config_arguments, config_from_args
+from qfb_drake.run import config as cfg
+from qfb_drake.task.start_pose import DEFAULT_COND_BOUND, DEFAULT_REACH_FRACTION, DEFAULT_RNG_SEED, DEFAULT_SEEDS, DEFAULT_TOOL_AXIS, DEFAULT_TOOL_DIRECTION, StartPose, check_start_pose, find_start_pose
+
+
+def start_pose_yaml(found: StartPose) -> str:
+    """A configuration file: the given fields with ``q0`` by joint name (``qfb --config``)."""
+    data = cfg.to_dict(found.config)
+    data["q0"] = found.q0_by_name()
+    arm = Path(str(data["arm"])).expanduser()
+    if "://" not in str(data["arm"]) and arm.is_file():  # a file path: valid from any folder
+        data["arm"] = str(arm.resolve())
+    data = {k: data[k] for k in ("arm", "ee_frame", "q0")} | {
+        k: v for k, v in data.items() if k not in ("arm", "ee_frame", "q0")}
+    c = found.check
+    header = [
+        f"# qfb pose: q0 ({found.source}) for {found.config.arm}; start {found.start}",
+        f"# along the task: {'feasible' if c.feasible else 'NOT feasible: ' + c.reason}; "
+        f"{c.samples} poses; max cond(J) {c.max_cond:.4g} (bound {found.cond_bound:g}), "
+        f"at q0 {c.cond_at_q0:.4g}",
+    ]
+    if c.min_margin is not None:
+        header.append("# min joint margin (rad): " + ", ".join(
+            f"{n} {m:.4g}" if np.isfinite(m) else f"{n} continuous"
+            for n, m in zip(found.joint_names, c.min_margin)))
+    return "\n".join(header) + "\n" + yaml.safe_dump(data, sort_keys=False)
+
+def save_start_pose(found: StartPose, path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(start_pose_yaml(found))
+    return path
+
+
+# --------------------------------------------------------------------------------------------
+# qfb pose
+# --------------------------------------------------------------------------------------------
+
+
+def _has_flag(parser: argparse.ArgumentParser, flag: str) -> bool:
+    return any(flag in action.option_strings for action in parser._actions)
+
+
+def configure_parser(parser: argparse.ArgumentParser) -> None:
+    """Flags of ``qfb pose``: the configuration flags, then the search's own."""
+    add_config_arguments(parser)
+    if not _has_flag(parser, "--out"):
+        parser.add_argument("--out", default="results/pose", help="output folder (default results/pose)")
+    parser.add_argument("--cond-bound", type=float, default=DEFAULT_COND_BOUND,
+                        help=f"largest cond(J) allowed along the task (default {DEFAULT_COND_BOUND:g})")
+    parser.add_argument("--seeds", type=int, default=DEFAULT_SEEDS,
+                        help=f"IK seeds tried (default {DEFAULT_SEEDS})")
+    parser.add_argument("--rng-seed", type=int, default=DEFAULT_RNG_SEED,
+                        help=f"seed of the seeds' random generator (default {DEFAULT_RNG_SEED})")
+    parser.add_argument("--tool-axis", type=float, nargs=3, default=list(DEFAULT_TOOL_AXIS),
+                        metavar=("X", "Y", "Z"), help="tool axis in the hand frame (default 0 0 1)")
+    parser.add_argument("--tool-direction", type=float, nargs=3, default=list(DEFAULT_TOOL_DIRECTION),
+                        metavar=("X", "Y", "Z"), help="where the tool axis points at the start, in W "
+                        "(default 0 0 -1: down)")
+    parser.add_argument("--start-position", type=float, nargs=3, metavar=("X", "Y", "Z"),
+                        help="the hand's start position in W, m (default: see docs/own_arm_task.md)")
+    parser.add_argument("--reach-fraction", type=float, default=DEFAULT_REACH_FRACTION,
+                        help="default start: this fraction of the reach in front of the base")
+    parser.add_argument("--search", action="store_true",
+                        help="search even if q0 is given or registered (the registry is not changed)")
+
+
+def run(args) -> int:
+    """``qfb pose``: print the table, write ``<out>/start_pose.yaml``; 0 if feasible."""
+    try:
+        config = config_from_args(args)
+        has_q0 = config.q0 is not None or bool(resolve_arm(config.arm).q0)
+        if has_q0 and not args.search:
+            found = check_start_pose(config, cond_bound=args.cond_bound)
+        else:
+            found = find_start_pose(
+                replace(config, q0=None), tool_axis=args.tool_axis, tool_direction=args.tool_direction,
+                start_position_W=args.start_position, reach_fraction=args.reach_fraction,
+                cond_bound=args.cond_bound, seeds=args.seeds, rng_seed=args.rng_seed)
+    except ValueError as e:
+        print(f"qfb pose: {e}", file=sys.stderr)
+        return 2
+    print(found.table())
+    path = save_start_pose(found, Path(args.out) / "start_pose.yaml")
+    print(f"  saved: {path}")
+    return 0 if found.feasible else 1
+
+
+if __name__ == "__main__":
+    _parser = argparse.ArgumentParser(prog="qfb pose", description=__doc__.splitlines()[0])
+    configure_parser(_parser)
+    sys.exit(run(_parser.parse_args()))

@@ -1,0 +1,91 @@
+"""Meshcat: a server for the live view, one for recording a replay, and the replay as one HTML file.
+
+Meshcat is started only when a run draws something: the run has geometry (an arm model, not
+the free hand) and either a live view or a replay is asked for (:func:`needs_meshcat`). Drake's
+Meshcat always serves HTTP, so a replay-only run records in a server on the loopback interface
+at an ephemeral port (``MeshcatParams.port = 0``; None would mean the first free port from
+7000): runs at once, in threads or processes, never collide (:func:`replay_meshcat`).
+
+Such a server cannot be shut down while a diagram that drew into it lives, and in Drake 1.51 a
+diagram holding a Python LeafSystem is never freed (drake#22515, drake#23161; measured here:
+a diagram with one empty Python LeafSystem and a MeshcatVisualizer keeps its port open after
+``del`` and ``gc.collect()``). So a recorder is not created per run but taken from a pool and
+returned, cleared, when the run ends. A Meshcat may only be used from the thread that made it,
+so the pool is per thread: a process holds one recorder per thread that recorded a replay,
+not one per run.
+"""
+
+import contextlib
+import logging
+import threading
+from pathlib import Path
+
+from pydrake.geometry import Meshcat, MeshcatParams
+
+
+def start_meshcat(host: str = "localhost", port: int | None = None) -> Meshcat:
+    """A Meshcat server listening on ``host`` (localhost unless asked otherwise).
+
+    ``port``: None takes the first free port from 7000 (Drake's default, a stable address for
+    a browser tab); 0 an ephemeral one.
+    """
+    params = MeshcatParams()
+    params.host = host
+    params.port = port
+    return Meshcat(params)
+
+
+def has_geometry(config) -> bool:
+    """Whether a run of ``config`` has anything to draw (the free hand has no model)."""
+    from qfb_drake.robot.arms import FREE_HAND, resolve_arm
+
+    return resolve_arm(config.arm) is not FREE_HAND
+
+
+def needs_meshcat(config, live: bool, replay: bool) -> bool:
+    """Meshcat is started only for a run with geometry and a live view or a replay."""
+    return (live or replay) and has_geometry(config)
+
+
+_thread_pool = threading.local()  # .idle: this thread's idle recorders
+
+
+def _new_recorder() -> Meshcat:
+    drake_log = logging.getLogger("drake")  # no "Meshcat listening at ..." for a recorder
+    level = drake_log.level
+    drake_log.setLevel(logging.WARNING)
+    try:
+        return start_meshcat("127.0.0.1", 0)
+    finally:
+        drake_log.setLevel(level)
+
+
+@contextlib.contextmanager
+def replay_meshcat():
+    """A Meshcat for recording one run's replay: loopback, ephemeral port, this run's alone.
+
+    Taken from this thread's idle recorders (or started), cleared, and given back cleared when
+    the block ends (module docstring: why it is not shut down).
+    """
+    idle = _thread_pool.__dict__.setdefault("idle", [])
+    meshcat = idle.pop() if idle else _new_recorder()
+    meshcat.Delete()
+    meshcat.DeleteRecording()
+    try:
+        yield meshcat
+    finally:
+        meshcat.Delete()
+        meshcat.DeleteRecording()
+        idle.append(meshcat)
+
+
+def save_replay(meshcat: Meshcat, path) -> Path:
+    """Write ``meshcat.StaticHtml()`` (scene + recorded animation) to ``path``.
+
+    The page carries the scene, the animation and meshcat's JavaScript, so it opens in a browser
+    without a network or a running server.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(meshcat.StaticHtml())
+    return path

@@ -1,0 +1,80 @@
+"""Visual meshes in a format Drake's meshcat page draws.
+
+Drake 1.51's ``Meshcat`` sends ``.obj``, ``.gltf``/``.glb`` and ``.dae`` meshes to the page
+(its log says other formats "will not be visualized"); STL meshes are still sent and make the
+browser throw ``TypeError: First argument to DataView constructor must be an ArrayBuffer``,
+which leaves the scene empty. :func:`for_meshcat` keeps a drawable mesh as it is and converts
+any other format that ``trimesh`` reads (STL, PLY, OFF, ...) to OBJ in a cache folder, named by
+the content hash of the source file, so repeated loads reuse the conversion.
+
+The OBJ files hold vertices and faces only (no normals: the page computes them, which halves
+the file and the replay page); units are unchanged, so a URDF ``scale`` attribute still applies.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+
+#: Extensions the meshcat page draws as sent by Drake 1.51 (kept as they are).
+DRAWABLE = frozenset({".obj", ".gltf", ".glb", ".dae"})
+
+_CONVERTER_VERSION = b"qfb_drake.robot.meshes obj v1"
+
+
+class MeshConversionError(ValueError):
+    """A visual mesh that could not be made drawable (the message says why)."""
+
+
+def cache_dir() -> Path:
+    """``$XDG_CACHE_HOME/qfb_drake/meshes`` (default ``~/.cache``), or a temp folder if that is
+    not writable."""
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    for folder in (Path(base) / "qfb_drake" / "meshes",
+                   Path(tempfile.gettempdir()) / "qfb_drake_meshes"):
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(folder, os.W_OK):
+            return folder
+    raise MeshConversionError("no writable cache folder for converted meshes")
+
+
+def for_meshcat(path: Path) -> Path:
+    """``path`` itself if meshcat draws it, else an OBJ conversion of it in :func:`cache_dir`.
+
+    Raises :class:`MeshConversionError` if the file is missing or ``trimesh`` cannot read it.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise MeshConversionError(f"mesh file {path} does not exist")
+    if path.suffix.lower() in DRAWABLE:
+        return path
+    return convert_to_obj(path)
+
+
+def convert_to_obj(path: Path) -> Path:
+    """An OBJ copy of the mesh ``path`` (vertices and faces), cached by content hash."""
+    import trimesh
+
+    data = Path(path).read_bytes()
+    key = hashlib.sha256(_CONVERTER_VERSION + path.suffix.lower().encode() + data).hexdigest()[:24]
+    target = cache_dir() / f"{key}.obj"
+    if target.is_file():
+        return target
+    try:
+        mesh = trimesh.load(str(path), force="mesh")
+    except Exception as error:  # trimesh raises many types for unreadable input
+        raise MeshConversionError(f"trimesh cannot read {path.name}: {error}") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise MeshConversionError(f"{path.name} holds no triangles trimesh can read")
+    text = trimesh.exchange.obj.export_obj(
+        mesh, include_normals=False, include_color=False, include_texture=False, digits=6,
+        header=f"converted from {path.name} by qfb_drake")
+    scratch = target.with_suffix(f".{os.getpid()}.tmp")
+    scratch.write_text(text)
+    os.replace(scratch, target)  # atomic: a parallel run never reads half a file
+    return target

@@ -1,0 +1,230 @@
+"""simulate: run one configuration and return the logged signals as arrays.
+
+A run that goes wrong (a singular Jacobian, a NaN in the state) stops with a message in
+``SimulationResult.message`` and keeps everything logged up to that point.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.systems.analysis import ApplySimulatorConfig, InitializeParams, Simulator
+from pydrake.systems.framework import EventStatus
+
+from qfb_drake.core.choices import JointLevel, Law
+from qfb_drake.run.config import SimulationConfig
+from qfb_drake.core.errors import ControlFailure
+from qfb_drake.core.errors import is_simulation_failure
+from qfb_drake.run.diagram import BuiltDiagram, build_diagram, inverse_settings
+from qfb_drake.run.health import RunHealth, integrator_statistics
+from qfb_drake.core.inverse import solve_resolved
+from qfb_drake.systems import FusedResolvedAcceleration, FusedResolvedRate
+from qfb_drake.run.telemetry import derived_columns
+
+#: Columns every log file starts with, in this order (then the joint positions, then the rest).
+LEADING_COLUMNS = (
+    "t", "dq_norm", "deta", "dq_W_x", "dq_W_y", "dq_W_z", "phi", "V", "e_p_x", "e_p_y", "e_p_z",
+    "roll_err", "pitch_err", "yaw_err", "K0_used",
+)
+
+
+@dataclass
+class SimulationResult:
+    """What a run logged. ``columns[name]`` is a 1-D array over the samples ``columns['t']``."""
+
+    config: SimulationConfig
+    columns: dict[str, np.ndarray]
+    joint_names: tuple[str, ...]
+    completed: bool
+    message: str
+    wall_time: float
+    simulated_time: float
+    q_WD0: np.ndarray
+    extras: dict = field(default_factory=dict)
+    health: RunHealth | None = None  # the per-tick health record (qfb_drake.run.health)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.columns["t"]
+
+    def ordered_names(self) -> list[str]:
+        """Column names: the required leading ones, the joint positions, then the others."""
+        joints = [f"q_{n}" for n in self.joint_names]
+        first = list(LEADING_COLUMNS) + joints
+        return first + sorted(set(self.columns) - set(first))
+
+    def vectors(self, prefix: str, suffixes=("x", "y", "z")) -> np.ndarray:
+        """Stack ``prefix_<suffix>`` columns into an (N, len(suffixes)) array."""
+        return np.stack([self.columns[f"{prefix}_{s}"] for s in suffixes], axis=1)
+
+    def joint_positions(self) -> np.ndarray:
+        return np.stack([self.columns[f"q_{n}"] for n in self.joint_names], axis=1)
+
+
+class _Monitor:
+    """Stops the run on a non-finite state and prints progress to stderr."""
+
+    def __init__(self, duration: float, progress: bool):
+        self.duration = duration
+        self.progress = progress
+        self.message = ""
+        self._next_report = 0.0
+        self._start = time.perf_counter()
+
+    def __call__(self, context) -> EventStatus:
+        x = context.get_continuous_state_vector().CopyToVector()
+        if not np.all(np.isfinite(x)):
+            self.message = f"stopped at t = {context.get_time():.6g} s: the state has a NaN or infinity"
+            return EventStatus.ReachedTermination(None, self.message)
+        if self.progress and context.get_time() >= self._next_report:
+            self.report(context.get_time())
+            self._next_report += self.duration / (20.0 if sys.stderr.isatty() else 5.0)
+        return EventStatus.Succeeded()
+
+    def report(self, t: float, end: str = "\r") -> None:
+        fraction = min(t / self.duration, 1.0) if self.duration > 0 else 1.0
+        bar = "#" * int(30 * fraction)
+        elapsed = time.perf_counter() - self._start
+        if not sys.stderr.isatty():
+            end = "\n"  # one line per report in log files and CI
+        sys.stderr.write(f"[{bar:<30}] {100 * fraction:5.1f}%  t = {t:7.2f} s  wall {elapsed:6.1f} s{end}")
+        sys.stderr.flush()
+
+
+def initialize(built: BuiltDiagram, context) -> None:
+    """Set q(0), v(0) and the held commands in ``context`` (a root context of ``built.diagram``)
+    and run the initialization events once. Call :meth:`Simulator.Initialize` afterwards with
+    ``InitializeParams(suppress_initialization_events=True)`` (as :func:`simulate` does)."""
+    config, plant, diagram = built.config, built.plant, built.diagram
+    servo, law = built.servo, built.law
+    dynamic = config.joint_level is JointLevel.COMPUTED_TORQUE
+
+    def set_state(q, v):
+        if built.free_hand is not None:
+            hand_context = servo.GetMyMutableContextFromRoot(context)
+            servo.set_default_state(hand_context)
+            if config.law is Law.ACCELERATION:
+                servo.set_twist(hand_context, v)
+        elif dynamic:
+            plant_context = plant.GetMyMutableContextFromRoot(context)
+            plant.SetPositions(plant_context, q)
+            plant.SetVelocities(plant_context, v)
+        elif config.law is Law.RATE:
+            servo.set_integral_value(servo.GetMyMutableContextFromRoot(context), q)
+        else:
+            servo.GetMyMutableContextFromRoot(context).SetContinuousState(np.concatenate((q, v)))
+
+    nv = law.num_velocities
+    set_state(built.q0, np.zeros(nv))
+    # The sign memory's h(0) and the trajectory's anchor come from initialization events: run
+    # them now (once) so that v(0) and the held commands below are computed with them.
+    diagram.ExecuteInitializationEvents(context)
+    if not config.start_at_rest and (dynamic or config.law is Law.ACCELERATION):
+        law_context = law.GetMyContextFromRoot(context)
+        if config.law is Law.RATE:
+            v0 = law.GetOutputPort("velocity_command").Eval(law_context)
+        else:  # move with the desired twist: J⁺ V_d(0)
+            kinematics = built.kinematics
+            J = kinematics.GetOutputPort("Jv_V_WE_W").Eval(kinematics.GetMyContextFromRoot(context))
+            trajectory = built.trajectory
+            V_d = trajectory.GetOutputPort("V_WE_desired").Eval(trajectory.GetMyContextFromRoot(context))
+            v0 = solve_resolved(J, V_d, inverse_settings(config))
+        set_state(built.q0, v0)
+    if isinstance(law, (FusedResolvedRate, FusedResolvedAcceleration)):
+        law.hold_current_command(law.GetMyMutableContextFromRoot(context))
+    if built.zoh is not None:
+        zoh_context = built.zoh.GetMyMutableContextFromRoot(context)
+        built.zoh.SetVectorState(zoh_context, built.zoh.get_input_port().Eval(zoh_context))
+
+
+def _loading_warnings(built: BuiltDiagram) -> tuple[str, ...]:
+    """The model loader's warnings for the health record (none for the free hand)."""
+    return tuple(built.loaded_arm.summary.warnings) if built.loaded_arm is not None else ()
+
+
+def make_simulator(diagram, config: SimulationConfig) -> Simulator:
+    """A Simulator of ``diagram`` with ``config.simulator`` applied (ApplySimulatorConfig).
+
+    ApplySimulatorConfig replaces the integrator, whose first step size target is then unset
+    (RK3 would start from max_step_size/10): the Simulator's own default start (1e-4 s) is kept,
+    so that the default SimulatorConfig integrates exactly as Simulator's defaults do."""
+    simulator = Simulator(diagram)
+    initial_step = simulator.get_integrator().get_initial_step_size_target()
+    ApplySimulatorConfig(config.simulator, simulator)
+    integrator = simulator.get_mutable_integrator()
+    if not integrator.get_fixed_step_mode():  # an error-controlled integrator
+        integrator.request_initial_step_size_target(initial_step)
+    return simulator
+
+
+def simulate(
+    config: SimulationConfig,
+    meshcat=None,
+    record: bool = False,
+    progress: bool = False,
+    realtime_rate: float | None = None,
+    path=None,
+    angular_velocity=None,
+    built: BuiltDiagram | None = None,
+) -> SimulationResult:
+    """Build and run ``config``; return the logs (also when the run stops early).
+
+    ``meshcat``: draw into this ``pydrake.geometry.Meshcat``; ``record``: keep a replay of the
+    run in it (``meshcat.StaticHtml()`` then holds the animation). ``realtime_rate``: None runs
+    at ``config.simulator.target_realtime_rate``. ``path``/``angular_velocity``
+    override the configured trajectory (see :func:`qfb_drake.run.diagram.build_diagram`).
+    ``built``: run on this already built diagram instead (a sweep reuses one per worker): what
+    ``config`` changes must live in the Context (:meth:`BuiltDiagram.reconfigure`).
+    """
+    if built is None:
+        built = build_diagram(config, meshcat=meshcat, path=path, angular_velocity=angular_velocity)
+    simulator = make_simulator(built.diagram, config)
+    if realtime_rate is not None:
+        simulator.set_target_realtime_rate(realtime_rate)
+    context = simulator.get_mutable_context()
+    if built.config is not config:
+        built.reconfigure(context, config)
+    monitor = _Monitor(config.duration, progress)
+    simulator.set_monitor(monitor)
+    visualizer = built.visualizer
+    completed, message = True, "completed"
+    start = time.perf_counter()
+    try:
+        initialize(built, context)
+        if record and visualizer is not None:
+            visualizer.StartRecording()
+        simulator.Initialize(InitializeParams(suppress_initialization_events=True))
+        simulator.AdvanceTo(config.duration)
+        if monitor.message:
+            completed, message = False, monitor.message
+    except RuntimeError as e:  # ControlFailure is a RuntimeError too
+        if not is_simulation_failure(e):
+            raise
+        detail = str(e) if isinstance(e, ControlFailure) else f"{type(e).__name__}: {e}"
+        completed, message = False, f"stopped at t = {context.get_time():.6g} s: {detail}"
+    wall_time = time.perf_counter() - start
+    if progress and sys.stderr.isatty():
+        monitor.report(context.get_time(), end="\n")
+    if record and visualizer is not None:
+        visualizer.StopRecording()
+        visualizer.PublishRecording()
+    built.health_monitor.record_final(context)
+    health = built.health_monitor.run_health(
+        context, completed, message, config.health, context.get_time(),
+        integrator_statistics(simulator), _loading_warnings(built))
+    log = built.logger.FindLog(context)
+    raw = dict(zip(built.columns, log.data()))
+    raw["t"] = log.sample_times().copy()
+    columns = {**raw, **derived_columns(raw, config)} if len(raw["t"]) else raw
+    return SimulationResult(
+        config=config, columns=columns, joint_names=built.joint_names, completed=completed,
+        message=message, wall_time=wall_time, simulated_time=context.get_time(),
+        q_WD0=built.trajectory.task(built.trajectory.GetMyContextFromRoot(context))[0].copy(),
+        extras={"arm_url": built.arm.url}, health=health,
+    )
