@@ -1,4 +1,4 @@
-"""Run health (qfb_drake.run.health, HealthMonitor): every rule flags a deliberately bad run and
+"""Run health (qfb_drake.run.health, the health log and fold): every rule flags a deliberately bad run and
 stays quiet on the section-V run; peaks are taken per control tick; the singularity-between-
 ticks detector; the record's flat rows; computed_torque_hold.
 
@@ -24,14 +24,15 @@ from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource, V
 from pydrake.trajectories import PiecewisePolynomial
 
 from qfb_drake import SimulationConfig, simulate
-from qfb_drake.core import laws
+from qfb_drake.core.gains import LawGains
 from qfb_drake.robot.arms import ARMS, load_arm, models_dir
 from qfb_drake.run.config import CircleConfig, HealthRules
 from qfb_drake.robot.hand_models import PlantHand
 from qfb_drake.run.health import EXIT_WARNINGS, Crossing, JacobianTick, JointLimits, RunHealth, singularity_between_ticks
 from qfb_drake.core.inverse import TELEMETRY, InverseSettings
 from qfb_drake.systems import FusedResolvedAcceleration
-from qfb_drake.run.health_monitor import add_health_monitor
+from qfb_drake.run.health_log import HealthLog
+from qfb_drake.run.health_signals import HealthInputs, HealthPeaks, fold_health, health_record
 
 T3_Q0 = np.array(ARMS["t3_776"].q0)
 
@@ -53,6 +54,13 @@ def numpy_tick(J, twist_norm) -> JacobianTick:
     """det J, σ_min, σ_max straight from numpy (independent of the laws' ResolvedInverse)."""
     sigma = np.linalg.svd(J, compute_uv=False)
     return JacobianTick(float(np.linalg.det(J)), float(sigma[-1]), float(sigma[0]), float(twist_norm))
+
+
+def logged_health(log: HealthLog, context, limits=None, duration=math.nan) -> RunHealth:
+    """What simulate makes of a health log: one fold of everything logged, then the record."""
+    inputs = HealthInputs(limits, HealthRules().min_sigma_ratio)
+    peaks = fold_health(HealthPeaks.start(1, len(limits.names) if limits else 0), log.read(context), inputs)
+    return health_record(peaks, 0, inputs, True, "completed", HealthRules(), duration)
 
 
 def kinds(health: RunHealth) -> str:
@@ -175,13 +183,13 @@ def test_a_spike_between_log_samples_is_caught_by_the_monitor_not_the_log():
     phi = builder.AddSystem(ConstantVectorSource([0.0]))
     log = builder.AddSystem(VectorLogSink(3, 0.01))
     builder.Connect(e_p.get_output_port(), log.get_input_port())
-    monitor = add_health_monitor(builder, None, 1e-3, 1e-3, e_p.get_output_port(), phi.get_output_port())
+    health_log = HealthLog(builder, 1e-3, e_p.get_output_port(), phi.get_output_port())
     diagram = builder.Build()
     simulator = Simulator(diagram)
     simulator.AdvanceTo(0.1)
     context = simulator.get_context()
     assert np.max(np.abs(log.FindLog(context).data())) == 0.0
-    h = monitor.run_health(context, True, "completed", HealthRules(), 0.1)
+    h = logged_health(health_log, context, duration=0.1)
     assert h.peak_position_error == 1.0 and h.peak_position_error_time == pytest.approx(0.013)
     assert "peak ‖e_p‖ 1 m" in kinds(h)
 
@@ -226,22 +234,21 @@ def test_monitor_counts_a_wrist_flip_stepped_over_between_1ms_ticks():
     builder = DiagramBuilder()
     source = builder.AddSystem(TrajectorySource(PiecewisePolynomial.FirstOrderHold(times, states)))
     law = builder.AddSystem(FusedResolvedAcceleration(
-        PlantHand(plant, frame), laws.LawGains.make(scalar_K0=True), update_period=1e-3,
+        PlantHand(plant, frame), LawGains.make(scalar_K0=True), update_period=1e-3,
         inverse=InverseSettings(damped=True), path=lambda t: (np.zeros(3), np.zeros(3), np.zeros(3)),
         q_WD=[1.0, 0.0, 0.0, 0.0]))
     builder.Connect(source.get_output_port(), law.GetInputPort("estimated_state"))
     zero = builder.AddSystem(ConstantVectorSource(np.zeros(3)))
     phi = builder.AddSystem(ConstantVectorSource([0.0]))
-    monitor = add_health_monitor(
-        builder, JointLimits.from_plant(plant), 1e-3, 1e-3, zero.get_output_port(),
-        phi.get_output_port(), estimated_state=source.get_output_port(),
-        inverse_telemetry=law.GetOutputPort("inverse_telemetry"))
-    assert sorted(monitor.get_input_port(i).get_name() for i in range(monitor.num_input_ports())) == [
-        "e_p_W", "estimated_state", "inverse_telemetry", "phi"]  # no J
+    health_log = HealthLog(
+        builder, 1e-3, zero.get_output_port(), phi.get_output_port(),
+        estimated_state=source.get_output_port(),
+        inverse_telemetry=law.GetOutputPort("inverse_telemetry"), num_positions=6)
+    assert health_log.logger.get_input_port().size() == 3 + 1 + 12 + len(TELEMETRY)  # no J
     diagram = builder.Build()
     simulator = Simulator(diagram)
     simulator.AdvanceTo(0.0055)
-    h = monitor.run_health(simulator.get_context(), True, "completed", HealthRules(), 0.0055)
+    h = logged_health(health_log, simulator.get_context(), JointLimits.from_plant(plant), 0.0055)
     ticks, telemetry = [], []
     law_context = law.CreateDefaultContext()
     for k in range(6):  # what the monitor saw, recomputed from the plant

@@ -30,6 +30,7 @@ from qfb_drake.task import paths
 from qfb_drake.robot.arms import ARMS, load_arm, resolve_arm
 from qfb_drake.core.choices import FeedbackForm
 from qfb_drake.core.errors import NonFiniteSignalError, SingularJacobianError
+from qfb_drake.core.gains import LawGains
 from qfb_drake.systems import DesiredTrajectory, HandKinematics, JointVelocityServo, QuaternionError, ResolvedAccelerationController, ResolvedRateController, constant_angular_velocity
 from qfb_drake.core.choices import SignPolicy
 
@@ -566,7 +567,7 @@ def test_resolved_rate_command(arms, arm_name):
     rng = np.random.default_rng(41)
     for _ in range(3):
         Kp, K0 = random_spd(rng, 2.0), random_spd(rng, 0.5)
-        system = ResolvedRateController(arm.nv, Kp=Kp, K0=K0)
+        system = ResolvedRateController(arm.nv, LawGains.make(Kp=Kp, K0=K0))
         context = system.CreateDefaultContext()
         q = arm.well_conditioned_q(rng)
         inputs = _law_inputs(arm, rng, q)
@@ -586,7 +587,7 @@ def test_resolved_rate_command(arms, arm_name):
 
 
 def test_resolved_rate_gain_forms():
-    system = ResolvedRateController(6, Kp=[1.0, 2.0, 3.0], K0=0.7)
+    system = ResolvedRateController(6, LawGains.make(Kp=[1.0, 2.0, 3.0], K0=0.7))
     np.testing.assert_array_equal(out(system, system.CreateDefaultContext(), "K0_used"),
                                   (0.7 * np.eye(3)).ravel())
 
@@ -597,7 +598,7 @@ def _rate_loop(arm, form, Kp, K0, q_WD0, circle, w_d):
     traj = builder.AddSystem(DesiredTrajectory(circle, q_WD0, constant_angular_velocity(w_d)))
     kin = builder.AddSystem(HandKinematics(arm.plant, arm.frame, with_velocity=True))
     err = builder.AddSystem(QuaternionError(form))
-    law = builder.AddSystem(ResolvedRateController(arm.nv, Kp, K0, form))
+    law = builder.AddSystem(ResolvedRateController(arm.nv, LawGains.make(Kp=Kp, K0=K0, feedback=form)))
     builder.ExportInput(kin.GetInputPort("estimated_state"), "x")
     builder.Connect(kin.GetOutputPort("X_WE"), err.GetInputPort("X_WE"))
     builder.Connect(traj.GetOutputPort("quaternion_desired"), err.GetInputPort("quaternion_desired"))
@@ -657,7 +658,7 @@ def test_resolved_rate_feedforward_redundant_arm_hand_acceleration(arms):
     arm = arms["srs7"]
     rng = np.random.default_rng(43)
     Kp, K0 = random_spd(rng), random_spd(rng)
-    system = ResolvedRateController(arm.nv, Kp, K0)
+    system = ResolvedRateController(arm.nv, LawGains.make(Kp=Kp, K0=K0))
     context = system.CreateDefaultContext()
     q = arm.well_conditioned_q(rng)
     v = rng.normal(size=arm.nv)
@@ -685,7 +686,7 @@ def test_resolved_acceleration_command(arms, arm_name, form):
     k0 = 1.3
     for _ in range(2):
         Kp, Kv, Kw = random_spd(rng, 4.0), random_spd(rng, 3.0), random_spd(rng, 2.0)
-        system = ResolvedAccelerationController(arm.nv, Kp, Kv, Kw, k0, form)
+        system = ResolvedAccelerationController(arm.nv, LawGains.make(Kp=Kp, K0=k0, Kv=Kv, Kw=Kw, feedback=form, scalar_K0=True))
         context = system.CreateDefaultContext()
         q = arm.well_conditioned_q(rng)
         v = rng.uniform(-1, 1, arm.nv)
@@ -720,8 +721,8 @@ def test_resolved_acceleration_command(arms, arm_name, form):
 @pytest.mark.parametrize("deta,expected_scale", [(0.3, 1 / 0.6), (1e-4, 1 / 2e-3), (0.0, 1 / 2e-3)])
 def test_resolved_acceleration_euler_gain(deta, expected_scale):
     k0, deta_min = 1.0, 1e-3
-    system = ResolvedAccelerationController(6, k0=k0, feedback=FeedbackForm.EULER_ROTATION,
-                                            deta_min=deta_min)
+    system = ResolvedAccelerationController(6, LawGains.make(
+        K0=k0, feedback=FeedbackForm.EULER_ROTATION, deta_min=deta_min, scalar_K0=True))
     context = system.CreateDefaultContext()
     dq_W = np.array([0.6, -0.48, 0.64]) * np.sqrt(1 - deta**2)
     e0 = 2 * deta * dq_W  # eq. 30
@@ -735,7 +736,7 @@ def test_resolved_acceleration_euler_gain(deta, expected_scale):
 
 
 def test_resolved_acceleration_quaternion_gain_is_k0():
-    system = ResolvedAccelerationController(7, k0=2.5, feedback=FeedbackForm.QUATERNION)
+    system = ResolvedAccelerationController(7, LawGains.make(K0=2.5, feedback=FeedbackForm.QUATERNION, scalar_K0=True))
     context = system.CreateDefaultContext()
     for deta in (0.9, 1e-5, 0.0):
         fix(system, context, deta=np.array([deta]))
@@ -771,22 +772,21 @@ BAD_GAINS = {
 
 
 @pytest.mark.parametrize("bad", list(BAD_GAINS))
-@pytest.mark.parametrize("cls,gain", [
-    (ResolvedRateController, "Kp"), (ResolvedRateController, "K0"),
-    (ResolvedAccelerationController, "Kp"), (ResolvedAccelerationController, "Kv"),
-    (ResolvedAccelerationController, "Kw"),
+@pytest.mark.parametrize("scalar_K0,gain", [
+    (False, "Kp"), (False, "K0"), (True, "Kp"), (True, "Kv"), (True, "Kw"),
 ])
-def test_bad_gain_matrices_raise(cls, gain, bad):
+def test_bad_gain_matrices_raise(scalar_K0, gain, bad):
+    """Both laws take their gains as LawGains: a bad one is refused when they are made."""
     with pytest.raises(ValueError, match=rf"\bgain {gain}\b"):
-        cls(6, **{gain: BAD_GAINS[bad]})
+        LawGains.make(**{gain: BAD_GAINS[bad]}, scalar_K0=scalar_K0)
 
 
 @pytest.mark.parametrize("value", [-1.0, 0.0, np.inf, np.nan])
 def test_bad_scalar_gains_raise(value):
     with pytest.raises(ValueError, match="K0"):
-        ResolvedAccelerationController(6, k0=value)
+        LawGains.make(K0=value, scalar_K0=True)
     with pytest.raises(ValueError, match="deta_min"):
-        ResolvedAccelerationController(6, deta_min=value)
+        LawGains.make(deta_min=value, scalar_K0=True)
     with pytest.raises(ValueError, match="Kv_joint"):
         JointVelocityServo(6, 6, Kv_joint=value)
 
@@ -795,7 +795,7 @@ def test_acceleration_k0_wrong_shape_raises_value_error():
     # Direct users of the class (SimulationConfig validation catches this case earlier).
     for bad in (np.ones((2, 3)), np.eye(3)):
         with pytest.raises(ValueError, match="K0"):
-            ResolvedAccelerationController(6, k0=bad)
+            LawGains.make(K0=bad, scalar_K0=True)
 
 
 @pytest.mark.parametrize("cls", [ResolvedRateController, ResolvedAccelerationController])
@@ -863,7 +863,7 @@ def test_inverse_dynamics_takes_desired_acceleration(arms, arm_name):
     inputs.update(V_WE_W=arm.J(q) @ v, AsBias_WE_W=arm.bias(q, v), A_WE_desired=rng.normal(size=6))
 
     builder = DiagramBuilder()
-    law = builder.AddSystem(ResolvedAccelerationController(arm.nv, 2.0, 3.0, 1.5))
+    law = builder.AddSystem(ResolvedAccelerationController(arm.nv, LawGains.make(Kp=2.0, Kv=3.0, Kw=1.5, K0=1.0, scalar_K0=True)))
     inverse_dynamics = builder.AddSystem(
         InverseDynamics(arm.plant, InverseDynamics.InverseDynamicsMode.kInverseDynamics)
     )
@@ -900,7 +900,6 @@ def test_fused_laws_alone_against_drake_and_numpy(arms, arm_name, form):
     pseudo-inverse for eqs. 20 and 34 written out here."""
     from pydrake.common.eigen_geometry import Quaternion
 
-    from qfb_drake.core import laws
     from qfb_drake.robot.hand_models import PlantHand
     from qfb_drake.systems import FusedResolvedAcceleration, FusedResolvedRate
 
@@ -926,7 +925,7 @@ def test_fused_laws_alone_against_drake_and_numpy(arms, arm_name, form):
                   estimated_state=np.concatenate((q, v)))
 
     rate = FusedResolvedRate(PlantHand(arm.plant, arm.frame), True,
-                             laws.LawGains.make(Kp=Kp, K0=K0, feedback=form))
+                             LawGains.make(Kp=Kp, K0=K0, feedback=form))
     context = rate.CreateDefaultContext()
     fix(rate, context, **inputs)
     np.testing.assert_allclose(out(rate, context, "e0_W"), e0, rtol=0, atol=1e-14)
@@ -936,7 +935,7 @@ def test_fused_laws_alone_against_drake_and_numpy(arms, arm_name, form):
     np.testing.assert_allclose(out(rate, context, "velocity_command"), command, rtol=1e-10, atol=1e-11)
 
     k0 = 0.6
-    accel = FusedResolvedAcceleration(PlantHand(arm.plant, arm.frame), laws.LawGains.make(
+    accel = FusedResolvedAcceleration(PlantHand(arm.plant, arm.frame), LawGains.make(
         Kp=Kp, K0=k0, Kv=Kv, Kw=Kw, feedback=form, scalar_K0=True))
     context = accel.CreateDefaultContext()
     fix(accel, context, **inputs)

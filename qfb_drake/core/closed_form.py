@@ -27,22 +27,21 @@ import numpy as np
 from qfb_drake.core.choices import FeedbackForm
 
 
-def error_angle(t, phi0: float, k: float, form: FeedbackForm) -> np.ndarray:
+def error_angle(t, phi0, k, form: FeedbackForm) -> np.ndarray:
     """φ(t) for the fixed-axis solution of eq. 22 (module docstring).
 
     The δq form holds for 0 ≤ φ0 < 2π (φ0 > π is a start with δη < 0 under the continuous
     sign policy: the unwinding run); the Euler form for 0 ≤ φ0 ≤ π, φ0 = π staying at π.
+    ``phi0`` and ``k`` may be arrays over runs: they broadcast against ``t``.
     """
-    t = np.asarray(t, dtype=float)
-    if FeedbackForm(form) is FeedbackForm.QUATERNION:
-        if not 0.0 <= phi0 < 2.0 * np.pi:
+    t, phi0 = np.asarray(t, dtype=float), np.asarray(phi0, dtype=float)
+    if FeedbackForm(form) == FeedbackForm.QUATERNION:
+        if not np.all((0.0 <= phi0) & (phi0 < 2.0 * np.pi)):
             raise ValueError(f"phi0 must be in [0, 2 pi) for the quaternion form; got {phi0}")
         return 4.0 * np.arctan(np.tan(phi0 / 4.0) * np.exp(-0.5 * k * t))
-    if not 0.0 <= phi0 <= np.pi:
+    if not np.all((0.0 <= phi0) & (phi0 <= np.pi)):
         raise ValueError(f"phi0 must be in [0, pi] for the Euler form; got {phi0}")
-    if phi0 == np.pi:
-        return np.full_like(t, np.pi)
-    return 2.0 * np.arctan(np.tan(phi0 / 2.0) * np.exp(-k * t))
+    return np.where(phi0 == np.pi, np.pi, 2.0 * np.arctan(np.tan(phi0 / 2.0) * np.exp(-k * t)))
 
 
 def travel_time(phi1: float, phi2: float, k: float, form: FeedbackForm) -> float:
@@ -63,18 +62,22 @@ def dq_norm(t, phi0: float, k: float, form: FeedbackForm) -> np.ndarray:
     return np.sin(0.5 * error_angle(t, phi0, k, form))
 
 
+def sampled_step(phi, k, form: FeedbackForm, period: float):
+    """One held period of eq. 22 about the fixed axis: the command ω = −k e0(φ_j) of the tick
+    t_j is held over [t_j, t_j + h), so ``φ_(j+1) = φ_j − h k sin(φ_j/2)`` (δq) or
+    ``φ_j − h k sin φ_j`` (Euler). Floats or arrays over runs."""
+    g = np.sin(0.5 * phi) if FeedbackForm(form) == FeedbackForm.QUATERNION else np.sin(phi)
+    return phi - period * k * g
+
+
 def sampled_error_angle(t, phi0: float, k: float, form: FeedbackForm, period: float) -> np.ndarray:
-    """φ(t) of eq. 22 under a zero-order hold of ``period``: the command ω = −k e0(φ_j) of the
-    tick t_j is held over [t_j, t_j + h), the hand turns about the fixed axis at that rate, so
-    ``φ_(j+1) = φ_j − h k sin(φ_j/2)`` (δq) or ``φ_j − h k sin φ_j`` (Euler), linear in between.
-    Exact for a hand whose twist is the held command (J = I, the free hand); on an arm J
-    changes within the period, an O(h²) difference per tick."""
+    """φ(t) of eq. 22 under a zero-order hold of ``period`` (:func:`sampled_step` per tick,
+    linear in between). Exact for a hand whose twist is the held command (J = I, the free hand);
+    on an arm J changes within the period, an O(h²) difference per tick."""
     t = np.asarray(t, dtype=float)
     steps = int(np.ceil(np.max(t, initial=0.0) / period)) + 1
     phi = np.empty(steps + 1)
     phi[0] = phi0
-    quaternion = FeedbackForm(form) is FeedbackForm.QUATERNION
     for j in range(steps):
-        g = np.sin(0.5 * phi[j]) if quaternion else np.sin(phi[j])
-        phi[j + 1] = phi[j] - period * k * g
+        phi[j + 1] = sampled_step(phi[j], k, form, period)
     return np.interp(t, np.arange(steps + 1) * period, phi)

@@ -103,6 +103,21 @@ class LawGains:
                         positive_scalar(deta_min, "deta_min"), float(nullspace_gain),
                         float(nullspace_damping))
 
+    def changed(self, scalar_K0: bool, **changes) -> "LawGains":
+        """These gains with some replaced, given in the friendly forms of :meth:`make`
+        (checked; ValueError names an unknown or bad one)."""
+        merged = dict(Kp=np.reshape(self.Kp, (3, 3)), K0=np.reshape(self.K0, (3, 3)),
+                      Kv=np.reshape(self.Kv, (3, 3)), Kw=np.reshape(self.Kw, (3, 3)),
+                      feedback=self.feedback, deta_min=self.deta_min,
+                      nullspace_gain=self.nullspace_gain, nullspace_damping=self.nullspace_damping)
+        unknown = set(changes) - set(merged)
+        if unknown:
+            raise ValueError(f"unknown gain(s) {sorted(unknown)}; known: {sorted(merged)}")
+        merged.update(changes)
+        if scalar_K0 and np.ndim(merged["K0"]) == 2:
+            merged["K0"] = merged["K0"][0, 0]
+        return LawGains.make(**merged, scalar_K0=scalar_K0)
+
     @property
     def k0(self) -> float:
         return self.K0[0]

@@ -1,7 +1,5 @@
-"""The two laws as functions of one tick, and their gains as one numeric parameter.
+"""The two laws as functions of one tick.
 
-:class:`LawGains` is what a law system keeps in its Context (a numeric parameter, so one built
-diagram can be re-run or steered with other gains: ``system.set_gains(context, K0=0.5)``).
 :func:`rate_command`, :func:`rate_feedforward` and :func:`acceleration_command` are eqs. 20
 and 34 with their J⁺ (:class:`~qfb_drake.core.inverse.ResolvedInverse`) and optional null-space
 terms; the modular laws (``qfb_drake.systems.resolved_rate`` / ``resolved_acceleration``) and
@@ -12,43 +10,10 @@ themselves are in :mod:`qfb_drake.core.formulas`.
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import BasicVector
 
 from qfb_drake.core import formulas as f
 from qfb_drake.core.gains import LawGains
 from qfb_drake.core.inverse import JointRanges, ResolvedInverse, joint_centring_gradient
-
-
-
-def declare_gains(system, gains: LawGains) -> int:
-    """Declare ``gains`` as a numeric parameter of ``system``; returns its index."""
-    return system.DeclareNumericParameter(BasicVector(gains.to_vector()))
-
-
-def read_gains(context, index: int) -> LawGains:
-    return LawGains.from_vector(context.get_numeric_parameter(index).value())
-
-
-def write_gains(context, index: int, scalar_K0: bool, **changes) -> LawGains:
-    """Replace some gains in ``context`` (the friendly forms of :meth:`LawGains.make`)."""
-    old = read_gains(context, index)
-    merged = dict(Kp=np.reshape(old.Kp, (3, 3)), K0=np.reshape(old.K0, (3, 3)),
-                  Kv=np.reshape(old.Kv, (3, 3)), Kw=np.reshape(old.Kw, (3, 3)),
-                  feedback=old.feedback, deta_min=old.deta_min,
-                  nullspace_gain=old.nullspace_gain, nullspace_damping=old.nullspace_damping)
-    unknown = set(changes) - set(merged)
-    if unknown:
-        raise ValueError(f"unknown gain(s) {sorted(unknown)}; known: {sorted(merged)}")
-    merged.update(changes)
-    if scalar_K0 and np.ndim(merged["K0"]) == 2:
-        merged["K0"] = merged["K0"][0, 0]
-    return store_gains(context, index, LawGains.make(**merged, scalar_K0=scalar_K0))
-
-
-def store_gains(context, index: int, gains: LawGains) -> LawGains:
-    """Put checked ``gains`` (a whole :class:`LawGains`) into ``context``."""
-    context.get_mutable_numeric_parameter(index).SetFromVector(gains.to_vector())
-    return gains
 
 
 def rate_command(inverse: ResolvedInverse, V_d, e0, e_p, gains: LawGains, q=None,

@@ -62,7 +62,7 @@ from qfb_drake.robot import zero_reference
 from qfb_drake.task.placement import place_task
 from qfb_drake.core.choices import HeldSignal, Implementation, JointLevel, KinematicsBackend, Law
 from qfb_drake.run.config import SimulationConfig, validate
-from qfb_drake.core import laws
+from qfb_drake.core.gains import LawGains
 from qfb_drake.robot.hand_models import IdealHand, PlantHand, ZeroReferenceHand
 from qfb_drake.core.inverse import TELEMETRY, InverseSettings, JointRanges
 from qfb_drake.core.choices import InverseKind
@@ -73,8 +73,10 @@ from qfb_drake.systems import (
 )
 from qfb_drake.systems.orientation_noise import NoiseSequence
 from qfb_drake.run.telemetry import WXYZ, XYZ, add_logger, named, signal
-from qfb_drake.run.health import JointLimits, closed_form_reference
-from qfb_drake.run.health_monitor import add_health_monitor
+from qfb_drake.run.health import JointLimits
+from qfb_drake.run.health_log import HealthLog
+from qfb_drake.run.health_signals import HealthInputs
+from qfb_drake.run.reference import closed_form_reference
 
 
 @dataclass
@@ -109,10 +111,11 @@ class BuiltDiagram:
     free_hand: FreeHand | None = None
     X_WE0: RigidTransform = None  # the hand's pose at q0 (the task's anchor)
     loaded_arm: LoadedArm | None = None  # limits, locked joints, load summary (None: free hand)
-    health_monitor: object = None  # qfb_drake.run.health_monitor.HealthMonitor
-    closed_form_from_config: bool = True  # the monitor's closed form is the config's (no ω_d override)
+    health_log: HealthLog | None = None  # the control-rate health signals (qfb_drake.run.health_log)
+    joint_limits: JointLimits | None = None  # the plant's limits (None: free hand)
+    closed_form_from_config: bool = True  # rule 2's closed form is the config's (no ω_d override)
 
-    def set_gains(self, context, **gains) -> laws.LawGains:
+    def set_gains(self, context, **gains) -> LawGains:
         """Change the law's gains in ``context`` (a root context of ``diagram``); see
         :meth:`qfb_drake.systems.resolved_motion.ResolvedMotionLaw.set_gains`."""
         return self.law.set_gains(self.law.GetMyMutableContextFromRoot(context), **gains)
@@ -120,7 +123,7 @@ class BuiltDiagram:
     def set_task(self, context, q_WD0=None, path_offset=None) -> None:
         """Set the initial desired quaternion and/or an offset (W, m) added to the desired path,
         in ``context``, wherever the desired motion is computed."""
-        inline = isinstance(self.law, (FusedResolvedRate, FusedResolvedAcceleration)) and self.law.evaluates_path
+        inline = self.law.evaluates_path
         systems = [self.trajectory] + ([self.law] if inline else [])
         for system in systems:
             system.set_task(system.GetMyMutableContextFromRoot(context), q_WD0, path_offset)
@@ -147,10 +150,15 @@ class BuiltDiagram:
         law.replace_gains(law.GetMyMutableContextFromRoot(context), law_gains(config, law.num_velocities))
         if self.error is not law:
             self.error.set_feedback(self.error.GetMyMutableContextFromRoot(context), config.feedback)
-        if self.closed_form_from_config:
-            self.health_monitor.set_reference(context, closed_form_reference(config))
         task, built_task = place_task(self.X_WE0, config), place_task(self.X_WE0, built_for)
         self.set_task(context, task.q_WD0, task.circle.centre - built_task.circle.centre)
+
+    def health_inputs(self, config: SimulationConfig) -> HealthInputs:
+        """What :func:`qfb_drake.run.health_signals.fold_health` needs for a run of ``config``
+        on this diagram: the plant's limits, rule 5's σ ratio, and rule 2's closed form."""
+        reference = closed_form_reference(config) if self.closed_form_from_config else None
+        return HealthInputs(self.joint_limits, config.health.min_sigma_ratio, reference,
+                            reference is not None)
 
     def set_feedback(self, context, form) -> None:
         """Switch the feedback form (δq or 2 δη δq) everywhere it is used, in ``context``."""
@@ -162,7 +170,7 @@ class BuiltDiagram:
 #: only :func:`qfb_drake.run.simulate.simulate` reads; every other field fixes the diagram's structure.
 CONTEXT_FIELDS = frozenset({
     "Kp", "K0", "Kv", "Kw", "feedback", "deta_min", "offset_axis", "offset_angle_deg",
-    "flip_desired_quaternion", "position_offset", "duration", "simulator"})
+    "flip_desired_quaternion", "position_offset", "duration", "simulator", "health"})
 
 
 def structure_of(config: SimulationConfig) -> SimulationConfig:
@@ -263,14 +271,14 @@ def _add_free_hand(builder, config: SimulationConfig) -> _Hand:
     return _Hand(IdealHand(), 6, RigidTransform(), free_hand=hand)
 
 
-def law_gains(config: SimulationConfig, num_velocities: int) -> laws.LawGains:
+def law_gains(config: SimulationConfig, num_velocities: int) -> LawGains:
     """The law's gains from the configuration (checked; ValueError names the field). The
     null-space terms apply to redundant arms only (n > 6: a 6 × 6 J of full rank has no null
     space), so they are 0 otherwise, in every implementation."""
     acceleration = config.law is Law.ACCELERATION
     redundant = num_velocities > 6
     try:
-        return laws.LawGains.make(
+        return LawGains.make(
             Kp=config.Kp, K0=config.resolved_K0(), Kv=config.Kv, Kw=config.Kw,
             feedback=config.feedback, deta_min=config.deta_min,
             nullspace_gain=config.nullspace_gain if redundant else 0.0,
@@ -344,17 +352,11 @@ def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_
     common = dict(inverse=inverse_settings(config), update_period=period)
     if config.law is Law.RATE:
         ranges = _joint_ranges(config, hand)
-        law = ResolvedRateController(hand.nv, np.reshape(gains.Kp, (3, 3)),
-                                     np.reshape(gains.K0, (3, 3)), config.feedback,
-                                     nullspace_gain=config.nullspace_gain, joint_ranges=ranges, **common)
+        law = ResolvedRateController(hand.nv, gains, joint_ranges=ranges, **common)
         law.set_name("resolved_rate")
     else:
-        law = ResolvedAccelerationController(
-            hand.nv, np.reshape(gains.Kp, (3, 3)), np.reshape(gains.Kv, (3, 3)),
-            np.reshape(gains.Kw, (3, 3)), gains.k0, config.feedback, config.deta_min,
-            nullspace_damping=gains.nullspace_damping,
-            num_positions=hand.model.num_positions, **common,
-        )
+        law = ResolvedAccelerationController(hand.nv, gains, num_positions=hand.model.num_positions,
+                                             **common)
         law.set_name("resolved_acceleration")
     builder.AddSystem(law)
 
@@ -418,16 +420,15 @@ def _add_fused_law(builder, config, hand: _Hand, needs_velocity: bool, path, q_W
     return law
 
 
-def _held(builder, port, period: float):
-    """``(held port, zoh)``: the port sampled every control period and held (a fused law's own
-    ``<command>_held`` if it has one, else a new ZeroOrderHold), or the port itself if
-    continuous."""
+def _held(builder, port, period: float, law):
+    """``(held port, zoh)``: the port sampled every control period and held (the law's own held
+    command if it holds one, :meth:`~qfb_drake.systems.law_base.LawSystem.held_command`, else a
+    new ZeroOrderHold), or the port itself if continuous."""
     if period == 0.0:
         return port, None
-    system = port.get_system()
-    if isinstance(system, (FusedResolvedRate, FusedResolvedAcceleration)) and system.HasOutputPort(
-            port.get_name() + "_held"):
-        return system.GetOutputPort(port.get_name() + "_held"), None
+    held = law.held_command(port.get_name()) if port.get_system() is law else None
+    if held is not None:
+        return held, None
     zoh = builder.AddSystem(ZeroOrderHold(period, port.size()))
     zoh.set_name("control_zoh")
     builder.Connect(port, zoh.get_input_port())
@@ -435,12 +436,10 @@ def _held(builder, port, period: float):
 
 
 def _connect_nullspace_inputs(builder, law, position_port, state_port) -> None:
-    """The joint inputs of a modular law's null-space term, when it has one (a fused law reads
-    the joint state through its own state input)."""
-    if isinstance(law, ResolvedRateController) and law.HasInputPort("position"):
-        builder.Connect(position_port, law.GetInputPort("position"))
-    if isinstance(law, ResolvedAccelerationController) and law.HasInputPort("estimated_state"):
-        builder.Connect(state_port, law.GetInputPort("estimated_state"))
+    """The joint inputs of the law's null-space terms, if it has any
+    (:meth:`~qfb_drake.systems.law_base.LawSystem.nullspace_inputs`)."""
+    for port in law.nullspace_inputs():
+        builder.Connect(position_port if port.get_name() == "position" else state_port, port)
 
 
 def _add_joint_level(builder, config, hand: _Hand, law):
@@ -456,7 +455,7 @@ def _add_joint_level(builder, config, hand: _Hand, law):
         state_port = plant.get_state_output_port()
         connect(state_port, kinematics.GetInputPort("estimated_state"))
         connect(state_port, inverse_dynamics.get_input_port_estimated_state())
-        if isinstance(law, ResolvedRateController) and law.HasInputPort("position"):
+        if any(port.get_name() == "position" for port in law.nullspace_inputs()):
             split = builder.AddSystem(Demultiplexer([plant.num_positions(), nv]))
             split.set_name("state_split")
             connect(state_port, split.get_input_port())
@@ -475,7 +474,7 @@ def _add_joint_level(builder, config, hand: _Hand, law):
         # computed_torque_hold: hold the torque (a digital torque loop), or hold θ̈_C and let the
         # inverse dynamics act on the current state (the paper's idealised loop at a fixed rate).
         hold_acceleration = config.computed_torque_hold is HeldSignal.ACCELERATION
-        acceleration, zoh = _held(builder, acceleration, period) if hold_acceleration else (acceleration, None)
+        acceleration, zoh = _held(builder, acceleration, period, law) if hold_acceleration else (acceleration, None)
         connect(acceleration, inverse_dynamics.get_input_port_desired_acceleration())
         B = plant.MakeActuationMatrix()
         if B.shape != (nv, nv) or not np.array_equal(B, np.eye(nv)):
@@ -485,13 +484,13 @@ def _add_joint_level(builder, config, hand: _Hand, law):
             )
         torque = inverse_dynamics.get_output_port_generalized_force()
         if not hold_acceleration:
-            torque, zoh = _held(builder, torque, period)
+            torque, zoh = _held(builder, torque, period, law)
         connect(torque, plant.get_actuation_input_port())
         return inverse_dynamics, state_port, zoh
     if config.law is Law.RATE:
         servo = builder.AddSystem(Integrator(nv))
         servo.set_name("ideal_rate_servo")
-        rate, zoh = _held(builder, law.GetOutputPort("velocity_command"), period)
+        rate, zoh = _held(builder, law.GetOutputPort("velocity_command"), period, law)
         connect(rate, servo.get_input_port())
         position_port = servo.get_output_port()
         connect(position_port, kinematics.GetInputPort("position"))
@@ -508,7 +507,7 @@ def _add_joint_level(builder, config, hand: _Hand, law):
                          np.eye(2 * nv), np.zeros((2 * nv, nv)))
         )
         servo.set_name("ideal_acceleration_servo")
-        acceleration, zoh = _held(builder, law.GetOutputPort("desired_acceleration"), period)
+        acceleration, zoh = _held(builder, law.GetOutputPort("desired_acceleration"), period, law)
         connect(acceleration, servo.get_input_port())
         state_port = servo.get_output_port()
         connect(state_port, kinematics.GetInputPort("estimated_state"))
@@ -558,14 +557,14 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
     else:
         servo, state_port, zoh = _add_joint_level(builder, config, hand, law)
         state_columns = named("q", hand.joint_names) + named("v", hand.joint_names)
-    health_monitor = add_health_monitor(  # per-tick health peaks (qfb_drake.run.health)
-        builder, None if free else JointLimits.from_plant(hand.plant), config.control_period,
-        config.health.min_sigma_ratio, law.GetOutputPort("e_p_W"), error.GetOutputPort("phi"),
+    limits = None if free else JointLimits.from_plant(hand.plant)
+    health_log = HealthLog(  # the per-tick health signals (qfb_drake.run.health_log)
+        builder, config.control_period, law.GetOutputPort("e_p_W"), error.GetOutputPort("phi"),
         estimated_state=None if free else state_port,
         inverse_telemetry=None if free else law.GetOutputPort("inverse_telemetry"),
         generalized_force=servo.get_output_port_generalized_force()
         if config.joint_level is JointLevel.COMPUTED_TORQUE else None,
-        reference=closed_form_reference(config) if angular_velocity is None else None)
+        num_positions=0 if free else hand.plant.num_positions())
 
     kinematics = hand.kinematics
     twist = lambda frame: named(f"w_W{frame}_W", XYZ) + named(f"v_W{frame}_W", XYZ)  # noqa: E731
@@ -580,9 +579,8 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         signal(error.GetOutputPort("switch_count"), "switch_count"),
         signal(error.GetOutputPort("quaternion_measured"), named("q_WE", WXYZ)),
     ]
-    if isinstance(error, (FusedResolvedRate, FusedResolvedAcceleration)):  # the same columns, one port
-        error_signals = [signal(error.GetOutputPort("error_telemetry"),
-                                [c for s in error_signals for c in s.columns])]
+    # the same columns from one port of the error (QuaternionError or the fused law)
+    error_signals = [signal(error.GetOutputPort("error_telemetry"), [c for s in error_signals for c in s.columns])]
     signals = error_signals + [
         signal(q_WD_source, named("q_WD", WXYZ)),
         signal(law.GetOutputPort("e_p_W"), named("e_p", XYZ)),
@@ -618,6 +616,6 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         q0=hand.q0, q_WD0=q_WD0, logger=logger, columns=columns, joint_names=hand.joint_names,
         trajectory=trajectory, kinematics=kinematics, error=error, law=law, servo=servo, zoh=zoh,
         visualizer=visualizer, free_hand=hand.free_hand, X_WE0=hand.X_WE0,
-        loaded_arm=hand.loaded, health_monitor=health_monitor,
+        loaded_arm=hand.loaded, health_log=health_log, joint_limits=limits,
         closed_form_from_config=angular_velocity is None,
     )

@@ -63,7 +63,6 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from qfb_drake.run.config import HealthRules
-from qfb_drake.run.reference import fixed_axis_angle
 from qfb_drake.core.inverse import crossed_singularity
 
 #: A joint rate this many times ‖V‖/σ_min of the previous tick means a singularity was passed
@@ -209,70 +208,6 @@ def speed_ratio(v: np.ndarray, inverse_lower: np.ndarray, inverse_upper: np.ndar
 def limit_excess(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """How far each q_i is past [lower_i, upper_i] (0 inside; never for infinite limits)."""
     return np.maximum(np.maximum(q - upper, lower - q), 0.0)
-
-
-# ----------------------------------------------------------------------------- the closed form
-
-
-@dataclass(frozen=True)
-class ReferenceAngle:
-    """The closed-form error angle on a uniform time grid, for per-tick lookups.
-
-    ``values[k]`` is the angle at ``k * step``; between grid points it is interpolated linearly
-    (with step ≤ 1 ms and |φ̈| ≤ k²·φ0 of eq. 22's solution, the interpolation error is below
-    1e-7 rad, far under any gap threshold). ``values`` may also be (grid, runs), one column per
-    run on the same grid (the batch stepper): a scalar ``t`` then gives the runs' angles.
-    """
-
-    step: float
-    values: np.ndarray
-
-    def __call__(self, t):
-        """The angle at time(s) ``t`` (held at the last grid value beyond the grid)."""
-        x = np.asarray(t, dtype=float) / self.step
-        k = np.clip(np.floor(x).astype(int), 0, len(self.values) - 2)
-        a = np.clip(x - k, 0.0, 1.0)
-        return (self.values[k] * (1.0 - a) + self.values[k + 1] * a)[()]
-
-    def gap(self, angle, t):
-        """Rule 2's |φ − φ_closed form| of the physical angle(s) ``angle`` at time(s) ``t``."""
-        return np.abs(angle - self(t))
-
-
-def closed_form_reference(config, step: float | None = None) -> Optional[ReferenceAngle]:
-    """The physical error angle of :func:`qfb_drake.run.reference.fixed_axis_angle` on the tick grid
-    (``step`` = the control period, 1 ms when continuous), or None where it does not apply.
-
-    With ideal servos under a hold (``joint_level: kinematic``, ``control_period > 0``) the
-    reference is the sampled solution (the held command turns the hand about the fixed axis,
-    :func:`qfb_drake.core.closed_form.sampled_error_angle`): a correct run then follows it to the
-    O(h²)-per-tick effect of J changing within a period (measured: 3.9e-6 rad on section V at
-    1 ms, 1.6e-5 on the T3 with K0 = 1 at 10 ms, 1e-15 on the free hand), where the continuous
-    closed form is off by O(K0 h) (9.2e-3 rad on the free hand with K0 = 5 at 10 ms), so the
-    gap threshold measures wrongness, not the hold. Under computed torque it stays the
-    continuous-time solution."""
-    step = step or config.control_period or 1e-3
-    t = np.arange(int(math.ceil(config.duration / step)) + 2) * step
-    sampled = config.joint_level.value == "kinematic"
-    phi = fixed_axis_angle(config, t, sampled=sampled)
-    if phi is None:
-        return None
-    return ReferenceAngle(step, physical_angle(phi))
-
-
-def running_peak(peak, peak_time, values, t):
-    """The larger of ``peak`` and ``values`` with its time, element-wise (floats or arrays over
-    runs): ``(peak, peak_time)`` kept where ``values ≤ peak``, else ``(values, t)``; so a NaN value
-    wins (it marks a diverged signal) and a tie keeps the earlier time."""
-    grew = ~(np.asarray(values) <= peak)
-    return np.where(grew, values, peak)[()], np.where(grew, t, peak_time)[()]
-
-
-def physical_angle(phi):
-    """min(φ, 2π − φ): the rotation angle, whatever the sign of the quaternion pair (float or
-    array)."""
-    phi = np.abs(phi) % (2.0 * math.pi)
-    return np.minimum(phi, 2.0 * math.pi - phi)[()]
 
 
 # ----------------------------------------------------------------------------- integrator

@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, InitializeParams, Simulator
-from pydrake.systems.framework import EventStatus
 
 from qfb_drake.core.choices import JointLevel, Law
 from qfb_drake.run.config import SimulationConfig
@@ -20,8 +19,8 @@ from qfb_drake.core.errors import ControlFailure
 from qfb_drake.core.errors import is_simulation_failure
 from qfb_drake.run.diagram import BuiltDiagram, build_diagram, inverse_settings
 from qfb_drake.run.health import RunHealth, integrator_statistics
+from qfb_drake.run.health_signals import HealthPeaks, fold_health, health_record
 from qfb_drake.core.inverse import solve_resolved
-from qfb_drake.systems import FusedResolvedAcceleration, FusedResolvedRate
 from qfb_drake.run.telemetry import derived_columns
 
 #: Columns every log file starts with, in this order (then the joint positions, then the rest).
@@ -67,34 +66,41 @@ class SimulationResult:
         return np.stack([self.columns[f"q_{n}"] for n in self.joint_names], axis=1)
 
 
-class _Monitor:
-    """Stops the run on a non-finite state and prints progress to stderr."""
+#: Control ticks per chunk of a run at most: the health signals logged every tick are folded
+#: and cleared after each chunk (:mod:`qfb_drake.run.health_log`), so memory stays bounded.
+MAX_CHUNK_TICKS = 20_000
 
-    def __init__(self, duration: float, progress: bool):
-        self.duration = duration
-        self.progress = progress
-        self.message = ""
-        self._next_report = 0.0
+
+class Progress:
+    """Progress lines on stderr: a bar redrawn in place on a terminal, one line per report in
+    log files and CI."""
+
+    def __init__(self, duration: float, enabled: bool):
+        self.duration, self.enabled = duration, enabled
         self._start = time.perf_counter()
 
-    def __call__(self, context) -> EventStatus:
-        x = context.get_continuous_state_vector().CopyToVector()
-        if not np.all(np.isfinite(x)):
-            self.message = f"stopped at t = {context.get_time():.6g} s: the state has a NaN or infinity"
-            return EventStatus.ReachedTermination(None, self.message)
-        if self.progress and context.get_time() >= self._next_report:
-            self.report(context.get_time())
-            self._next_report += self.duration / (20.0 if sys.stderr.isatty() else 5.0)
-        return EventStatus.Succeeded()
-
-    def report(self, t: float, end: str = "\r") -> None:
+    def report(self, t: float, last: bool = False) -> None:
+        if not self.enabled:
+            return
+        tty = sys.stderr.isatty()
         fraction = min(t / self.duration, 1.0) if self.duration > 0 else 1.0
         bar = "#" * int(30 * fraction)
         elapsed = time.perf_counter() - self._start
-        if not sys.stderr.isatty():
-            end = "\n"  # one line per report in log files and CI
+        end = "\n" if last or not tty else "\r"
         sys.stderr.write(f"[{bar:<30}] {100 * fraction:5.1f}%  t = {t:7.2f} s  wall {elapsed:6.1f} s{end}")
         sys.stderr.flush()
+
+
+def chunk_ends(config: SimulationConfig) -> list[float]:
+    """Where a run of ``config`` stops to fold its health: about 20 equal chunks of the
+    duration (5 when stderr is not a terminal's), each at most :data:`MAX_CHUNK_TICKS` control
+    ticks, ending on the tick grid so that the integration is that of one AdvanceTo."""
+    period = config.control_period or 1e-3
+    ticks = max(1, round(config.duration / period))
+    pieces = 20 if sys.stderr.isatty() else 5
+    per_chunk = max(1, min(MAX_CHUNK_TICKS, -(-ticks // pieces)))
+    ends = [k * period for k in range(per_chunk, ticks, per_chunk)]
+    return [t for t in ends if t < config.duration] + [config.duration]
 
 
 def initialize(built: BuiltDiagram, context) -> None:
@@ -136,8 +142,7 @@ def initialize(built: BuiltDiagram, context) -> None:
             V_d = trajectory.GetOutputPort("V_WE_desired").Eval(trajectory.GetMyContextFromRoot(context))
             v0 = solve_resolved(J, V_d, inverse_settings(config))
         set_state(built.q0, v0)
-    if isinstance(law, (FusedResolvedRate, FusedResolvedAcceleration)):
-        law.hold_current_command(law.GetMyMutableContextFromRoot(context))
+    law.hold_current_command(law.GetMyMutableContextFromRoot(context))
     if built.zoh is not None:
         zoh_context = built.zoh.GetMyMutableContextFromRoot(context)
         built.zoh.SetVectorState(zoh_context, built.zoh.get_input_port().Eval(zoh_context))
@@ -190,8 +195,9 @@ def simulate(
     context = simulator.get_mutable_context()
     if built.config is not config:
         built.reconfigure(context, config)
-    monitor = _Monitor(config.duration, progress)
-    simulator.set_monitor(monitor)
+    inputs = built.health_inputs(config)
+    peaks = HealthPeaks.start(1, len(inputs.limits.names) if inputs.limits else 0, inputs.reference)
+    report = Progress(config.duration, progress)
     visualizer = built.visualizer
     completed, message = True, "completed"
     start = time.perf_counter()
@@ -200,24 +206,23 @@ def simulate(
         if record and visualizer is not None:
             visualizer.StartRecording()
         simulator.Initialize(InitializeParams(suppress_initialization_events=True))
-        simulator.AdvanceTo(config.duration)
-        if monitor.message:
-            completed, message = False, monitor.message
+        report.report(0.0)
+        for end in chunk_ends(config):
+            simulator.AdvanceTo(end)
+            peaks = fold_health(peaks, built.health_log.read(context), inputs)
+            report.report(end, last=end == config.duration)
     except RuntimeError as e:  # ControlFailure is a RuntimeError too
         if not is_simulation_failure(e):
             raise
         detail = str(e) if isinstance(e, ControlFailure) else f"{type(e).__name__}: {e}"
         completed, message = False, f"stopped at t = {context.get_time():.6g} s: {detail}"
     wall_time = time.perf_counter() - start
-    if progress and sys.stderr.isatty():
-        monitor.report(context.get_time(), end="\n")
     if record and visualizer is not None:
         visualizer.StopRecording()
         visualizer.PublishRecording()
-    built.health_monitor.record_final(context)
-    health = built.health_monitor.run_health(
-        context, completed, message, config.health, context.get_time(),
-        integrator_statistics(simulator), _loading_warnings(built))
+    peaks = fold_health(peaks, built.health_log.read(context), inputs)  # ticks before a stop
+    health = health_record(peaks, 0, inputs, completed, message, config.health, context.get_time(),
+                           integrator_statistics(simulator), _loading_warnings(built))
     log = built.logger.FindLog(context)
     raw = dict(zip(built.columns, log.data()))
     raw["t"] = log.sample_times().copy()

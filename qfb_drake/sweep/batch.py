@@ -19,9 +19,9 @@ updates at t_k, and every update at t_k reads that same state):
 These are the functions the diagram's QuaternionError, laws and FreeHand call, here on arrays
 over runs (component-wise), so the batch's logs equal the diagram's to rounding
 (tests/test_sweep_batch.py checks 1e-12). At every tick (step 1's state, as the diagram's
-HealthMonitor reads it) each run's health peaks are taken too (:class:`_HealthPeaks`: what the
-monitor keeps of a free hand, ‖e_p‖ and the physical error angle, with the gap to
-:func:`qfb_drake.run.health.closed_form_reference`), so each run gets the diagram's
+diagram's health log reads it) each run's health signals are kept too (‖e_p‖ and the error
+angle, a free hand has no joints), folded every 1024 ticks by the diagram's own
+:func:`qfb_drake.run.health_signals.fold_health` with the same closed form, so each run gets the diagram's
 :class:`~qfb_drake.run.health.RunHealth` (``BatchResult.health``). The runs of a batch share
 everything but the per-run fields :data:`PER_RUN` (the initial error, the gains, the
 hysteresis, eq. 44's bound, the position offset); :func:`run_batch` groups a task's runs by the
@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -46,7 +45,8 @@ from pydrake.math import RigidTransform
 from qfb_drake.run import config as cfg
 from qfb_drake.core import formulas as f
 from qfb_drake.task import paths
-from qfb_drake.run.health import ReferenceAngle, RunHealth, closed_form_reference, physical_angle, running_peak
+from qfb_drake.run.health_signals import HealthInputs, HealthPeaks, TickSignals, fold_health, health_record
+from qfb_drake.run.reference import ClosedFormReference, fixed_axis_parameters
 from qfb_drake.task.placement import place_task
 from qfb_drake.core.gains import gain_matrix
 from qfb_drake.sweep.metrics import measure
@@ -114,51 +114,17 @@ class BatchResult:
     health: list = field(default_factory=list)  # per run, its RunHealth (qfb_drake.run.health)
 
 
-class _HealthPeaks:
-    """What :class:`qfb_drake.run.health_monitor.HealthMonitor` keeps of a free-hand run (no
-    joints: rules 1-3), for the runs of a batch as arrays, one :meth:`tick` per control tick."""
-
-    def __init__(self, configs: list):
-        n = len(configs)
-        references = [closed_form_reference(c) for c in configs]  # the diagram's (one grid: shared h, T)
-        self.closed = np.array([r is not None for r in references])
-        self.reference = None
-        if self.closed.any():
-            grid = next(r for r in references if r is not None)
-            self.reference = ReferenceAngle(grid.step, np.stack(
-                [r.values if r is not None else np.zeros_like(grid.values) for r in references], axis=1))
-        self.ticks = np.zeros(n, dtype=int)
-        self.ep0, self.ep_final, self.final_angle, self.ep_peak_t, self.gap_peak_t = (
-            np.full(n, math.nan) for _ in range(5))
-        self.ep_peak, self.gap_peak = np.full(n, -math.inf), np.full(n, -math.inf)
-
-    def tick(self, t: float, e_p, deta, dq_D, alive: np.ndarray) -> None:
-        """Fold the tick at ``t`` into the peaks of the runs ``alive`` (not stopped)."""
-        ep = np.linalg.norm(e_p, axis=0)
-        angle = physical_angle(f.error_angle(deta, dq_D))
-        self.ep0 = np.where(alive & (self.ticks == 0), ep, self.ep0)
-        self.ticks = self.ticks + alive
-        peak, when = running_peak(self.ep_peak, self.ep_peak_t, ep, t)
-        self.ep_peak = np.where(alive, peak, self.ep_peak)
-        self.ep_peak_t = np.where(alive, when, self.ep_peak_t)
-        self.ep_final = np.where(alive, ep, self.ep_final)
-        self.final_angle = np.where(alive, angle, self.final_angle)
-        if self.reference is not None:
-            judged = alive & self.closed
-            peak, when = running_peak(self.gap_peak, self.gap_peak_t, self.reference.gap(angle, t), t)
-            self.gap_peak = np.where(judged, peak, self.gap_peak)
-            self.gap_peak_t = np.where(judged, when, self.gap_peak_t)
-
-    def run_health(self, j: int, config, completed: bool, message: str, simulated_time: float) -> RunHealth:
-        """Run ``j``'s record, as the monitor's :meth:`run_health` gives it for a free hand."""
-        closed = bool(self.closed[j])
-        return RunHealth(
-            completed=completed, message=message, simulated_time=simulated_time, ticks=int(self.ticks[j]),
-            initial_position_error=float(self.ep0[j]), final_position_error=float(self.ep_final[j]),
-            peak_position_error=float(self.ep_peak[j]), peak_position_error_time=float(self.ep_peak_t[j]),
-            closed_form=closed, orientation_gap=float(self.gap_peak[j]) if closed else math.nan,
-            orientation_gap_time=float(self.gap_peak_t[j]), final_angle=float(self.final_angle[j]),
-            rules=config.health)
+def health_inputs(configs: list) -> HealthInputs:
+    """Rule 2's closed form for the runs of a batch (one column per run; the runs share the
+    control period and the feedback form), as the diagram takes it for each
+    (:func:`qfb_drake.run.reference.closed_form_reference`); a free hand has no joints."""
+    parameters = [fixed_axis_parameters(c) for c in configs]
+    closed = np.array([p is not None for p in parameters])
+    phi0 = np.array([p[0] if p is not None else 0.0 for p in parameters])
+    k = np.array([p[1] if p is not None else 1.0 for p in parameters])
+    first = configs[0]
+    reference = ClosedFormReference(phi0, k, first.feedback, first.control_period, sampled=True)
+    return HealthInputs(None, first.health.min_sigma_ratio, reference if closed.any() else None, closed)
 
 
 def _gain_rows(configs, name: str):
@@ -234,7 +200,11 @@ def simulate_batch(configs: list, keep=LOG_COLUMNS) -> BatchResult:
     samples = np.full(n, n_samples)
     messages = ["completed"] * n
     stop_time = np.full(n, first.duration)
-    peaks = _HealthPeaks(configs)
+    inputs = health_inputs(configs)
+    peaks = HealthPeaks.start(n, 0, inputs.reference)
+    chunk = min(ticks + 1, 1024)  # ticks folded at once into the health peaks
+    e_p_rows, phi_rows, alive_rows, t_rows = np.empty((chunk, n, 3)), np.empty((chunk, n)), \
+        np.empty((chunk, n), dtype=bool), np.empty(chunk)
     zero3 = (0.0, 0.0, 0.0)
     for k in range(ticks + 1):
         t = k * hc
@@ -244,7 +214,13 @@ def simulate_batch(configs: list, keep=LOG_COLUMNS) -> BatchResult:
         rel, v_d, a_d = template(t)
         p_d = (centre[0] + rel[0], centre[1] + rel[1], centre[2] + rel[2])
         e_p = f.position_error(p, p_d)
-        peaks.tick(t, e_p, deta, dq_D, completed)
+        row = k % chunk
+        t_rows[row], alive_rows[row], phi_rows[row] = t, completed, f.error_angle(deta, dq_D)
+        for c in range(3):
+            e_p_rows[row, :, c] = e_p[c]
+        if row == chunk - 1 or k == ticks:
+            peaks = fold_health(peaks, TickSignals(t_rows[:row + 1], e_p_rows[:row + 1],
+                                                   phi_rows[:row + 1], alive=alive_rows[:row + 1]), inputs)
         V_d = (*zero3, float(v_d[0]), float(v_d[1]), float(v_d[2]))
         if acceleration:
             A_d = (*zero3, float(a_d[0]), float(a_d[1]), float(a_d[2]))
@@ -273,8 +249,8 @@ def simulate_batch(configs: list, keep=LOG_COLUMNS) -> BatchResult:
                 samples[i] = k // stride + 1  # the samples logged before the bad state
                 stop_time[i] = (k + 1) * hc
                 messages[i] = f"stopped at t = {(k + 1) * hc:.6g} s: the state has a NaN or infinity"
-    health = [peaks.run_health(j, c, bool(completed[j]), messages[j], float(stop_time[j]))
-              for j, c in enumerate(configs)]
+    health = [health_record(peaks, j, inputs, bool(completed[j]), messages[j], c.health,
+                            float(stop_time[j])) for j, c in enumerate(configs)]
     return BatchResult(t=t_log, columns=logs, completed=completed, messages=messages, samples=samples,
                        wall_time=time.perf_counter() - start, configs=list(configs), health=health)
 

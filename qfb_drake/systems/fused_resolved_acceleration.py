@@ -30,6 +30,7 @@ from __future__ import annotations
 import numpy as np
 
 from qfb_drake.core import laws
+from qfb_drake.core.gains import LawGains
 from qfb_drake.systems.fused_resolved_motion import FusedResolvedMotion
 
 _EYE = np.eye(3).ravel()
@@ -38,7 +39,7 @@ _EYE = np.eye(3).ravel()
 class FusedResolvedAcceleration(FusedResolvedMotion):
     """Eq. 34 with eq. 40 or 44, fused (module docstring)."""
 
-    def __init__(self, model, gains: laws.LawGains, hold_command: bool = False, **kwargs):
+    def __init__(self, model, gains: LawGains, hold_command: bool = False, **kwargs):
         FusedResolvedMotion.__init__(self, model, True, gains, True,
                                      needs_acceleration_desired=True, **kwargs)
         self._declare_command("desired_acceleration", self.num_velocities)

@@ -51,21 +51,21 @@ from __future__ import annotations
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem, ValueProducer
+from pydrake.systems.framework import BasicVector, EventStatus, ValueProducer
 
 from qfb_drake.core import formulas as f
-from qfb_drake.core import laws
+from qfb_drake.core.gains import LawGains
 from qfb_drake.core import quaternion as quat
 from qfb_drake.core.gains import check_law_arguments
 from qfb_drake.core.inverse import TELEMETRY, InverseSettings, ResolvedInverse
 from qfb_drake.core.choices import SignPolicy
-from qfb_drake.systems.quaternion_error import check_memory_arguments, initial_memory, needs_sign_memory, updated_memory
+from qfb_drake.systems.quaternion_error import (
+    ERROR_TELEMETRY, check_memory_arguments, initial_memory, needs_sign_memory, updated_memory,
+)
+from qfb_drake.systems.law_base import LawSystem
 from qfb_drake.systems.resolved_motion import check_crossing
 
 _H, _SWITCHES = 4, 5  # the memory layout of QuaternionError: [q_WE (4), h, switch count]
-#: The ports that ``error_telemetry`` stacks (one evaluation for the logger instead of nine).
-ERROR_TELEMETRY = (("deta", 1), ("dq_D", 3), ("dq_W", 3), ("e0_W", 3), ("phi", 1), ("V", 1),
-                   ("h", 1), ("switch_count", 1), ("quaternion_measured", 4))
 _ZERO3 = np.zeros(3)
 
 
@@ -80,14 +80,14 @@ class _Tick:
         self.commands = {}
 
 
-class FusedResolvedMotion(LeafSystem):
+class FusedResolvedMotion(LawSystem):
     """Kinematics + quaternion error (+ a subclass's law) in one evaluation (module docstring)."""
 
     def __init__(
         self,
         model,
         with_velocity: bool,
-        gains: laws.LawGains,
+        gains: LawGains,
         scalar_K0: bool,
         sign_policy: SignPolicy = SignPolicy.SHORTEST,
         hysteresis: float = 0.2,
@@ -99,7 +99,7 @@ class FusedResolvedMotion(LeafSystem):
         noise=None,
         track_switches: bool = False,
     ):
-        LeafSystem.__init__(self)
+        LawSystem.__init__(self, gains, scalar_K0)
         nq, nv = model.num_positions, model.num_velocities
         check_law_arguments(nv, inverse.singular_tolerance)
         check_memory_arguments(hysteresis, update_period)
@@ -112,11 +112,9 @@ class FusedResolvedMotion(LeafSystem):
         self._delta = float(hysteresis)
         self._update_period = float(update_period)
         self._settings = inverse
-        self._scalar_K0 = scalar_K0
         self._needs_A = needs_acceleration_desired
         self._path = path
         self._noise = noise
-        self._gains = laws.declare_gains(self, gains)
         self._task = None
         if path is not None:
             self._task = self.DeclareNumericParameter(BasicVector(np.concatenate((
@@ -249,23 +247,6 @@ class FusedResolvedMotion(LeafSystem):
     def hand_model(self):
         return self._model
 
-    def gains(self, context) -> laws.LawGains:
-        return laws.read_gains(context, self._gains)
-
-    def set_gains(self, context, **gains) -> laws.LawGains:
-        """Change gains in ``context`` (as :meth:`ResolvedMotionLaw.set_gains`)."""
-        return laws.write_gains(context, self._gains, self._scalar_K0, **gains)
-
-    def replace_gains(self, context, gains: laws.LawGains) -> laws.LawGains:
-        """Put a whole, already checked :class:`~qfb_drake.core.gains.LawGains` into ``context``."""
-        return laws.store_gains(context, self._gains, gains)
-
-    def feedback(self, context=None):
-        return self.gains(context if context is not None else self.CreateDefaultContext()).feedback
-
-    def set_feedback(self, context, form) -> None:
-        self.set_gains(context, feedback=form)
-
     @property
     def evaluates_path(self) -> bool:
         """True when the desired motion is evaluated inside (``path`` given), so the task
@@ -283,6 +264,12 @@ class FusedResolvedMotion(LeafSystem):
         if path_offset is not None:
             value[4:] = path_offset
         task.SetFromVector(value)
+
+    def held_command(self, name: str):
+        """``<name>_held`` when this law holds its own command (``hold_command``), else None."""
+        if self._held is None or self._held[0] != name:
+            return None
+        return self.GetOutputPort(f"{name}_held")
 
     def hold_current_command(self, context) -> None:
         """Set the held command to the command now (as a ZeroOrderHold's state is set)."""
@@ -331,7 +318,7 @@ class FusedResolvedMotion(LeafSystem):
             t.h, t.switches = memory[_H], memory[_SWITCHES]
         t.q_WE = q_WE
         p_d = self._desired(context, t)
-        t.gains = gains = laws.read_gains(context, self._gains)
+        t.gains = gains = self.gains(context)
         t.deta, t.dq_D, t.dq_W, t.sign = f.signed_error(self._sign_policy, t.q_WD, q_WE, t.h)
         if self._memory is None:
             t.h = t.sign  # without memory, h is the sign applied now (as QuaternionError)

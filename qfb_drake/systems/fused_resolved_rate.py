@@ -33,6 +33,7 @@ from __future__ import annotations
 
 from qfb_drake.core import formulas as f
 from qfb_drake.core import laws
+from qfb_drake.core.gains import LawGains
 from qfb_drake.core.gains import positive_scalar
 from qfb_drake.systems.fused_resolved_motion import FusedResolvedMotion
 
@@ -41,7 +42,7 @@ class FusedResolvedRate(FusedResolvedMotion):
     """Eq. 20, fused (module docstring). ``gains``: :class:`qfb_drake.core.gains.LawGains`; the other
     keywords are :class:`FusedResolvedMotion`'s."""
 
-    def __init__(self, model, with_velocity: bool, gains: laws.LawGains, Kv_joint: float | None = None,
+    def __init__(self, model, with_velocity: bool, gains: LawGains, Kv_joint: float | None = None,
                  hold_command: bool = False, joint_ranges=None, **kwargs):
         FusedResolvedMotion.__init__(self, model, with_velocity, gains, False,
                                      needs_acceleration_desired=with_velocity, **kwargs)

@@ -73,6 +73,10 @@ _OUTPUTS = (
     ("e0_W", 11, 3), ("phi", 14, 1), ("V", 15, 1),
 )
 _IDENTITY_MEMORY = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
+#: The ports that ``error_telemetry`` stacks, in order (one evaluation for the logger instead of
+#: nine; the fused laws have the same port).
+ERROR_TELEMETRY = (("deta", 1), ("dq_D", 3), ("dq_W", 3), ("e0_W", 3), ("phi", 1), ("V", 1),
+                   ("h", 1), ("switch_count", 1), ("quaternion_measured", 4))
 
 
 def needs_sign_memory(policy: SignPolicy, track_switches: bool) -> bool:
@@ -157,6 +161,10 @@ class QuaternionError(LeafSystem):
             "switch_count", 1, lambda c, out: out.SetAtIndex(0, self._memory_now(c)[_SWITCHES]),
             prerequisites_of_calc=memory,
         )
+        self.DeclareVectorOutputPort(
+            "error_telemetry", sum(size for _, size in ERROR_TELEMETRY), self._calc_error_telemetry,
+            prerequisites_of_calc=memory | {self._error.ticket()},
+        )
 
     def feedback(self, context=None) -> FeedbackForm:
         """The feedback form in ``context`` (the default one if None)."""
@@ -176,6 +184,10 @@ class QuaternionError(LeafSystem):
             return context.get_discrete_state(self._memory).get_value()
         error = self._error.Eval(context)
         return np.array((*error[0:4], error[16], 0.0))
+
+    def _calc_error_telemetry(self, context, out) -> None:
+        e, memory = self._error.Eval(context), self._memory_now(context)
+        out.SetFromVector(np.concatenate((e[4:16], memory[_H:_SWITCHES + 1], e[0:4])))
 
     def _slice_output(self, start: int, size: int):
         def calc(context, out):

@@ -37,7 +37,7 @@ import numpy as np
 
 from qfb_drake.core import formulas as f
 from qfb_drake.core import laws
-from qfb_drake.core.choices import FeedbackForm
+from qfb_drake.core.gains import LawGains
 from qfb_drake.core.inverse import InverseSettings
 from qfb_drake.systems.resolved_motion import ResolvedMotionLaw
 
@@ -45,25 +45,9 @@ from qfb_drake.systems.resolved_motion import ResolvedMotionLaw
 class ResolvedAccelerationController(ResolvedMotionLaw):
     """Eq. 34 with eq. 40 or 44 (see the module docstring)."""
 
-    def __init__(
-        self,
-        num_velocities: int,
-        Kp=1.0,
-        Kv=2.0,
-        Kw=2.0,
-        k0: float = 1.0,
-        feedback: FeedbackForm = FeedbackForm.QUATERNION,
-        deta_min: float = 1e-3,
-        singular_tolerance: float = 1e-6,
-        inverse: InverseSettings | None = None,
-        update_period: float = 0.0,
-        nullspace_damping: float = 0.0,
-        num_positions: int | None = None,
-    ):
-        inverse = inverse or InverseSettings(singular_tolerance=singular_tolerance)
-        gains = laws.LawGains.make(Kp=Kp, K0=k0, Kv=Kv, Kw=Kw, feedback=feedback,
-                                   deta_min=deta_min, nullspace_damping=nullspace_damping,
-                                   scalar_K0=True)
+    def __init__(self, num_velocities: int, gains: LawGains = LawGains.make(K0=1.0),
+                 inverse: InverseSettings = InverseSettings(), update_period: float = 0.0,
+                 num_positions: int | None = None):
         ResolvedMotionLaw.__init__(self, num_velocities, gains, inverse, update_period, scalar_K0=True)
         self._V_WE = self.DeclareVectorInputPort("V_WE_W", 6)
         self._AsBias = self.DeclareVectorInputPort("AsBias_WE_W", 6)
@@ -75,7 +59,7 @@ class ResolvedAccelerationController(ResolvedMotionLaw):
                 self._deta, self._V_WE, self._AsBias, self._A_desired,
             )
         } | {self.all_parameters_ticket(), self.all_state_ticket()}
-        if nullspace_damping > 0.0:
+        if gains.nullspace_damping > 0.0:
             nq = num_positions if num_positions is not None else num_velocities
             self._nq = nq
             self._state = self.DeclareVectorInputPort("estimated_state", nq + num_velocities)
@@ -91,6 +75,10 @@ class ResolvedAccelerationController(ResolvedMotionLaw):
             "K0_used", 9, lambda c, out: out.SetFromVector(self.k0_used(c) * np.eye(3).ravel()),
             prerequisites_of_calc={self._deta.ticket(), self.all_parameters_ticket()},
         )
+
+    def nullspace_inputs(self) -> list:
+        """``estimated_state`` (v for the self-motion damping), when the law damps it."""
+        return [self._state] if self._state is not None else []
 
     def k0_used(self, context) -> float:
         """The scalar K0 applied: k0 (eq. 40) or k0 (2 δη)⁻¹ with the bound (eq. 44)."""

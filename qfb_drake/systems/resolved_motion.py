@@ -17,8 +17,8 @@ damping λ² used, sign det J, and ‖V‖ and the row-space speed of the tick's
 the rate law's command θ̇_C, the acceleration law's measured θ̇; the health monitor reads these
 instead of J). Subclasses add their own inputs and command outputs.
 
-The gains are one numeric parameter (:class:`qfb_drake.core.gains.LawGains`; :meth:`set_gains`),
-J⁺ one cache entry per J (:class:`qfb_drake.core.inverse.ResolvedInverse`, exact or damped). With
+The gains are one numeric parameter (:class:`qfb_drake.core.gains.LawGains`, given whole to the
+constructor; :meth:`~qfb_drake.systems.law_base.LawSystem.set_gains`), J⁺ one cache entry per J (:class:`qfb_drake.core.inverse.ResolvedInverse`, exact or damped). With
 the exact inverse on a 6-joint arm, the sign of det J at the last control update is discrete
 state, and a command whose J has the other sign stops the run: a singularity was passed between
 two ticks (:func:`qfb_drake.core.inverse.crossed_singularity`).
@@ -32,10 +32,11 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import EventStatus, LeafSystem, ValueProducer
 
 from qfb_drake.core import formulas as f
-from qfb_drake.core import laws
+from qfb_drake.core.gains import LawGains
 from qfb_drake.core.errors import SingularJacobianError
 from qfb_drake.core.gains import check_law_arguments
 from qfb_drake.core.inverse import TELEMETRY, InverseSettings, ResolvedInverse, crossed_singularity
+from qfb_drake.systems.law_base import LawSystem
 
 
 def declare_crossing_memory(system: LeafSystem, update_period: float, current_sign):
@@ -63,17 +64,15 @@ def check_crossing(det_sign_before: float, inverse: ResolvedInverse, time: float
             f"{inverse.sigma_ratio:.3g}); the damped inverse (inverse: damped) passes through singularities")
 
 
-class ResolvedMotionLaw(LeafSystem):
+class ResolvedMotionLaw(LawSystem):
     """Common ports of the resolved-rate and resolved-acceleration laws."""
 
-    def __init__(self, num_velocities: int, gains: laws.LawGains, inverse: InverseSettings,
+    def __init__(self, num_velocities: int, gains: LawGains, inverse: InverseSettings,
                  update_period: float, scalar_K0: bool):
-        LeafSystem.__init__(self)
+        LawSystem.__init__(self, gains, scalar_K0)
         check_law_arguments(num_velocities, inverse.singular_tolerance)
         self._nv = num_velocities
         self._settings = inverse
-        self._scalar_K0 = scalar_K0
-        self._gains = laws.declare_gains(self, gains)
         pose = AbstractValue.Make(RigidTransform())
         self._X_WE = self.DeclareAbstractInputPort("X_WE", pose)
         self._J = self.DeclareAbstractInputPort(
@@ -110,28 +109,6 @@ class ResolvedMotionLaw(LeafSystem):
     @property
     def num_velocities(self) -> int:
         return self._nv
-
-    @property
-    def feedback(self):
-        return self.gains(self.CreateDefaultContext()).feedback
-
-    def gains(self, context) -> laws.LawGains:
-        """The gains in ``context`` (a numeric parameter)."""
-        return laws.read_gains(context, self._gains)
-
-    def set_gains(self, context, **gains) -> laws.LawGains:
-        """Change gains in ``context``: ``Kp``, ``K0``, ``Kv``, ``Kw`` (friendly forms),
-        ``feedback``, ``deta_min``, ``nullspace_gain``, ``nullspace_damping``."""
-        return laws.write_gains(context, self._gains, self._scalar_K0, **gains)
-
-    def replace_gains(self, context, gains: laws.LawGains) -> laws.LawGains:
-        """Put a whole, already checked :class:`~qfb_drake.core.gains.LawGains` into ``context``."""
-        return laws.store_gains(context, self._gains, gains)
-
-    def set_feedback(self, context, form) -> None:
-        """Switch the feedback form the law assumes (for ė0 and eq. 44's gain) in ``context``;
-        :meth:`BuiltDiagram.set_feedback` also switches the QuaternionError that computes e0."""
-        self.set_gains(context, feedback=form)
 
     def position_error(self, context) -> np.ndarray:
         """Eq. 2, e_p = p − p_d."""

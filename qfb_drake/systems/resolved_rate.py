@@ -37,7 +37,7 @@ import numpy as np
 
 from qfb_drake.core import formulas as f
 from qfb_drake.core import laws
-from qfb_drake.core.choices import FeedbackForm
+from qfb_drake.core.gains import LawGains
 from qfb_drake.core.inverse import InverseSettings, JointRanges
 from qfb_drake.systems.resolved_motion import ResolvedMotionLaw
 
@@ -45,20 +45,9 @@ from qfb_drake.systems.resolved_motion import ResolvedMotionLaw
 class ResolvedRateController(ResolvedMotionLaw):
     """Eq. 20 (see the module docstring)."""
 
-    def __init__(
-        self,
-        num_velocities: int,
-        Kp=1.0,
-        K0=0.2,
-        feedback: FeedbackForm = FeedbackForm.QUATERNION,
-        singular_tolerance: float = 1e-6,
-        inverse: InverseSettings | None = None,
-        update_period: float = 0.0,
-        nullspace_gain: float = 0.0,
-        joint_ranges: JointRanges | None = None,
-    ):
-        inverse = inverse or InverseSettings(singular_tolerance=singular_tolerance)
-        gains = laws.LawGains.make(Kp=Kp, K0=K0, feedback=feedback, nullspace_gain=nullspace_gain)
+    def __init__(self, num_velocities: int, gains: LawGains = LawGains(),
+                 inverse: InverseSettings = InverseSettings(), update_period: float = 0.0,
+                 joint_ranges: JointRanges | None = None):
         ResolvedMotionLaw.__init__(self, num_velocities, gains, inverse, update_period, scalar_K0=False)
         self._ranges = joint_ranges
         self._V_WE = self.DeclareVectorInputPort("V_WE_W", 6)
@@ -90,6 +79,10 @@ class ResolvedRateController(ResolvedMotionLaw):
             "K0_used", 9, lambda c, out: out.SetFromVector(self.gains(c).K0),
             prerequisites_of_calc={self.all_parameters_ticket()},
         )
+
+    def nullspace_inputs(self) -> list:
+        """``position`` (q for ∇H of Liégeois's term), when the law has joint ranges."""
+        return [self._position] if self._position is not None else []
 
     def commanded_twist(self, context) -> np.ndarray:
         """The bracket of eq. 20, ``[ω_d − K0 e0; ṗ_d − Kp e_p]`` (the hand twist commanded)."""

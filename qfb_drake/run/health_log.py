@@ -1,0 +1,58 @@
+"""HealthLog: a run's health signals at every control tick, in one C++ VectorLogSink.
+
+``‖e_p‖``'s vector e_p (3), φ (1), and for an arm the joint state [q; v] (nq + nv), the law's
+``inverse_telemetry`` (6, :data:`qfb_drake.core.inverse.TELEMETRY`) and under computed torque
+the commanded generalized force τ (nv) go through one Multiplexer into a VectorLogSink that
+publishes every control period (every integrator step in continuous time): no Python system
+is evaluated for health between ticks. :meth:`HealthLog.read` hands what was logged since the
+last read to :func:`qfb_drake.run.health_signals.fold_health` as :class:`TickSignals` and
+clears the log, so a long run folds its health chunk by chunk in bounded memory.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.primitives import Multiplexer, VectorLogSink
+
+from qfb_drake.core.inverse import TELEMETRY
+from qfb_drake.run.health_signals import TickSignals
+
+
+class HealthLog:
+    """The logger of a run's health signals and the layout of its rows (module docstring)."""
+
+    def __init__(self, builder, period: float, e_p_W, phi, estimated_state=None,
+                 inverse_telemetry=None, generalized_force=None, num_positions: int = 0):
+        ports = [("e_p", e_p_W), ("phi", phi)]
+        if estimated_state is not None:
+            ports += [("x", estimated_state), ("telemetry", inverse_telemetry)]
+            if inverse_telemetry.size() != len(TELEMETRY):
+                raise ValueError(f"inverse_telemetry must have {len(TELEMETRY)} entries")
+        if generalized_force is not None:
+            ports.append(("tau", generalized_force))
+        sizes = [port.size() for _, port in ports]
+        mux = builder.AddSystem(Multiplexer(sizes))
+        mux.set_name("health_mux")
+        for i, (_, port) in enumerate(ports):
+            builder.Connect(port, mux.get_input_port(i))
+        self.logger = builder.AddSystem(VectorLogSink(sum(sizes), period))
+        self.logger.set_name("health_logger")
+        builder.Connect(mux.get_output_port(), self.logger.get_input_port())
+        starts = np.cumsum([0] + sizes)
+        self._columns = {name: slice(a, b) for (name, _), a, b in zip(ports, starts, starts[1:])}
+        self._nq = num_positions
+
+    def read(self, context) -> TickSignals:
+        """The ticks logged since the last read, as one run's :class:`TickSignals` (axis 1 of
+        size 1); the log is cleared. ``context``: a root context of the diagram."""
+        log = self.logger.FindMutableLog(context)
+        rows, t = log.data().T[:, None, :], log.sample_times().copy()
+        log.Clear()
+        c = self._columns
+        fields = dict(t=t, e_p=rows[..., c["e_p"]], phi=rows[..., c["phi"]][..., 0])
+        if "x" in c:
+            x = rows[..., c["x"]]
+            fields.update(q=x[..., :self._nq], v=x[..., self._nq:], telemetry=rows[..., c["telemetry"]])
+        if "tau" in c:
+            fields["tau"] = rows[..., c["tau"]]
+        return TickSignals(**fields)
