@@ -4,7 +4,7 @@ Subcommands (``run`` is the default, so ``qfb --config x.yaml`` runs it)::
 
     qfb run [config flags] [--out DIR] [--meshcat] [--strict] [--print-config]
     qfb experiment --list | qfb experiment NAME [its flags]
-    qfb arms [NAME ...]
+    qfb arms [NAME|PATH ...] [--package NAME=PATH]
     qfb pose | sweep | live ...     (when those modules are installed)
     qfb --version
 
@@ -138,6 +138,9 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
             kwargs.update(nargs=len(default), type=float, metavar="X")
         elif annotation == list[str]:
             kwargs.update(nargs="*", metavar="NAME")
+        if f.name == "arm":
+            kwargs["help_suffix"] = ("a .xacro file (or a .urdf using xacro) is a program: loading "
+                                     "it runs the Python in its ${...} expressions (a notice names it)")
         suffix = kwargs.pop("help_suffix", None)
         help_text = "; ".join(p for p in (help_text, suffix) if p)
         shown = "none" if default is None else _default_text(default)
@@ -295,43 +298,26 @@ def _experiment(args) -> int:
 # ----------------------------------------------------------------------------- qfb arms
 
 
-def describe_arm(name: str) -> str:
-    """Joints (type, position and velocity limits) and hand frame of a registered arm, read
-    from its parsed MultibodyPlant."""
-    from pydrake.multibody.plant import MultibodyPlant
+def describe_arm(name: str, packages: dict | None = None) -> str:
+    """Joints (type, position and velocity limits), frames and hand frame of a registered arm
+    or of any model file (:func:`qfb_drake.robot.describe.describe`)."""
+    from qfb_drake.robot.describe import describe
 
-    from qfb_drake.robot.arms import FREE_HAND, load_arm, resolve_arm
-
-    arm = resolve_arm(name)
-    lines = [f"{arm.name}: {arm.description}"]
-    if arm is FREE_HAND:
-        return "\n".join(lines + ["  no model: the hand moves as commanded (J = I)"])
-    plant = MultibodyPlant(0.0)
-    load_arm(plant, arm.url)
-    plant.Finalize()
-    lines.append(f"  model: {arm.url}; hand frame: {arm.ee_frame} "
-                 f"(on body {plant.GetFrameByName(arm.ee_frame).body().name()})")
-    for index in plant.GetJointIndices():
-        joint = plant.get_joint(index)
-        if joint.num_positions() != 1:
-            continue
-        low, high = np.degrees(joint.position_lower_limits()[0]), np.degrees(joint.position_upper_limits()[0])
-        speed = np.degrees(joint.velocity_upper_limits()[0])
-        lines.append(f"  {joint.name():12s} {joint.type_name():10s} [{low:8.1f}, {high:8.1f}] deg"
-                     f"  |v| ≤ {speed:.1f} deg/s")
-    if arm.q0:
-        lines.append(f"  start pose q0 (rad): {', '.join(f'{q:.4f}' for q in arm.q0)}")
-    return "\n".join(lines)
+    return describe(name, packages)
 
 
 def _configure_arms(p: argparse.ArgumentParser) -> None:
-    p.add_argument("names", nargs="*", help="arms to describe (default: all registered)")
+    p.add_argument("names", nargs="*", metavar="NAME|PATH",
+                   help="registered arms or model files to describe (default: all registered)")
+    p.add_argument("--package", action="append", default=[], metavar="NAME=PATH",
+                   help="folder of package://NAME (repeatable), as for qfb run")
 
 
 def _arms(args) -> int:
     from qfb_drake.robot.arms import ARMS
 
-    print("\n\n".join(describe_arm(n) for n in (args.names or [*ARMS, "free_hand"])))
+    packages = {k: str(Path(str(v)).expanduser().resolve()) for k, v in _dotted(args.package, "--package").items()}
+    print("\n\n".join(describe_arm(n, packages) for n in (args.names or [*ARMS, "free_hand"])))
     return 0
 
 
@@ -341,7 +327,7 @@ def _arms(args) -> int:
 COMMANDS = {
     "run": (_configure_run, _run, "simulate one configuration (the default command)"),
     "experiment": (_configure_experiment, _experiment, "run or list the paper's experiments"),
-    "arms": (_configure_arms, _arms, "list the registered arms: joints, limits, hand frames"),
+    "arms": (_configure_arms, _arms, "describe the registered arms or any model file: joints, limits, frames, hand frame"),
 }
 
 

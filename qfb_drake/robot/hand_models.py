@@ -40,7 +40,8 @@ class KinematicsSample:
 
 
 class PlantHand:
-    """Frame E of a finalized MultibodyPlant."""
+    """Frame E of a finalized MultibodyPlant: the one pose/Jacobian wrapper of a plant frame
+    (the systems, the fused laws and the start-pose search use it)."""
 
     def __init__(self, plant, frame_E):
         self.plant, self.frame_E, self._world = plant, frame_E, plant.world_frame()
@@ -53,6 +54,14 @@ class PlantHand:
         self.plant.SetPositions(workspace, q)
         return self.plant.CalcRelativeTransform(workspace, self._world, self.frame_E)
 
+    def jacobian(self, workspace, q=None) -> np.ndarray:
+        """6 × nv ``Jv_V_WE_W`` (kV, about E's origin, in W) at ``q`` (None: the workspace's)."""
+        if q is not None:
+            self.plant.SetPositions(workspace, q)
+        W = self._world
+        return self.plant.CalcJacobianSpatialVelocity(workspace, JacobianWrtVariable.kV, self.frame_E,
+                                                      _ORIGIN, W, W)
+
     def sample(self, workspace, x, with_velocity: bool) -> KinematicsSample:
         plant, W, E = self.plant, self._world, self.frame_E
         if with_velocity:
@@ -60,7 +69,7 @@ class PlantHand:
         else:
             plant.SetPositions(workspace, x)
         X_WE = plant.CalcRelativeTransform(workspace, W, E)
-        J = plant.CalcJacobianSpatialVelocity(workspace, JacobianWrtVariable.kV, E, _ORIGIN, W, W)
+        J = self.jacobian(workspace)
         if not with_velocity:
             return KinematicsSample(X_WE, J, _ZERO6, _ZERO6)
         V = J.dot(x[self.num_positions:])

@@ -241,14 +241,21 @@ def _drake_error(url: str, path: Path, error: BaseException) -> ValueError:
     return ValueError(f"could not load arm model {url!r}: {message}")
 
 
-def load_model(plant: MultibodyPlant, url: str, options: LoadOptions | None = None,
-               parser: Parser | None = None) -> LoadedArm:
-    """Parse ``url`` (a ``package://``/``file://`` URL or a path) into ``plant``; see the module
-    docstring. ``parser``: one whose package map already holds packages to use (e.g. the
-    shipped ``qfb_drake`` package, :func:`qfb_drake.robot.arms.load_arm`). Call before
-    ``plant.Finalize()``, then :meth:`LoadedArm.check_finalized`."""
-    options = options or LoadOptions()
-    parser = parser or Parser(plant)
+@dataclass
+class ParsedModel:
+    """One model added to a plant as the file gives it (no surgery yet)."""
+
+    model: ModelInstanceIndex
+    path: Path
+    files: ModelFiles
+    parsed: _Parsed
+    constraints: list  # the coupler constraints its <mimic> elements added
+    warnings: list  # Drake's parser warnings
+
+
+def parse_model(plant: MultibodyPlant, url: str, options: LoadOptions, parser: Parser) -> ParsedModel:
+    """Resolve, check and parse ``url`` into ``plant`` (one model instance); ValueError names
+    what is wrong, whatever Drake raised."""
     with _CollectDrakeWarnings() as captured:
         path = model_path(url, parser.package_map(), options.packages or {})
         files = ModelFiles(parser.package_map(), path)
@@ -261,17 +268,28 @@ def load_model(plant: MultibodyPlant, url: str, options: LoadOptions | None = No
             raise _drake_error(url, path, error) from None
     if len(parsed.models) != 1:
         raise ValueError(f"arm model {url!r} defines {len(parsed.models)} models; expected one")
-    model = parsed.models[0]
-    new_constraints = [c for c in plant.GetConstraintIds() if c not in constraints_before]
+    constraints = [c for c in plant.GetConstraintIds() if c not in constraints_before]
+    return ParsedModel(parsed.models[0], path, files, parsed, constraints, captured.messages)
+
+
+def load_model(plant: MultibodyPlant, url: str, options: LoadOptions | None = None,
+               parser: Parser | None = None) -> LoadedArm:
+    """Parse ``url`` (a ``package://``/``file://`` URL or a path) into ``plant``; see the module
+    docstring. ``parser``: one whose package map already holds packages to use (e.g. the
+    shipped ``qfb_drake`` package, :func:`qfb_drake.robot.arms.load_arm`). Call before
+    ``plant.Finalize()``, then :meth:`LoadedArm.check_finalized`."""
+    options = options or LoadOptions()
+    p = parse_model(plant, url, options, parser or Parser(plant))
     try:
         root, ee, locked, controlled, surgery_notes = cut(
-            plant, model, url, options, parsed.mimics, new_constraints, parsed.efforts)
+            plant, p.model, url, options, p.parsed.mimics, p.constraints, p.parsed.efforts)
     except ValueError:
         raise
     except (Exception, SystemExit) as error:  # a Drake refusal the checks did not foresee
-        raise _drake_error(url, path, error) from None
-    notes = files.notes + parsed.notes + surgery_notes + _dynamics_notes(parsed.structure, controlled, options, url)
-    return _record(plant, model, url, path, root, ee, locked, controlled, notes, captured.messages)
+        raise _drake_error(url, p.path, error) from None
+    notes = (p.files.notes + p.parsed.notes + surgery_notes
+             + _dynamics_notes(p.parsed.structure, controlled, options, url))
+    return _record(plant, p.model, url, p.path, root, ee, locked, controlled, notes, p.warnings)
 
 
 def _dynamics_notes(checked, controlled, options: LoadOptions, url: str) -> list[str]:

@@ -47,6 +47,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from qfb_drake.robot.chain import chain_to_world
+
 #: Tolerance on ‖u_i‖ = 1, ‖n‖ = ‖a‖ = 1 and n · a = 0.
 UNIT_TOLERANCE = 1e-9
 #: Entries below this magnitude are written to data files as 0 (they are the 14-digit rounding
@@ -254,24 +256,12 @@ def from_plant(plant, frame_E, name: str = "") -> ZeroReferenceDescription:
     """
     if not plant.is_finalized():
         raise ValueError("from_plant needs a finalized MultibodyPlant")
-    by_child = {}
-    for index in plant.GetJointIndices():
-        joint = plant.get_joint(index)
-        by_child[joint.child_body().index()] = joint
-    chain, body = [], frame_E.body()
-    world = plant.world_body().index()
-    while body.index() != world:
-        joint = by_child.get(body.index())
-        if joint is None:
-            raise ValueError(f"body '{body.name()}' has no joint to its parent")
-        if joint.num_positions() > 0:
-            if joint.type_name() != "revolute":
-                raise ValueError(
-                    f"joint '{joint.name()}' is a {joint.type_name()} joint; the zero-reference "
-                    "description takes revolute joints only")
-            chain.append(joint)
-        body = joint.parent_body()
-    chain.reverse()
+    chain = [j for j in chain_to_world(plant, frame_E.body()) if j.num_positions() > 0]
+    for joint in chain:
+        if joint.type_name() != "revolute":
+            raise ValueError(
+                f"joint '{joint.name()}' is a {joint.type_name()} joint; the zero-reference "
+                "description takes revolute joints only")
     nq, nv = plant.num_positions(), plant.num_velocities()
     order_ok = all(j.position_start() == i and j.velocity_start() == i for i, j in enumerate(chain))
     if len(chain) != nq or nq != nv or not order_ok:

@@ -67,10 +67,11 @@ import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.solvers import SnoptSolver, SolverOptions
 
 from qfb_drake.robot.arms import ARMS, FREE_HAND, load_arm, resolve_arm
+from qfb_drake.robot.chain import chain_to_world
+from qfb_drake.robot.hand_models import PlantHand
 from qfb_drake.robot.joint_positions import configured_q0
 from qfb_drake.core.choices import TaskFrame
 from qfb_drake.task.placement import PlacedTask, TaskSamples, place_task, sample_task
@@ -94,28 +95,15 @@ _TIE = 1e-3
 # --------------------------------------------------------------------------------------------
 
 
-def _chain_joints(plant: MultibodyPlant, frame_E) -> list:
-    """Joints from the world to E's body, root first (welds included)."""
-    inboard = {plant.get_joint(j).child_body().index(): plant.get_joint(j) for j in plant.GetJointIndices()}
-    chain, body = [], frame_E.body()
-    while body.index() != plant.world_body().index():
-        joint = inboard.get(body.index())
-        if joint is None:  # a free body: no joint to the world
-            raise ValueError(f"frame '{frame_E.name()}': body '{body.name()}' has no joint to the world")
-        chain.append(joint)
-        body = joint.parent_body()
-    return chain[::-1]
-
-
 class ArmKinematics:
     """Hand pose, Jacobian of the controlled joints, and pose IK for one plant and frame E."""
 
     def __init__(self, plant: MultibodyPlant, frame_E, locked_joints=()):
-        self.plant, self.frame_E = plant, frame_E
-        self.context = plant.CreateDefaultContext()
+        self.plant, self.frame_E, self.hand = plant, frame_E, PlantHand(plant, frame_E)
+        self.context = self.hand.workspace()
         self._ik_context = plant.CreateDefaultContext()
         self.q_default = plant.GetPositions(self.context).copy()
-        chain = [j for j in _chain_joints(plant, frame_E) if j.num_positions() > 0]
+        chain = [j for j in chain_to_world(plant, frame_E.body()) if j.num_positions() > 0]
         bad = [j.name() for j in chain if j.num_positions() != 1 or j.num_velocities() != 1]
         if bad:
             raise ValueError(f"the chain to '{frame_E.name()}' has joints with more than one degree "
@@ -152,16 +140,11 @@ class ArmKinematics:
         return x
 
     def pose(self, q: np.ndarray) -> RigidTransform:
-        self.plant.SetPositions(self.context, self.full(q))
-        return self.frame_E.CalcPoseInWorld(self.context)
+        return self.hand.pose(self.context, self.full(q))
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """6 × n: [ω; v] of E (about its origin, in W) per controlled joint velocity."""
-        self.plant.SetPositions(self.context, self.full(q))
-        world = self.plant.world_frame()
-        J = self.plant.CalcJacobianSpatialVelocity(
-            self.context, JacobianWrtVariable.kV, self.frame_E, np.zeros(3), world, world)
-        return J[:, self.v_index]
+        return self.hand.jacobian(self.context, self.full(q))[:, self.v_index]
 
     def cond(self, q: np.ndarray) -> float:
         s = np.linalg.svd(self.jacobian(q), compute_uv=False)
