@@ -2,9 +2,8 @@
 
 A xacro file is a program. Its ``${...}`` expressions are Python evaluated by xacro, and they
 can reach ``os.system`` (through ``python.vars`` / ``python.type``); expanding a file runs
-them with this process's rights. So :func:`expand` logs a one-line notice naming the file
-(once per file and process, logger ``qfb_drake.robot``: printed on stderr unless logging is
-configured otherwise) and the load summary notes it. No other model format executes anything.
+them with this process's rights. So :func:`expand` prints a one-line notice naming the file
+on stderr (once per file and process) and the load summary notes it. No other model format executes anything.
 :func:`is_xacro` says whether loading a model file expands xacro (also for a ``.urdf`` whose
 XML uses xacro, as some vendors ship).
 
@@ -21,16 +20,15 @@ are serialized by a lock.
 from __future__ import annotations
 
 import contextlib
-import logging
 import os
 import re
+import sys
 import tempfile
 import threading
 from pathlib import Path
 
 from qfb_drake.robot.packages import ModelFiles, local_packages
 
-_LOG = logging.getLogger("qfb_drake.robot")
 _LOCK = threading.Lock()
 _NOTICED: set[str] = set()
 _SNIFF_BYTES = 65536
@@ -58,12 +56,12 @@ def is_xacro(model) -> bool:
 
 
 def notice(path: Path) -> str:
-    """The one-line notice, logged once per file and process."""
+    """The one-line notice, printed on stderr once per file and process."""
     line = (f"qfb: expanding xacro file {path}: xacro runs the Python in its ${{...}} "
             "expressions with your rights; load only files you trust")
     if str(path) not in _NOTICED:
         _NOTICED.add(str(path))
-        _LOG.warning(line)
+        print(line, file=sys.stderr, flush=True)
     return line
 
 
