@@ -339,7 +339,11 @@ def test_parser_warnings_go_to_the_summary_not_the_terminal(tmp_path, capfd, cap
     assert sum("safety_controller" in w for w in warnings) == 6
     assert sum("friction" in w for w in warnings) == 6
     assert "12 parser warning(s) ignored (safety_controller x6, friction x6)" in arm.summary.line()
-    assert "safety_controller" not in capfd.readouterr().err and not caplog.records
+    # Only Drake's records matter: in a full suite, threads left by earlier tests (a dask
+    # Client's event loop) log at DEBUG while this test holds the root logger at DEBUG.
+    leaked = [r for r in caplog.records if r.name.split(".")[0] == "drake"
+              or "safety_controller" in r.getMessage() or "friction" in r.getMessage()]
+    assert "safety_controller" not in capfd.readouterr().err and not leaked, leaked
     np.testing.assert_array_equal(arm.damping, np.full(6, 0.2))  # kept in the plant, and said so
     assert any(n.startswith("joint damping in the model") for n in arm.summary.notes)
 
@@ -483,3 +487,86 @@ def test_the_replay_sends_converted_meshes_as_obj(tmp_path):
                     re.findall(r'fetch\("data:application/octet-binary;base64,([^"]*)"\)', html))
     formats = re.findall(rb"format\xa3(\w{3})", blob)  # msgpack: 'format', a 3-letter string
     assert formats.count(b"obj") == 7 and b"stl" not in formats
+
+
+# ----------------------------------------------------------------------------- traits (issue 15)
+
+
+def test_a_urdf_that_is_really_xacro_is_expanded_with_the_notice(tmp_path, capfd):
+    """Some vendors ship xacro under a .urdf name: Drake alone finds no frames in it."""
+    text = arm_urdf().replace(
+        '<robot name="vendor_arm">',
+        '<robot name="vendor_arm" xmlns:xacro="http://www.ros.org/wiki/xacro">'
+        '<xacro:property name="wrist_effort" value="33"/>').replace('effort="20"', 'effort="${wrist_effort}"')
+    urdf = write(tmp_path / "arm.urdf", text)
+    plant, arm = loaded(urdf)
+    assert f"qfb: expanding xacro file {urdf}" in capfd.readouterr().err
+    assert arm.effort_limit[5] == 33.0  # the property, expanded
+    plain, _ = loaded(write(tmp_path / "plain" / "arm.urdf", arm_urdf()))
+    assert pose(plant, "tool0", Q0).IsNearlyEqualTo(pose(plain, "tool0", Q0), 1e-14)
+
+
+def test_a_fixed_joint_with_a_mimic_loads(tmp_path):
+    """Drake refuses a 0-DOF joint that mimics another; a fixed joint does not move anyway."""
+    text = arm_urdf().replace('<child link="tool0"/>', '<child link="tool0"/><mimic joint="joint6"/>')
+    plant, arm = loaded(write(tmp_path / "arm.urdf", text))
+    assert "dropped <mimic> of fixed joint(s) tool0_joint (a fixed joint does not move)" in arm.summary.notes
+    plain, _ = loaded(write(tmp_path / "plain" / "arm.urdf", arm_urdf()))
+    assert pose(plant, "tool0", Q0).IsNearlyEqualTo(pose(plain, "tool0", Q0), 1e-14)
+
+
+def five_joint_urdf() -> str:
+    """The arm without joint6: tool0 hangs from link5."""
+    text = arm_urdf()
+    text = re.sub(r'<link name="link6">.*?</link>', "", text)
+    text = re.sub(r'<joint name="joint6".*?</joint>', "", text)
+    return text.replace('<parent link="link6"/><child link="tool0"/>', '<parent link="link5"/><child link="tool0"/>')
+
+
+def test_a_five_joint_arm_is_refused_without_advice_that_cannot_help(tmp_path):
+    with pytest.raises(ValueError) as error:
+        loaded(write(tmp_path / "arm.urdf", five_joint_urdf()))
+    message = str(error.value)
+    assert "has 5 controlled joint(s)" in message and "no frame of the model has that many (5 at most)" in message
+    assert "further out" not in message
+
+
+def test_a_frame_short_of_the_hand_names_the_frames_further_out(tmp_path):
+    with pytest.raises(ValueError, match=r"'link3' has 3 controlled joint.*further out, e\.g\. \['link6', 'tool0'\]"):
+        loaded(write(tmp_path / "arm.urdf", arm_urdf()), ee_frame="link3")
+
+
+def test_qfb_arms_describes_any_model_file(tmp_path, capsys):
+    from qfb_drake.apps.cli import main
+
+    urdf = write(tmp_path / "arm.urdf", arm_urdf(gripper=True))
+    assert main(["arms", str(urdf)]) == 0
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    for joint, _, _, _, _, lo, up, _, velocity in CHAIN:  # the file's own numbers, in deg
+        line = next(x for x in lines if x.strip().startswith(joint + " "))
+        assert f"[{np.degrees(lo):8.1f}, {np.degrees(up):8.1f}] deg" in line
+        assert f"|v| ≤ {np.degrees(velocity):.1f} deg/s" in line
+    finger = next(x for x in lines if x.strip().startswith("finger_left "))
+    assert "prismatic" in finger and "[   0.000,    0.040] m" in finger
+    assert "hand frame: tool0 (on body tool0)" in out
+    assert f"controls {list(JOINTS)}" in out and "finger_left = 0, finger_right = 0.001" in out
+
+
+def test_qfb_arms_lists_candidates_or_says_the_chain_is_too_short(tmp_path, capsys):
+    from qfb_drake.apps.cli import main
+
+    camera = ('<link name="camera"/><joint name="camera_joint" type="fixed"><parent link="link6"/>'
+              '<child link="camera"/><origin xyz="0 0.05 0"/></joint>')
+    two_tools = write(tmp_path / "two" / "arm.urdf", arm_urdf().replace("</robot>", camera + "</robot>"))
+    assert main(["arms", str(two_tools)]) == 0
+    out = capsys.readouterr().out
+    assert "hand frame: none suggested; candidates at the end of the serial chain ['camera', 'link6', 'tool0']" in out
+    short = write(tmp_path / "five" / "arm.urdf", five_joint_urdf())
+    assert main(["arms", str(short)]) == 0
+    out = capsys.readouterr().out
+    assert "the serial chain has 5 movable joint(s)" in out and "cannot be used with hand frame tool0" in out
+    stl_meshes(tmp_path / "sdf" / "meshes", ["base_link"] + [f"link{i}" for i in range(1, 7)])
+    sdf = write(tmp_path / "sdf" / "arm.sdf", arm_sdf("meshes"))  # tool0 is an SDF <frame> on link6
+    assert main(["arms", str(sdf)]) == 0
+    assert "hand frame: tool0 (on body link6)" in capsys.readouterr().out

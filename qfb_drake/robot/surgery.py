@@ -177,10 +177,10 @@ class Surgery:
         locked = set(self.options.locked_joints)
         inboard = inboard_joints(self.plant)
         reach = {}
-        for index in self.plant.GetFrameIndices(self.model):
-            frame = self.plant.get_frame(index)
+        for name in self.frame_names():
+            frame = self.plant.GetFrameByName(name, self.model)
             chain = chain_to_world(self.plant, frame.body(), inboard)
-            reach[frame.name()] = sum(1 for j in chain if j.num_velocities() > 0 and j.name() not in locked)
+            reach[name] = sum(1 for j in chain if j.num_velocities() > 0 and j.name() not in locked)
         further = sorted(n for n, k in reach.items() if k >= MIN_CONTROLLED_JOINTS)
         head = (f"arm model {self.url}: the chain from '{root}' to the EE frame '{ee}' has "
                 f"{len(controlled)} controlled joint(s) {controlled}; the laws need at least "
