@@ -180,7 +180,7 @@ def model_path(url: str, package_map, explicit: dict) -> Path:
     """The model file of ``url`` (a ``package://``/``file://`` URL or a path), with the package
     map filled for it (:func:`qfb_drake.robot.packages.populate`)."""
     if url.startswith(("package://", "file://")):
-        packages.populate(package_map, Path.cwd(), explicit, environment_first=True)
+        packages.populate(package_map, None, explicit)
         try:
             path = Path(package_map.ResolveUrl(url)).resolve()
         except RuntimeError as error:
@@ -191,13 +191,13 @@ def model_path(url: str, package_map, explicit: dict) -> Path:
                            f"AMENT_PREFIX_PATH names it; give its folder with the 'packages' field "
                            f"(--package {name}=PATH)")
             raise ValueError(f"could not load arm model {url!r}: {message}") from None
-        packages.populate(package_map, path.parent, {}, environment_first=False)
+        packages.populate(package_map, path.parent, {})
     elif "://" in url:
         raise ValueError(f"could not load arm model {url!r}: only package:// and file:// URLs "
                          "and file paths are supported")
     else:  # the model's own package (beside or above it) before the environment's
         path = Path(url).expanduser().resolve()
-        packages.populate(package_map, path.parent, explicit, environment_first=False)
+        packages.populate(package_map, path.parent, explicit)
     if not path.is_file():
         raise ValueError(f"could not load arm model {url!r}: file {path} does not exist")
     if path.name.lower().endswith(".dmd.yaml"):

@@ -33,13 +33,13 @@ from qfb_drake.robot.file_access import OutsideRoots, Roots
 _REMOTE_DEFAULTS = frozenset({"drake_models"})
 
 
-def populate(package_map: PackageMap, model_dir: Path, explicit: dict, environment_first: bool) -> None:
-    """Fill ``package_map`` (module docstring). ``environment_first``: the environment before
-    the package.xml files above the model (for a model given as a ``package://`` URL)."""
+def populate(package_map: PackageMap, model_dir: Path | None, explicit: dict) -> None:
+    """Fill ``package_map`` (module docstring): ``explicit``, the package.xml files above
+    ``model_dir`` (None: not known yet, a model given as a ``package://`` URL), the environment."""
     _add_explicit(package_map, explicit or {})
-    steps = [lambda: _add_above(package_map, model_dir), lambda: _add_environment(package_map)]
-    for step in reversed(steps) if environment_first else steps:
-        step()
+    if model_dir is not None:
+        _add_above(package_map, model_dir)
+    _add_environment(package_map)
 
 
 def environment_packages() -> tuple:
