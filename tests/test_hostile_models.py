@@ -313,3 +313,19 @@ def test_the_cli_prints_the_xacro_notice_once_per_file(tmp_path, capfd):
     assert main(["arms", str(path)]) == 0
     err = capfd.readouterr().err
     assert err.count(f"expanding xacro file {path}") == 1, err
+
+
+def test_an_sdf_include_and_an_sdf_texture_outside_the_package_are_refused(tmp_path):
+    from test_vendor_models import arm_sdf, stl_meshes
+
+    stl_meshes(tmp_path / "model" / "meshes", ["base_link"] + [f"link{i}" for i in range(1, 7)])
+    target = tmp_path / "secret.png"
+    target.write_bytes(b"\x89PNG\r\n\x1a\n")
+    text = arm_sdf("meshes")
+    textured = text.replace('<visual name="v">', f'<visual name="v"><material><pbr><metal><albedo_map>'
+                                                 f'../{target.name}</albedo_map></metal></pbr></material>', 1)
+    with pytest.raises(ValueError, match=rf"texture ../secret.png resolves to {re.escape(str(target))}"):
+        load(write(tmp_path / "model" / "arm.sdf", textured))
+    included = text.replace("</model>", "<include><uri>model://elsewhere</uri></include></model>")
+    with pytest.raises(ValueError, match=r"SDF <include> of 'model://elsewhere' is not supported"):
+        load(write(tmp_path / "model" / "included.sdf", included))

@@ -7,9 +7,10 @@ refuses a 0-DOF joint that mimics), resolves every visual mesh and texture throu
 :class:`~qfb_drake.robot.packages.ModelFiles` (confined to the model's roots; a reference
 outside them is refused, an unknown package or a missing file drops that visual with a note),
 converts meshes meshcat cannot draw to OBJ (:mod:`qfb_drake.robot.meshes`), rewrites their
-URIs to absolute ``file://`` ones (a copy parsed from a string cannot resolve relative paths),
+URIs (and those of textures) to absolute ``file://`` ones (a copy parsed from a string cannot resolve relative paths),
 renames a ``<material>`` defined again with another colour, and reads the ``<limit effort>``
-and ``<mimic>`` values Drake does not keep. :func:`check_mjcf` confines an MJCF file's file
+and ``<mimic>`` values Drake does not keep. An SDF ``<include>`` is refused (what it pulls in
+could not be checked). :func:`check_mjcf` confines an MJCF file's file
 references the same way (Drake parses MJCF as it is).
 """
 
@@ -61,14 +62,19 @@ def process(text: str, source: str, files: ModelFiles, kind: str) -> Description
         if joint.get("type") in _FREE_JOINTS:
             raise free_joint_error(source, joint.get("name"), joint.get("type"),
                                    _link_of(joint, "parent"), _link_of(joint, "child"))
+    for include in root.iter("include") if kind == "sdf" else ():
+        raise ValueError(f"could not load arm model {source}: SDF <include> of "
+                         f"{(include.findtext('uri') or '').strip()!r} is not supported (what it pulls in "
+                         "cannot be checked before Drake parses it): merge the included model into the file")
     checked = structure.read(root, kind, source)
     parents = {child: parent for parent in root.iter() for child in parent}
     notes = _drop_collisions(root, parents)
     notes += _drop_fixed_mimics(root) if kind == "urdf" else []
     notes += _visual_meshes(root, parents, files, kind)
     if kind == "sdf":
+        notes += _textures(root, files, kind)
         return DescriptionCopy(ET.tostring(root, encoding="unicode"), notes, _sdf_efforts(root), {}, checked)
-    notes += _textures(root, files) + _rename_materials(root)
+    notes += _textures(root, files, kind) + _rename_materials(root)
     efforts, mimics = _urdf_joint_values(root, source)
     return DescriptionCopy(ET.tostring(root, encoding="unicode"), notes, efforts, mimics, checked)
 
@@ -132,21 +138,31 @@ def _visual_meshes(root: ET.Element, parents: dict, files: ModelFiles, kind: str
     return notes
 
 
-def _textures(root: ET.Element, files: ModelFiles) -> list[str]:
-    """URDF ``<material><texture filename=...>``: resolved, confined, made absolute."""
+_SDF_MAPS = frozenset({"albedo_map", "diffuse_map", "normal_map", "roughness_map", "metalness_map",
+                       "ambient_occlusion_map", "emissive_map", "light_map"})
+
+
+def _texture_refs(root: ET.Element, kind: str):
+    """(uri, set) of each texture file reference: URDF ``<texture filename>``, SDF ``*_map``."""
+    for element in root.iter():
+        if kind == "urdf" and element.tag == "texture" and element.get("filename"):
+            yield element.get("filename"), lambda value, e=element: e.set("filename", value)
+        elif kind == "sdf" and str(element.tag).rsplit("}", 1)[-1].split(":")[-1] in _SDF_MAPS \
+                and (element.text or "").strip():
+            yield element.text.strip(), lambda value, e=element: setattr(e, "text", value)
+
+
+def _textures(root: ET.Element, files: ModelFiles, kind: str) -> list[str]:
+    """Texture files: resolved, confined (outside the roots: refused), made absolute."""
     dropped = []
-    for texture in root.iter("texture"):
-        uri = texture.get("filename")
-        if not uri:
-            continue
+    for uri, set_uri in list(_texture_refs(root, kind)):
         try:
-            texture.set("filename", files.resolve(uri, "texture").resolve().as_uri())
+            set_uri(files.resolve(uri, "texture").resolve().as_uri())
         except OutsideRoots:
             raise
         except ValueError as error:
-            del texture.attrib["filename"]
             dropped.append(f"{uri} ({error})")
-    return [f"{len(dropped)} texture(s) not shown: " + "; ".join(dropped)] if dropped else []
+    return [f"{len(dropped)} texture(s) not found: " + "; ".join(dropped)] if dropped else []
 
 
 def _material_signature(element: ET.Element) -> tuple:
