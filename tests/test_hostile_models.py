@@ -329,3 +329,13 @@ def test_an_sdf_include_and_an_sdf_texture_outside_the_package_are_refused(tmp_p
     included = text.replace("</model>", "<include><uri>model://elsewhere</uri></include></model>")
     with pytest.raises(ValueError, match=r"SDF <include> of 'model://elsewhere' is not supported"):
         load(write(tmp_path / "model" / "included.sdf", included))
+
+
+def test_an_sdf_link_without_inertial_has_sdf_s_default_mass_for_computed_torque(tmp_path):
+    """SDF's default <inertial> is mass 1 (URDF's is none): link6 moves mass without one."""
+    from test_vendor_models import arm_sdf, stl_meshes
+
+    stl_meshes(tmp_path / "meshes", ["base_link"] + [f"link{i}" for i in range(1, 7)])
+    text = re.sub(r'(<link name="link6">.*?)<inertial>.*?</inertial>', r"\1", arm_sdf("meshes"))
+    plant, arm = load(write(tmp_path / "arm.sdf", text), dynamics=True)
+    assert arm.joint_names == JOINTS and plant.GetBodyByName("link6").default_mass() == 1.0

@@ -165,9 +165,12 @@ def _read_sdf(root: ET.Element, source: str) -> Structure:
     structure = Structure(source, links, {})
     for link in model.findall("link"):
         inertial = link.find("inertial")
-        if inertial is not None:  # SDF's default inertial (mass 1) applies otherwise
-            moments = {k: inertial.findtext(f"inertia/{k}") for k in _MOMENTS}
-            _inertial(link.get("name", ""), inertial.findtext("mass"), moments, structure)
+        mass = inertial.findtext("mass") if inertial is not None else None
+        if mass is None:  # SDF's default inertial: mass 1, unit inertia
+            structure.masses[link.get("name", "")] = 1.0
+            continue
+        moments = {k: inertial.findtext(f"inertia/{k}") for k in _MOMENTS}
+        _inertial(link.get("name", ""), mass, moments, structure)
     for joint in model.findall("joint"):
         name, kind = joint.get("name", ""), joint.get("type", "")
         structure.joints[name] = Joint(name, kind, (joint.findtext("parent") or "").strip(),
