@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import functools
 import os
+import threading
 from pathlib import Path, PurePosixPath
 from urllib.parse import unquote, urlparse
 
@@ -29,6 +30,9 @@ from pydrake.multibody.parsing import PackageMap
 
 from qfb_drake.robot.file_access import OutsideRoots, Roots
 
+#: Held while the package environment is read, and by a xacro expansion, which points
+#: AMENT_PREFIX_PATH at a scratch prefix for its duration (:mod:`qfb_drake.robot.xacro_files`).
+ENVIRONMENT_LOCK = threading.Lock()
 #: Packages of Drake's default map that are fetched from the network on first use.
 _REMOTE_DEFAULTS = frozenset({"drake_models"})
 
@@ -44,7 +48,8 @@ def populate(package_map: PackageMap, model_dir: Path | None, explicit: dict) ->
 
 def environment_packages() -> tuple:
     """(name, folder) pairs of ROS_PACKAGE_PATH and AMENT_PREFIX_PATH, first first."""
-    return _environment(os.environ.get("ROS_PACKAGE_PATH", ""), os.environ.get("AMENT_PREFIX_PATH", ""))
+    with ENVIRONMENT_LOCK:  # not while a xacro expansion points AMENT_PREFIX_PATH elsewhere
+        return _environment(os.environ.get("ROS_PACKAGE_PATH", ""), os.environ.get("AMENT_PREFIX_PATH", ""))
 
 
 def package_name(package_xml: Path) -> str | None:

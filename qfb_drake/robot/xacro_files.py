@@ -13,8 +13,8 @@ variable points at a scratch prefix whose ament index lists exactly the packages
 model's package map (``share/<pkg>`` a link to the package's folder), so ``$(find)`` and
 ``package://`` agree; the scratch paths are replaced by the packages' folders in the result.
 Every file xacro included must lie inside the model's roots
-(:class:`~qfb_drake.robot.file_access.Roots`). xacro keeps module-level state, so expansions
-are serialized by a lock.
+(:class:`~qfb_drake.robot.file_access.Roots`). xacro keeps module-level state and the variable is
+process-wide, so expansions hold :data:`qfb_drake.robot.packages.ENVIRONMENT_LOCK`.
 """
 
 from __future__ import annotations
@@ -24,12 +24,10 @@ import os
 import re
 import sys
 import tempfile
-import threading
 from pathlib import Path
 
-from qfb_drake.robot.packages import ModelFiles, local_packages
+from qfb_drake.robot.packages import ENVIRONMENT_LOCK, ModelFiles, local_packages
 
-_LOCK = threading.Lock()
 _NOTICED: set[str] = set()
 _SNIFF_BYTES = 65536
 _PACKAGE_NAME = re.compile(r"[a-zA-Z0-9][a-zA-Z0-9_-]+")  # REP 127, as ament_index_python checks
@@ -70,7 +68,7 @@ def expand(path: Path, files: ModelFiles) -> str:
     import xacro
 
     notice(path)
-    with _LOCK, tempfile.TemporaryDirectory(prefix="qfb_ament_") as scratch:
+    with ENVIRONMENT_LOCK, tempfile.TemporaryDirectory(prefix="qfb_ament_") as scratch:
         share = Path(scratch) / "share"
         folders = _ament_prefix(share, files)
         try:
