@@ -183,7 +183,9 @@ def test_a_spike_between_log_samples_is_caught_by_the_monitor_not_the_log():
     phi = builder.AddSystem(ConstantVectorSource([0.0]))
     log = builder.AddSystem(VectorLogSink(3, 0.01))
     builder.Connect(e_p.get_output_port(), log.get_input_port())
-    health_log = HealthLog(builder, 1e-3, e_p.get_output_port(), phi.get_output_port())
+    telemetry = builder.AddSystem(ConstantVectorSource(np.zeros(len(TELEMETRY))))
+    health_log = HealthLog(builder, 1e-3, [e_p.get_output_port(), phi.get_output_port(),
+                                           telemetry.get_output_port()])
     diagram = builder.Build()
     simulator = Simulator(diagram)
     simulator.AdvanceTo(0.1)
@@ -241,9 +243,9 @@ def test_monitor_counts_a_wrist_flip_stepped_over_between_1ms_ticks():
     zero = builder.AddSystem(ConstantVectorSource(np.zeros(3)))
     phi = builder.AddSystem(ConstantVectorSource([0.0]))
     health_log = HealthLog(
-        builder, 1e-3, zero.get_output_port(), phi.get_output_port(),
-        estimated_state=source.get_output_port(),
-        inverse_telemetry=law.GetOutputPort("inverse_telemetry"), num_positions=6)
+        builder, 1e-3, [zero.get_output_port(), phi.get_output_port(),
+                        law.GetOutputPort("inverse_telemetry")],
+        estimated_state=source.get_output_port(), num_positions=6)
     assert health_log.logger.get_input_port().size() == 3 + 1 + 12 + len(TELEMETRY)  # no J
     diagram = builder.Build()
     simulator = Simulator(diagram)

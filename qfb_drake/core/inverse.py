@@ -87,7 +87,7 @@ class ResolvedInverse:
                  "_s")
 
     def __init__(self, J: np.ndarray, settings: InverseSettings):
-        if not np.all(np.isfinite(J)):
+        if not np.isfinite(J).all():
             raise NonFiniteSignalError("non-finite value in the hand Jacobian J")
         U, s, Vt = np.linalg.svd(J, full_matrices=False)
         self.J, self._U, self._s = J, U, s

@@ -559,9 +559,8 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         state_columns = named("q", hand.joint_names) + named("v", hand.joint_names)
     limits = None if free else JointLimits.from_plant(hand.plant)
     health_log = HealthLog(  # the per-tick health signals (qfb_drake.run.health_log)
-        builder, config.control_period, law.GetOutputPort("e_p_W"), error.GetOutputPort("phi"),
+        builder, config.control_period, law.health_signals(error),
         estimated_state=None if free else state_port,
-        inverse_telemetry=None if free else law.GetOutputPort("inverse_telemetry"),
         generalized_force=servo.get_output_port_generalized_force()
         if config.joint_level is JointLevel.COMPUTED_TORQUE else None,
         num_positions=0 if free else hand.plant.num_positions())

@@ -1,8 +1,10 @@
 """HealthLog: a run's health signals at every control tick, in one C++ VectorLogSink.
 
-``‖e_p‖``'s vector e_p (3), φ (1), and for an arm the joint state [q; v] (nq + nv), the law's
-``inverse_telemetry`` (6, :data:`qfb_drake.core.inverse.TELEMETRY`) and under computed torque
-the commanded generalized force τ (nv) go through one Multiplexer into a VectorLogSink that
+The law's signals e_p (3), φ (1) and ``inverse_telemetry`` (6,
+:data:`qfb_drake.core.inverse.TELEMETRY`; :meth:`qfb_drake.systems.law_base.LawSystem.health_signals`:
+one port of a fused law, three of a modular one), for an arm the joint state [q; v]
+(nq + nv), and under computed torque the commanded generalized force τ (nv) go through one
+Multiplexer into a VectorLogSink that
 publishes every control period (every integrator step in continuous time): no Python system
 is evaluated for health between ticks. :meth:`HealthLog.read` hands what was logged since the
 last read to :func:`qfb_drake.run.health_signals.fold_health` as :class:`TickSignals` and
@@ -21,13 +23,14 @@ from qfb_drake.run.health_signals import TickSignals
 class HealthLog:
     """The logger of a run's health signals and the layout of its rows (module docstring)."""
 
-    def __init__(self, builder, period: float, e_p_W, phi, estimated_state=None,
-                 inverse_telemetry=None, generalized_force=None, num_positions: int = 0):
-        ports = [("e_p", e_p_W), ("phi", phi)]
+    def __init__(self, builder, period: float, law_signals: list, estimated_state=None,
+                 generalized_force=None, num_positions: int = 0):
+        if sum(port.size() for port in law_signals) != 4 + len(TELEMETRY):
+            raise ValueError(f"the law's health signals must be e_p (3), phi (1) and "
+                             f"inverse_telemetry ({len(TELEMETRY)})")
+        ports = [(f"law{i}", port) for i, port in enumerate(law_signals)]
         if estimated_state is not None:
-            ports += [("x", estimated_state), ("telemetry", inverse_telemetry)]
-            if inverse_telemetry.size() != len(TELEMETRY):
-                raise ValueError(f"inverse_telemetry must have {len(TELEMETRY)} entries")
+            ports.append(("x", estimated_state))
         if generalized_force is not None:
             ports.append(("tau", generalized_force))
         sizes = [port.size() for _, port in ports]
@@ -49,10 +52,10 @@ class HealthLog:
         rows, t = log.data().T[:, None, :], log.sample_times().copy()
         log.Clear()
         c = self._columns
-        fields = dict(t=t, e_p=rows[..., c["e_p"]], phi=rows[..., c["phi"]][..., 0])
+        fields = dict(t=t, e_p=rows[..., 0:3], phi=rows[..., 3])
         if "x" in c:
             x = rows[..., c["x"]]
-            fields.update(q=x[..., :self._nq], v=x[..., self._nq:], telemetry=rows[..., c["telemetry"]])
+            fields.update(q=x[..., :self._nq], v=x[..., self._nq:], telemetry=rows[..., 4:4 + len(TELEMETRY)])
         if "tau" in c:
             fields["tau"] = rows[..., c["tau"]]
         return TickSignals(**fields)

@@ -119,47 +119,58 @@ class FusedResolvedMotion(LawSystem):
         if path is not None:
             self._task = self.DeclareNumericParameter(BasicVector(np.concatenate((
                 quat.require_unit(q_WD, "desired quaternion q_WD"), np.zeros(3)))))
-
-        if with_velocity:
-            self._input = self.DeclareVectorInputPort("estimated_state", nq + nv)
-        else:
-            self._input = self.DeclareVectorInputPort("position", nq)
-        prerequisites = {self._input.ticket(), self.all_parameters_ticket()}
-        if path is None:
-            self._X_WE_desired = self.DeclareAbstractInputPort(
-                "X_WE_desired", AbstractValue.Make(RigidTransform()))
-            self._q_WD_port = self.DeclareVectorInputPort("quaternion_desired", 4)
-            self._V_desired = self.DeclareVectorInputPort("V_WE_desired", 6)
-            desired = [self._X_WE_desired, self._q_WD_port, self._V_desired]
-            if needs_acceleration_desired:
-                self._A_desired = self.DeclareVectorInputPort("A_WE_desired", 6)
-                desired.append(self._A_desired)
-            prerequisites |= {p.ticket() for p in desired}
+        prerequisites = self._declare_inputs(path is None, needs_acceleration_desired)
+        self._declare_state(track_switches)
+        prerequisites |= {self.all_parameters_ticket(), self.all_state_ticket()}
         if path is not None or noise is not None:
             prerequisites.add(self.time_ticket())
-
-        # Discrete state, each part only when needed (module docstring).
-        self._memory = self._det = self._held = None
-        if needs_sign_memory(self._sign_policy, track_switches):
-            self._memory = self.DeclareDiscreteState(np.array((1.0, 0.0, 0.0, 0.0, 1.0, 0.0)))
-            self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
-        if not inverse.damped and nv == 6:
-            self._det = self.DeclareDiscreteState(1)
-        prerequisites.add(self.all_state_ticket())
-
         self._tick = self.DeclareCacheEntry(
             "tick",
             ValueProducer(allocate=lambda: AbstractValue.Make(_Tick(model.workspace())),
                           calc=self._calc_tick),
             prerequisites_of_calc=prerequisites,
         )
+        self._declare_outputs()
+
+    def _declare_inputs(self, desired_ports: bool, needs_acceleration_desired: bool) -> set:
+        """The joint-state input and, without a path inside, the desired motion's; returns
+        their tickets."""
+        nq, nv = self._nq, self._nv
+        if self._with_velocity:
+            self._input = self.DeclareVectorInputPort("estimated_state", nq + nv)
+        else:
+            self._input = self.DeclareVectorInputPort("position", nq)
+        ports = [self._input]
+        if desired_ports:
+            self._X_WE_desired = self.DeclareAbstractInputPort(
+                "X_WE_desired", AbstractValue.Make(RigidTransform()))
+            self._q_WD_port = self.DeclareVectorInputPort("quaternion_desired", 4)
+            self._V_desired = self.DeclareVectorInputPort("V_WE_desired", 6)
+            ports += [self._X_WE_desired, self._q_WD_port, self._V_desired]
+            if needs_acceleration_desired:
+                self._A_desired = self.DeclareVectorInputPort("A_WE_desired", 6)
+                ports.append(self._A_desired)
+        return {port.ticket() for port in ports}
+
+    def _declare_state(self, track_switches: bool) -> None:
+        """Discrete state, each part only when needed (module docstring): the sign memory and
+        the sign of det J (the held command is a subclass's, :meth:`_declare_held_command`)."""
+        self._memory = self._det = self._held = None
+        if needs_sign_memory(self._sign_policy, track_switches):
+            self._memory = self.DeclareDiscreteState(np.array((1.0, 0.0, 0.0, 0.0, 1.0, 0.0)))
+            self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+        if not self._settings.damped and self._nv == 6:
+            self._det = self.DeclareDiscreteState(1)
+
+    def _declare_outputs(self) -> None:
+        """Every output port reads the ``tick`` cache entry (the subclasses add the commands)."""
         tick = {self._tick.ticket()}
         self.DeclareAbstractOutputPort(
             "X_WE", lambda: AbstractValue.Make(RigidTransform()),
             lambda c, out: out.set_value(self._tick.Eval(c).sample.X_WE), prerequisites_of_calc=tick,
         )
         self.DeclareAbstractOutputPort(
-            "Jv_V_WE_W", lambda: AbstractValue.Make(np.zeros((6, nv))),
+            "Jv_V_WE_W", lambda: AbstractValue.Make(np.zeros((6, self._nv))),
             lambda c, out: out.set_value(self._tick.Eval(c).sample.Jv_V_WE_W), prerequisites_of_calc=tick,
         )
         outputs = [
@@ -174,9 +185,11 @@ class FusedResolvedMotion(LawSystem):
             ("e_p_W", 3, lambda t: t.e_p),
             ("h", 1, lambda t: (t.h,)),
             ("switch_count", 1, lambda t: (self._switches(t),)),
-            ("inverse_telemetry", len(TELEMETRY), lambda t: t.inverse.telemetry(self._telemetry_twist(t))),
+            ("inverse_telemetry", len(TELEMETRY), self._telemetry),
+            ("health_signals", 4 + len(TELEMETRY),
+             lambda t: (*t.e_p, f.error_angle(t.deta, t.dq_D), *self._telemetry(t))),
         ]
-        if with_velocity:
+        if self._with_velocity:
             outputs += [("V_WE_W", 6, lambda t: t.sample.V_WE_W),
                         ("AsBias_WE_W", 6, lambda t: t.sample.AsBias_WE_W)]
         for name, size, get in outputs:
@@ -185,6 +198,9 @@ class FusedResolvedMotion(LawSystem):
             "error_telemetry", sum(size for _, size in ERROR_TELEMETRY),
             self._calc_error_telemetry, prerequisites_of_calc=tick,
         )
+
+    def _telemetry(self, t: _Tick) -> tuple:
+        return t.inverse.telemetry(self._telemetry_twist(t))
 
     # -- for subclasses -------------------------------------------------------------------------
 
@@ -270,6 +286,10 @@ class FusedResolvedMotion(LawSystem):
         if self._held is None or self._held[0] != name:
             return None
         return self.GetOutputPort(f"{name}_held")
+
+    def health_signals(self, error=None) -> list:
+        """One port, ``health_signals``: [e_p; φ; inverse_telemetry] from the tick."""
+        return [self.GetOutputPort("health_signals")]
 
     def hold_current_command(self, context) -> None:
         """Set the held command to the command now (as a ZeroOrderHold's state is set)."""

@@ -12,6 +12,8 @@ And it answers what the diagram asks of a controller, so that ``build_diagram`` 
 * :meth:`held_command` — the output port of its command sampled every control period and held,
   when it holds its own command (else None: the diagram adds a ZeroOrderHold);
 * :meth:`hold_current_command` — set that held command to the command now (initialisation);
+* :meth:`health_signals` — the output ports whose entries, stacked, are the run-health signals
+  e_p (3), φ (1) and ``inverse_telemetry`` (6) of a tick (:mod:`qfb_drake.run.health_log`);
 * :meth:`nullspace_inputs` — the joint-state inputs its null-space terms read besides its hand
   kinematics (a modular law's ``position`` or ``estimated_state``; a fused law reads the joint
   state through its own kinematics input).
@@ -19,7 +21,8 @@ And it answers what the diagram asks of a controller, so that ``build_diagram`` 
 
 from __future__ import annotations
 
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem, NumericParameterIndex, ValueProducer
 
 from qfb_drake.core.gains import LawGains
 
@@ -36,12 +39,17 @@ class LawSystem(LeafSystem):
             raise TypeError(f"gains must be a qfb_drake.core.gains.LawGains; got {type(gains).__name__}")
         self._scalar_K0 = scalar_K0
         self._gains = self.DeclareNumericParameter(BasicVector(gains.to_vector()))
+        self._gains_value = self.DeclareCacheEntry(  # read once per change, not per tick
+            "gains", ValueProducer(allocate=lambda: AbstractValue.Make(gains),
+                                   calc=lambda c, value: value.set_value(LawGains.from_vector(
+                                       c.get_numeric_parameter(self._gains).value()))),
+            prerequisites_of_calc={self.numeric_parameter_ticket(NumericParameterIndex(self._gains))})
 
     # -- gains ------------------------------------------------------------------------------
 
     def gains(self, context) -> LawGains:
         """The gains in ``context`` (the law's own context)."""
-        return LawGains.from_vector(context.get_numeric_parameter(self._gains).value())
+        return self._gains_value.Eval(context)
 
     def set_gains(self, context, **changes) -> LawGains:
         """Change some gains in ``context``, in the friendly forms of :meth:`LawGains.make`
@@ -85,3 +93,9 @@ class LawSystem(LeafSystem):
     def nullspace_inputs(self) -> list:
         """The input ports of the null-space terms (module docstring); none by default."""
         return []
+
+    def health_signals(self, error) -> list:
+        """The ports of [e_p (3); φ (1); inverse_telemetry (6)] (module docstring): the law's
+        ``e_p_W`` and ``inverse_telemetry`` and ``error``'s ``phi`` (a QuaternionError)."""
+        return [self.GetOutputPort("e_p_W"), error.GetOutputPort("phi"),
+                self.GetOutputPort("inverse_telemetry")]
