@@ -1,6 +1,7 @@
 """Writing a run's results: logs as .npz and .csv, the configuration as YAML."""
 
 import csv
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +50,20 @@ def save_logs(result: SimulationResult, folder, stem: str) -> dict:
             f.write(yaml.safe_dump({"health": result.health.to_dict()}, sort_keys=False,
                                    allow_unicode=True))
     return files
+
+
+def record_files(record, files) -> None:
+    """Append to the run record ``record`` a ``files:`` block: the name, size and SHA-256 of
+    each of ``files`` (paths beside it), so that the record says exactly what it describes."""
+    listed = {}
+    for path in map(Path, files):
+        digest = hashlib.sha256()
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                digest.update(block)
+        listed[path.name] = {"bytes": path.stat().st_size, "sha256": digest.hexdigest()}
+    with open(record, "a") as f:
+        f.write(yaml.safe_dump({"files": listed}, sort_keys=False))
 
 
 def load_csv(path) -> dict[str, np.ndarray]:

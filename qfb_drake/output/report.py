@@ -139,6 +139,17 @@ def _health_section(health) -> list[str]:
     return body
 
 
+def as_written(data):
+    """A configuration's plain data as a user writes it: without the loader's ``_tag`` keys
+    (Drake's YAML marks a ``q0`` mapping ``!dict``; :func:`qfb_drake.run.config.from_dict`
+    reads the untagged mapping back the same)."""
+    if isinstance(data, dict):
+        return {k: as_written(v) for k, v in data.items() if k != "_tag"}
+    if isinstance(data, list):
+        return [as_written(v) for v in data]
+    return data
+
+
 def write_run_report(folder, result, stem: str, title: str, files: dict | None = None,
                      health=None, page: str = "index.html") -> Path:
     """Write the run's report page ``folder/page`` and return its path.
@@ -170,7 +181,7 @@ def write_run_report(folder, result, stem: str, title: str, files: dict | None =
     if figures:
         body += ["<h2>Figures</h2>"] + _figures(folder, figures)
     body += ["<h2>Configuration</h2>",
-             "<pre>" + html.escape(yaml.safe_dump(to_dict(result.config), sort_keys=False,
+             "<pre>" + html.escape(yaml.safe_dump(as_written(to_dict(result.config)), sort_keys=False,
                                                   allow_unicode=True)) + "</pre>"]
     listed = [f"<li><a href=\"{html.escape(_relative(folder, p))}\">{html.escape(Path(p).name)}</a>"
               f" ({html.escape(kind)})</li>" for kind, p in files.items()]
