@@ -192,9 +192,13 @@ def print_config(config: cfg.SimulationConfig) -> None:
 def _configure_run(p: argparse.ArgumentParser) -> None:
     add_config_arguments(p)
     out = p.add_argument_group("output and view")
-    out.add_argument("--out", default="results/run", help="output folder (default: results/run)")
+    out.add_argument("--out", default="results/run",
+                     help="output folder, checked writable and locked before the run; the files "
+                          "appear together when the run ends (default: results/run)")
     out.add_argument("--meshcat", action="store_true", help="watch live in meshcat (real time)")
-    out.add_argument("--host", default="localhost", help="live meshcat host (default: localhost)")
+    out.add_argument("--host", default="localhost",
+                     help="live meshcat host (default: localhost; any other is reachable from the "
+                          "network, with a warning)")
     out.add_argument("--port", type=int, help="live meshcat port (default: first free from 7000)")
     out.add_argument("--no-replay", action="store_true", help="do not write the meshcat replay")
     out.add_argument("--quiet", action="store_true", help="no progress output")
@@ -202,9 +206,22 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
                      help="exit 3 when the run completed with health warnings (a stopped run exits 1 anyway)")
 
 
+def start_view(host: str, port: int | None, controls: bool = False):
+    """A live Meshcat on ``host``:``port``; prints its address, and a warning when ``host`` is
+    not loopback (:func:`qfb_drake.output.replay.exposure_warning`)."""
+    from qfb_drake.output.replay import exposure_warning, start_meshcat
+
+    meshcat = start_meshcat(host, port)
+    warning = exposure_warning(host, meshcat.web_url(), controls)
+    if warning:
+        print(f"qfb: {warning}", file=sys.stderr)
+    return meshcat
+
+
 def _run(args) -> int:
+    from qfb_drake.output.publish import OutputFolder
+    from qfb_drake.output.replay import has_geometry
     from qfb_drake.output.run_folder import run_to_folder
-    from qfb_drake.output.replay import has_geometry, start_meshcat
 
     config = config_from_args(args)
     live = args.meshcat and has_geometry(config)
@@ -215,12 +232,13 @@ def _run(args) -> int:
     if args.print_config:
         print_config(config)
         return 0
-    meshcat = start_meshcat(args.host, args.port) if live else None
-    if meshcat is not None:
-        print(f"meshcat: open {meshcat.web_url()}", file=sys.stderr)
     title = f"{config.arm}: {config.law.value} law, e0 = {config.feedback.value}, {config.joint_level.value}"
-    result = run_to_folder(config, args.out, "run", title, meshcat=meshcat,
-                           replay=not args.no_replay, progress=not args.quiet)
+    with OutputFolder(args.out) as out:  # checked writable and locked before the run
+        meshcat = start_view(args.host, args.port) if live else None
+        if meshcat is not None:
+            print(f"meshcat: open {meshcat.web_url()}", file=sys.stderr)
+        result = run_to_folder(config, out, "run", title, meshcat=meshcat,
+                               replay=not args.no_replay, progress=not args.quiet)
     if len(result.t):
         final = (f"final ‖δq‖ = {result['dq_norm'][-1]:.3g}, "
                  f"‖e_p‖ = {np.linalg.norm(result.vectors('e_p')[-1]):.3g} m")
@@ -358,10 +376,18 @@ def _plugins() -> dict:
     return found
 
 
+class OneLineErrors(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one line naming the flag (for a bad choice,
+    with the allowed values) and where the flags are listed, not the whole usage."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: {message} (`{self.prog} --help` lists the flags)\n")
+
+
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The ``qfb`` parser. A plugin subcommand's module is imported only when ``command`` is it
     (its summary is listed without importing it)."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineErrors(
         prog="qfb", description="Yuan's quaternion-feedback control in Drake.",
         epilog="Without a subcommand, qfb runs `qfb run` (see `qfb run --help` for its flags).")
     parser.add_argument("--version", action="version",
@@ -400,6 +426,9 @@ def main(argv=None) -> int:
         return int(args.handler(args) or 0)
     except ValueError as e:  # bad input: named, before any simulation step
         print(f"qfb: invalid configuration: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # a folder or file that cannot be used: the message names it
+        print(f"qfb: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("qfb: interrupted", file=sys.stderr)

@@ -1,7 +1,8 @@
 """``qfb live``: steer the desired orientation with meshcat sliders and watch the feedback respond.
 
-Meshcat serves the arm on localhost with the task overlays (:mod:`qfb_drake.systems.task_overlay`) and these
-controls (Open Controls in the browser):
+Meshcat serves the arm on localhost with the task overlays (:mod:`qfb_drake.systems.task_overlay`)
+and these controls (Open Controls in the browser; with another ``--host`` whoever reaches the
+page can use them too, and a warning says so):
 
 * ``roll (deg)``, ``pitch (deg)``, ``yaw (deg)``: the desired orientation R_WD =
   RollPitchYaw(roll, pitch, yaw) (Drake's convention: R = Rz(yaw) Ry(pitch) Rx(roll));
@@ -164,7 +165,9 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
         parser.add_argument("--config", help="YAML file with SimulationConfig fields")
         parser.add_argument("--arm", help="registered arm name or a package:// URL / file path")
     if not any(a.dest == "host" for a in parser._actions):
-        parser.add_argument("--host", default="localhost", help="meshcat host (default localhost)")
+        parser.add_argument("--host", default="localhost",
+                            help="meshcat host (default localhost; any other lets whoever reaches "
+                                 "it move the sliders and press Stop, with a warning)")
     if not any(a.dest == "port" for a in parser._actions):
         parser.add_argument("--port", type=int, help="meshcat port (default: first free from 7000)")
     parser.add_argument("--step", type=float, default=0.05,
@@ -186,14 +189,14 @@ def _config(args) -> SimulationConfig:
 
 def run(args) -> int:
     """Serve the live view until Stop or Ctrl-C; 0 on a normal stop, 2 on a bad configuration."""
-    from qfb_drake.output.replay import start_meshcat
+    from qfb_drake.apps.cli import start_view
 
     if not (np.isfinite(args.step) and args.step > 0.0):
         print(f"qfb live: --step must be > 0; got {args.step}", file=sys.stderr)
         return 2
     try:
         config = _config(args)
-        meshcat = start_meshcat(args.host, args.port)
+        meshcat = start_view(args.host, args.port, controls=True)  # warns when not loopback
         view = LiveView(config, meshcat)
     except ValueError as e:
         print(f"qfb live: invalid configuration: {e}", file=sys.stderr)
@@ -219,7 +222,9 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="qfb live", description=__doc__.split("\n\n")[0])
+    from qfb_drake.apps.cli import OneLineErrors
+
+    parser = OneLineErrors(prog="qfb live", description=__doc__.split("\n\n")[0])
     configure_parser(parser)
     return run(parser.parse_args(argv))
 

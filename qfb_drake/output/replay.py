@@ -16,7 +16,9 @@ not one per run.
 """
 
 import contextlib
+import ipaddress
 import logging
+import socket
 import threading
 from pathlib import Path
 
@@ -33,6 +35,37 @@ def start_meshcat(host: str = "localhost", port: int | None = None) -> Meshcat:
     params.host = host
     params.port = port
     return Meshcat(params)
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` (a name or an address) is reachable from this machine only."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        pass
+    try:
+        found = socket.getaddrinfo(host, None)
+    except OSError:
+        return False
+    return bool(found) and all(ipaddress.ip_address(a[4][0].split("%")[0]).is_loopback for a in found)
+
+
+def exposure_warning(host: str, url: str, controls: bool) -> str | None:
+    """None for a loopback ``host``; else a warning saying who can reach the page at ``url``
+    and what they can do there (``controls``: the page has ``qfb live``'s sliders and Stop)."""
+    if is_loopback(host):
+        return None
+    every = host in ("", "0.0.0.0", "::")
+    where = "every network interface of this machine" if every else f"the network interface of {host}"
+    can = ("watch the arm, move the desired orientation, the gains and the feedback form, and "
+           "press Stop" if controls else "watch the run")
+    port = url.rsplit(":", 1)[-1].strip("/")
+    return (f"warning: meshcat listens on {where} (--host {host}): anyone who can reach this "
+            f"machine on port {port} can open {url} and {can}; meshcat has no password and no "
+            f"encryption. Keep --host localhost (the default) and watch from another machine "
+            f"through an SSH tunnel (ssh -L {port}:localhost:{port} THIS_MACHINE).")
 
 
 def has_geometry(config) -> bool:
