@@ -75,7 +75,7 @@ def test_store_refuses_another_spec_and_shrinking_draws_but_grows(tmp_path):
     with pytest.raises(ValueError, match="draws may only grow"):
         open_store(path, with_changes(spec, draws=2))
     with open_store(path, with_changes(spec, draws=5)) as store:
-        assert store.pending() == list(range(20))
+        assert list(store.pending()) == list(range(20)) and store.pending_count() == 20
     # Key order in YAML mappings does not matter; grid order (which numbers the cases) does.
     reordered = dict(_spec().source)
     reordered["base"] = dict(reversed(list(BASE.items())))
@@ -94,7 +94,7 @@ def test_a_done_run_is_never_overwritten_a_failed_one_is(tmp_path):
                      "t_converge": float("nan"), "total_rotation_deg": 1.5, "final_angle_deg": 2.0,
                      "switches": 0, "deta0": 0.5, "wall_s": 0.1, "executor": "diagram"})
         store.write({**base, "status": "done", "total_rotation_deg": 99.0})  # a duplicate: ignored
-        assert store.pending() == [0] + list(range(2, 12))
+        assert list(store.pending(block=5)) == [0] + list(range(2, 12)) and store.pending_count() == 11
     (record,) = read_records(path)
     assert record["total_rotation_deg"] == 1.5 and record["error"] is None
     columns = read_columns(path)

@@ -3,12 +3,14 @@
     qfb sweep run SPEC.yaml --store runs.sqlite [--workers N | --scheduler tcp://HOST:PORT]
     qfb sweep status runs.sqlite [--spec]
     qfb sweep export runs.sqlite [--out runs.csv] [--status done|failed|all]
-    qfb sweep report runs.sqlite [--out folder]
+    qfb sweep report runs.sqlite [--out folder]       (default folder: runs_report/)
 
 ``run`` resumes: rerun the same command after an interruption (Ctrl-C, a kill, a lost node)
 and only the runs not yet done are run. ``--workers N`` starts a local Dask cluster of N
 processes (default: the number of CPUs); ``--workers 0`` runs in this process;
-``--scheduler`` uses a running Dask cluster (docs/sweeps.md).
+``--scheduler`` uses a running Dask cluster (docs/sweeps.md). A store has one writer at a
+time: a second ``run`` on a store in use is refused. A damaged or foreign store, a file or
+folder that cannot be used, is an error naming it (exit 2).
 
 Subcommand module API (``qfb_drake.apps.cli`` wires it): :func:`configure_parser`, :func:`run`.
 """
@@ -18,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sqlite3
 import sys
 from pathlib import Path
 
@@ -30,7 +33,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--store", required=True, help="SQLite store to write (created if absent)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, default=None,
-                       help="local Dask worker processes (default: CPU count; 0: in this process)")
+                       help="local Dask worker processes (default: the CPUs this process may use; 0: in this process)")
     where.add_argument("--scheduler", help="address of a running Dask scheduler, tcp://HOST:PORT")
     p.add_argument("--draws", type=int, help="override the spec's draws per case")
     p.add_argument("--quiet", action="store_true", help="no progress output")
@@ -44,7 +47,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--status", choices=("done", "failed", "all"), default="all")
     p = actions.add_parser("report", help="per-case summary tables and figures from a store")
     p.add_argument("store")
-    p.add_argument("--out", help="folder (default: the store's folder)")
+    p.add_argument("--out", help="folder (default: <store name>_report beside the store)")
 
 
 def run(args) -> int:
@@ -54,9 +57,12 @@ def run(args) -> int:
     except ValueError as e:
         print(f"qfb sweep: {e}", file=sys.stderr)
         return 2
-    except (OSError, TimeoutError) as e:  # a scheduler that cannot be reached, a disk problem
+    except sqlite3.Error as e:  # a store damaged, or a disk that filled, while in use
+        print(f"qfb sweep: store {getattr(args, 'store', '')}: {type(e).__name__}: {e}", file=sys.stderr)
+        return 2
+    except (OSError, TimeoutError) as e:  # a folder or file that cannot be used, a scheduler not reached
         print(f"qfb sweep: {type(e).__name__}: {e}", file=sys.stderr)
-        return 1
+        return 2
     except KeyboardInterrupt:
         print("qfb sweep: interrupted; the store keeps every finished run, rerun to resume",
               file=sys.stderr)
@@ -72,11 +78,19 @@ def _run(args) -> int:
         if args.draws < 1:
             raise ValueError(f"--draws must be >= 1; got {args.draws}")
         spec = with_changes(spec, draws=args.draws)
-    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    workers = args.workers if args.workers is not None else usable_cpus()
     state = run_sweep(spec, args.store, workers=workers, scheduler=args.scheduler,
                       progress=not args.quiet)
     _print_status(state)
     return 0 if state["failed"] == 0 and state["pending"] == 0 else 1
+
+
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity mask where the OS has one; os.cpu_count()
+    counts the machine's, which may be many more than a container or a batch job is given)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
 
 
 def _print_status(state: dict) -> None:
@@ -114,11 +128,11 @@ def _export(args) -> int:
 
 
 def _report(args) -> int:
-    from qfb_drake.sweep.report import write_report
+    from qfb_drake.sweep.report import default_folder, write_report
     from qfb_drake.sweep.store import read_spec
 
     read_spec(args.store)
-    out = Path(args.out) if args.out else Path(args.store).parent
+    out = Path(args.out) if args.out else default_folder(args.store)
     print(write_report(args.store, out), end="")
     print(f"tables and figures in {out.resolve()}")
     return 0
@@ -129,7 +143,9 @@ _ACTIONS = {"run": _run, "status": _status, "export": _export, "report": _report
 
 def main(argv=None) -> int:
     """``python -m qfb_drake.apps.sweep ...`` (the same as ``qfb sweep ...``)."""
-    parser = argparse.ArgumentParser(prog="qfb sweep", description=__doc__.split("\n\n")[0])
+    from qfb_drake.apps.cli import OneLineErrors
+
+    parser = OneLineErrors(prog="qfb sweep", description=__doc__.split("\n\n")[0])
     configure_parser(parser)
     return run(parser.parse_args(argv))
 

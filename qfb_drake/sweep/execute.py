@@ -9,13 +9,21 @@ cuts them into tasks of ``chunk`` runs and executes them:
   (``LocalCluster(n_workers=N, processes=True, threads_per_worker=1)``);
 * ``scheduler = "tcp://HOST:PORT"``: a running ``dask.distributed`` cluster (docs/sweeps.md).
 
-Results stream back with ``as_completed`` and only this (client) process writes the store, one
-transaction per run. Each task is a pure function of the spec and its run indices
+The runs are planned and submitted in bounded batches: the store's pending runs are read block
+by block (:meth:`qfb_drake.sweep.store.Store.pending`), cut into tasks as they come
+(:func:`make_tasks` is a generator), and Dask holds at most :func:`window` tasks at a time,
+topped up as results return, so a sweep of 10⁷ runs starts its first runs at once and holds a
+bounded number of tasks in memory (client, scheduler and workers alike). Results stream back
+with ``as_completed`` and only this (client) process writes the store, one transaction per run. Each task is a pure function of the spec and its run indices
 (:func:`run_task`), so a task Dask reruns on another worker after a worker died gives the same
 records, and the store's primary key keeps one record per run. A task Dask gives up on
 (``KilledWorker``: its workers died ``distributed.scheduler.allowed-failures`` + 1 times) or that
 raised is recorded as ``failed`` with the reason and is run again by the next
-:func:`run_sweep` on the same store.
+:func:`run_sweep` on the same store. A run that raises anything at all — a ValueError, the
+``SystemExit`` pydrake raises for a failed Drake assertion (e.g. a joint's lower limit above its
+upper), any other ``BaseException`` but ``KeyboardInterrupt`` — is caught in the task
+(:func:`run_task`) and becomes a ``failed`` record with the reason, so it never ends the
+process or kills a Dask worker.
 
 Executors (the spec's ``executor``): ``diagram`` runs :func:`qfb_drake.run.simulate.simulate` per
 run (any arm, law, joint level, kinematics; the diagram is built anew for each run);
@@ -26,6 +34,7 @@ hand); ``auto`` takes ``batch`` when the batch stepper supports the spec.
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import sys
@@ -92,9 +101,16 @@ def run_diagram(spec: SweepSpec, index: int) -> dict:
                           quaternion_columns(result), result.completed, spec.tolerance_deg)
         record.update(status="done", completed=result.completed, message=result.message,
                       wall_s=wall, executor="diagram", **health_columns(result.health), **metrics)
-    except Exception as e:  # a run that cannot be set up or measured: failed, with the reason
-        record.update(status="failed", error=f"{type(e).__name__}: {e}")
+    except KeyboardInterrupt:
+        raise
+    except BaseException as e:  # noqa: BLE001 - anything a run raises (SystemExit included) fails it
+        record.update(status="failed", error=failure_reason(e))
     return record
+
+
+def failure_reason(error: BaseException) -> str:
+    """``Type: message`` of what a run raised (the store's ``error`` column)."""
+    return f"{type(error).__name__}: {error}"
 
 
 def run_task(spec_source: dict, indices: list[int], executor: str) -> list[dict]:
@@ -104,11 +120,16 @@ def run_task(spec_source: dict, indices: list[int], executor: str) -> list[dict]
     crash = os.environ.get(CRASH_INDEX_ENV)
     if crash is not None and int(crash) in indices:
         os.kill(os.getpid(), signal.SIGKILL)
-    if executor == "batch":
-        from qfb_drake.sweep import batch
+    if executor != "batch":
+        return [run_diagram(spec, i) for i in indices]
+    from qfb_drake.sweep import batch
 
+    try:
         return batch.run_batch(spec, indices)
-    return [run_diagram(spec, i) for i in indices]
+    except KeyboardInterrupt:
+        raise
+    except BaseException as e:  # noqa: BLE001 - as in run_diagram: the task's runs fail, with why
+        return [failed_record(spec, i, failure_reason(e)) for i in indices]
 
 
 _DIAGRAMS: dict = {}  # structure (YAML) -> BuiltDiagram, per worker process
@@ -143,17 +164,25 @@ class _Progress:
         sys.stderr.flush()
 
 
-def make_tasks(spec: SweepSpec, indices: list[int], executor: str) -> list[list[int]]:
-    """The runs cut into tasks of ``default_chunk`` runs; for the batch stepper each task holds
-    runs of one case (one array over runs per tick), for the diagram consecutive indices."""
+def make_tasks(spec: SweepSpec, indices, executor: str):
+    """The runs ``indices`` (any iterable, read once) cut into tasks of ``default_chunk`` runs,
+    yielded as they fill: for the diagram consecutive indices, for the batch stepper runs of one
+    case (one array over runs per tick; at most one unfilled task per case is held)."""
     size = default_chunk(spec, executor)
-    groups = [indices]
-    if executor == "batch":
-        by_case: dict[int, list[int]] = {}
-        for i in indices:
-            by_case.setdefault(spec.locate(i)[0], []).append(i)
-        groups = list(by_case.values())
-    return [g[i:i + size] for g in groups for i in range(0, len(g), size)]
+    filling: dict[int, list[int]] = {}
+    for i in indices:
+        key = spec.locate(i)[0] if executor == "batch" else 0
+        task = filling.setdefault(key, [])
+        task.append(i)
+        if len(task) == size:
+            yield filling.pop(key)
+    yield from filling.values()
+
+
+def window(threads: int) -> int:
+    """How many tasks Dask may hold at once: two per worker thread (one running, one waiting,
+    so no worker idles while the client writes), at least 4."""
+    return max(4, 2 * threads)
 
 
 def run_sweep(spec: SweepSpec, store_path, workers: int = 0, scheduler: str | None = None,
@@ -169,10 +198,10 @@ def run_sweep(spec: SweepSpec, store_path, workers: int = 0, scheduler: str | No
         raise ValueError(f"--workers must be >= 0; got {workers}")
     executor = resolve_executor(spec)
     with open_store(store_path, spec) as store:
-        pending = store.pending()
-        report = _Progress(len(pending), spec.n_runs - len(pending), progress)
-        tasks = make_tasks(spec, pending, executor)
-        if tasks:
+        count = store.pending_count()
+        report = _Progress(count, spec.n_runs - count, progress)
+        if count:
+            tasks = make_tasks(spec, store.pending(), executor)
             if client is None and scheduler is None and workers == 0:
                 _run_here(spec, tasks, executor, store, report)
             else:
@@ -182,15 +211,15 @@ def run_sweep(spec: SweepSpec, store_path, workers: int = 0, scheduler: str | No
 
 
 def _run_here(spec, tasks, executor, store, report) -> None:
-    for k, task in enumerate(tasks):
+    for task in tasks:
         records = run_task(spec.source, task, executor)
-        for record in records:  # after this task, the next one is in flight
-            store.write(record, running=0 if k + 1 == len(tasks) else len(tasks[k + 1]))
+        for k, record in enumerate(records):
+            store.write(record, running=len(records) - k - 1)
             report.update(record)
 
 
 def _run_dask(spec, tasks, executor, store, report, workers, scheduler, client) -> None:
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import Client, LocalCluster
 
     cluster = own_client = None
     try:
@@ -202,30 +231,50 @@ def _run_dask(spec, tasks, executor, store, report, workers, scheduler, client) 
                                        dashboard_address=None)
                 own_client = Client(cluster)
             client = own_client
-        prefix = f"qfb-sweep-{spec.digest()[:10]}-{executor}"
-        futures = {}
-        for task in tasks:
-            future = client.submit(run_task, spec.source, task, executor, pure=False,
-                                   key=f"{prefix}-{task[0]}-{len(task)}-{time.time_ns()}")
-            futures[future] = task
-        in_flight = sum(len(t) for t in tasks)
-        slots, asked = 0, 0.0
-        for future in as_completed(list(futures)):
-            if time.monotonic() - asked > 5.0:  # worker threads, i.e. runs that can run at once
-                slots, asked = sum(client.nthreads().values()), time.monotonic()
-            task = futures.pop(future)
-            try:
-                records = future.result()
-            except Exception as e:  # KilledWorker, or the task itself raised
-                reason = f"{type(e).__name__}: {e}"
-                records = [failed_record(spec, i, reason) for i in task]
-            future.release()
-            for record in records:
-                in_flight -= 1
-                store.write(record, running=min(in_flight, slots * len(task)))
-                report.update(record)
+        _stream(client, spec, tasks, executor, store, report)
     finally:
         if own_client is not None:
             own_client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _stream(client, spec, tasks, executor, store, report) -> None:
+    """Submit ``tasks`` (a generator) keeping at most :func:`window` of them on the cluster,
+    write each result as it returns, top up; on the way out (an interrupt) cancel the rest."""
+    from dask.distributed import as_completed
+
+    prefix = f"qfb-sweep-{spec.digest()[:10]}-{executor}"
+    futures: dict = {}
+    finished = as_completed()
+    threads, asked = 0, -math.inf
+
+    def top_up() -> None:
+        nonlocal threads, asked
+        if time.monotonic() - asked > 5.0:  # worker threads (a cluster may grow or shrink)
+            threads, asked = sum(client.nthreads().values()), time.monotonic()
+        while len(futures) < window(threads):
+            task = next(tasks, None)
+            if task is None:
+                return
+            future = client.submit(run_task, spec.source, task, executor, pure=False,
+                                   key=f"{prefix}-{task[0]}-{len(task)}-{time.time_ns()}")
+            futures[future] = task
+            finished.add(future)
+
+    try:
+        top_up()
+        for future in finished:
+            task = futures.pop(future)
+            try:
+                records = future.result()
+            except Exception as e:  # noqa: BLE001 - KilledWorker, or the task itself raised
+                records = [failed_record(spec, i, failure_reason(e)) for i in task]
+            future.release()
+            top_up()
+            running = sum(len(t) for t in futures.values())
+            for record in records:
+                store.write(record, running=running)
+                report.update(record)
+    finally:
+        client.cancel(list(futures))

@@ -1,7 +1,8 @@
 """Tables and figures from a sweep store: per-case summary, convergence times, rotation, basin.
 
 Everything here reads the store (:func:`qfb_drake.sweep.store.read_columns`), so a report can
-be made while a sweep runs, or long after, without the spec file.
+be made while a sweep runs, or long after, without the spec file. :func:`write_report` writes
+them all into one folder (by default :func:`default_folder`, one per store).
 
 * :func:`summarize` — per case: runs, failed, fraction converged by T, convergence-time median
   and 90th percentile, mean rotation travelled, the largest excess of rotation over the initial
@@ -25,6 +26,7 @@ import numpy as np  # noqa: E402
 
 from qfb_drake.output.analysis import write_table  # noqa: E402
 from qfb_drake.output.plots import save_figure  # noqa: E402
+from qfb_drake.output.publish import OutputFolder  # noqa: E402
 from qfb_drake.sweep.spec import SweepSpec  # noqa: E402
 from qfb_drake.sweep.store import read_columns, read_spec  # noqa: E402
 
@@ -135,9 +137,26 @@ def plot_basin(store_path, out) -> Path | None:
     return save_figure(fig, Path(out) / "basin.png", dpi=100)
 
 
+#: Every file :func:`write_report` may write (a later report replaces them all).
+REPORT_FILES = ("summary.csv", "summary.md", "convergence_times.png", "rotation.png", "basin.png")
+
+
+def default_folder(store_path) -> Path:
+    """Where a store's report goes by default: ``<store name>_report`` beside it, so two stores
+    in one folder keep their own reports."""
+    store_path = Path(store_path)
+    return store_path.with_name(f"{store_path.stem}_report")
+
+
 def write_report(store_path, out) -> str:
-    """Summary tables and every figure into ``out``; returns the summary markdown."""
-    text = write_summary(store_path, out)
-    plot_histograms(store_path, out)
-    plot_basin(store_path, out)
+    """Summary tables and every figure into ``out``, published together
+    (:class:`qfb_drake.output.publish.OutputFolder`: staged, ``summary.md`` last; a figure this
+    report does not draw, e.g. ``basin.png`` without a drawn initial error, is removed); returns
+    the summary markdown."""
+    with OutputFolder(out) as folder:
+        text = write_summary(store_path, folder.stage)
+        plot_histograms(store_path, folder.stage)
+        plot_basin(store_path, folder.stage)
+        names = sorted(p.name for p in folder.stage.iterdir())
+        folder.publish(names, "summary.md", owned=REPORT_FILES)
     return text

@@ -27,7 +27,8 @@ A spec file::
 
 Fields are SimulationConfig names; nested ones are dotted (``circle.radius``). A case is one
 point of ``cases × grid`` (``grid`` alone, or ``cases`` alone, or a single case when neither is
-given). Run ``index`` is ``draw × n_cases + case``, and everything about a run is a pure function
+given; ``cases: []`` is refused). A spec holds at most :data:`MAX_VALUES` values once its YAML
+aliases are expanded. Run ``index`` is ``draw × n_cases + case``, and everything about a run is a pure function
 of ``(seed, index)``: the case by ``index mod n_cases``, the random values by the draw
 ``index div n_cases`` — the same draw for every case (common random numbers: the cases are
 compared on the same initial errors). So results do not depend on the order, the number of
@@ -81,6 +82,37 @@ def uniform_initial_error(seed: int, draw: int) -> tuple[np.ndarray, float, bool
 
 def _fail(message: str):
     raise ValueError(f"sweep spec: {message}")
+
+
+#: The most values a spec may hold once its YAML aliases are expanded, the deepest nesting, and
+#: the most cases (cases × grid, each kept as a mapping).
+MAX_VALUES, MAX_DEPTH, MAX_CASES = 1_000_000, 64, 100_000
+
+
+def _check_size(data) -> None:
+    """Refuse a spec that is too large once expanded (a chain of YAML aliases, each repeating
+    the one before, is small as text and exponential as data: the hash would never finish), too
+    deeply nested, or that contains itself (an alias inside its own anchor)."""
+    count = 0
+    path: set[int] = set()
+
+    def visit(node, depth: int) -> None:
+        nonlocal count
+        count += 1
+        if count > MAX_VALUES:
+            _fail(f"more than {MAX_VALUES:,} values once its YAML aliases are expanded")
+        if not isinstance(node, (dict, list)):
+            return
+        if depth > MAX_DEPTH:
+            _fail(f"nested deeper than {MAX_DEPTH} levels")
+        if id(node) in path:
+            _fail("contains itself (a YAML alias inside its own anchor)")
+        path.add(id(node))
+        for child in (node.values() if isinstance(node, dict) else node):
+            visit(child, depth + 1)
+        path.discard(id(node))
+
+    visit(data, 0)
 
 
 def _set_field(data: dict, name: str, value) -> None:
@@ -238,6 +270,7 @@ def from_dict(data: dict) -> SweepSpec:
     """A checked SweepSpec from plain data (ValueError naming the key on bad input)."""
     if not isinstance(data, dict):
         _fail(f"must be a mapping; got {type(data).__name__}")
+    _check_size(data)
     unknown = sorted(set(data) - set(_KEYS))
     if unknown:
         _fail(f"unknown key(s) {', '.join(unknown)}; known: {', '.join(_KEYS)}")
@@ -252,9 +285,13 @@ def from_dict(data: dict) -> SweepSpec:
     base = data.get("base", {}) or {}
     if not isinstance(base, dict):
         _fail(f"'base' must be a mapping of SimulationConfig fields; got {base!r}")
-    cases = data.get("cases") or [{}]
+    cases = data.get("cases")
+    if cases is None:
+        cases = [{}]
     if not isinstance(cases, list) or not all(isinstance(c, dict) for c in cases):
         _fail(f"'cases' must be a list of mappings of fields; got {cases!r}")
+    if not cases:
+        _fail("'cases' is empty: list at least one case, or leave 'cases' out for a single case")
     grid = data.get("grid") or {}
     if not isinstance(grid, dict):
         _fail(f"'grid' must map fields to lists of values; got {grid!r}")
@@ -273,6 +310,10 @@ def from_dict(data: dict) -> SweepSpec:
             initial_error = True
         else:
             distributions.append(_distribution(k, v))
+    n_cases = len(cases) * math.prod(len(v) for v in grid.values())
+    if n_cases > MAX_CASES:
+        _fail(f"{n_cases:,} cases (cases × grid) is more than {MAX_CASES:,}; draw the field at "
+              "random instead, or split the sweep")
     case_fields = list(dict.fromkeys(k for c in cases for k in c))
     varied = tuple(case_fields + [k for k in grid if k not in case_fields])
     expanded = []

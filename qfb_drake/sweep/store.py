@@ -9,10 +9,19 @@ r"""The sweep store: one SQLite file (standard library), one row per run, nothin
 * **No duplicates.** The run index is the primary key. A run recorded as ``done`` is never
   written again; a ``failed`` one (its task raised, or Dask gave up on it) is replaced when it
   is redone.
-* **One spec per store.** The ``meta`` table holds the spec (as JSON) and its hash
-  (:meth:`SweepSpec.digest`); opening the store with a different spec raises ValueError with
-  a message. ``draws`` may grow (the new runs are appended).
-* **One writer.** Only the sweep's client process writes; workers return records.
+* **One spec, one model, one code per store.** The ``meta`` table holds the spec (as JSON),
+  its hash (:meth:`SweepSpec.digest`) and its identity (:func:`qfb_drake.sweep.identity.identity`:
+  the versions, the code's hash, the model files' hashes); opening the store with a different
+  spec, or after a model file or the code changed, raises ValueError naming what changed.
+  ``draws`` may grow (the new runs are appended).
+* **One writer.** Only the sweep's client process writes; workers return records. An open
+  :class:`Store` holds ``fcntl.flock`` on ``<store>.lock``: a second ``qfb sweep run`` on a store
+  in use is refused (never runs anything twice), and the kernel drops the lock when its process
+  dies, so a killed writer never blocks the next.
+* **Refused, not repaired.** A file that is not a sweep store (another SQLite database, any
+  other file, a damaged store) is refused with ValueError naming it, and left untouched.
+* **Bounded.** The runs not yet done are read block by block (:meth:`Store.pending`), never
+  all at once: a store of 10⁷ runs plans in constant memory.
 
 Columns: ``idx`` (primary key), ``case_index``, ``draw``, ``status`` (``done``/``failed``),
 ``error`` (why a run failed), the varied values (:meth:`SweepSpec.varied_values`), ``completed``
@@ -27,6 +36,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import fcntl
 import json
 import math
 import os
@@ -37,6 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
+from qfb_drake.sweep.identity import changes, identity
 from qfb_drake.sweep.metrics import METRICS
 from qfb_drake.sweep.spec import INITIAL_ERROR_COLUMNS, SweepSpec, column_name, from_dict
 
@@ -90,10 +101,11 @@ def _plain(value):
 class Store:
     """An open sweep store (module docstring). Use :func:`open_store`."""
 
-    def __init__(self, path, spec: SweepSpec, connection: sqlite3.Connection):
+    def __init__(self, path, spec: SweepSpec, connection: sqlite3.Connection, lock: int):
         self.path = Path(path)
         self.spec = spec
         self._db = connection
+        self._lock = lock
         self.columns = [name for name, _ in record_columns(spec)]
         placeholders = ", ".join("?" for _ in self.columns)
         updates = ", ".join(f'"{c}" = excluded."{c}"' for c in self.columns if c != "idx")
@@ -103,6 +115,7 @@ class Store:
 
     def close(self) -> None:
         self._db.close()
+        os.close(self._lock)  # releases the writer's flock
 
     def __enter__(self):
         return self
@@ -110,14 +123,20 @@ class Store:
     def __exit__(self, *exc):
         self.close()
 
-    def done_indices(self) -> set[int]:
-        """Indices recorded as done."""
-        return {row[0] for row in self._db.execute("SELECT idx FROM runs WHERE status = 'done'")}
+    def pending_count(self) -> int:
+        """How many planned runs are not done (never run, or failed)."""
+        (done,) = self._db.execute("SELECT COUNT(*) FROM runs WHERE status = 'done' AND idx < ?",
+                                   (self.spec.n_runs,)).fetchone()
+        return self.spec.n_runs - done
 
-    def pending(self) -> list[int]:
-        """Planned runs not done (never run, or failed), in index order."""
-        done = self.done_indices()
-        return [i for i in range(self.spec.n_runs) if i not in done]
+    def pending(self, block: int = 1 << 16):
+        """The planned runs not done, in index order, as an iterator that reads the store one
+        ``block`` of indices at a time (memory bounded by the block, not by the sweep)."""
+        for start in range(0, self.spec.n_runs, block):
+            stop = min(start + block, self.spec.n_runs)
+            done = {row[0] for row in self._db.execute(
+                "SELECT idx FROM runs WHERE status = 'done' AND idx >= ? AND idx < ?", (start, stop))}
+            yield from (i for i in range(start, stop) if i not in done)
 
     def write(self, record: dict, running: int | None = None) -> None:
         """Record one finished run in its own transaction (a done run is never overwritten).
@@ -163,41 +182,126 @@ def _connect(path: Path) -> sqlite3.Connection:
     return db
 
 
+SCHEMA = "2"  # 2: the identity (model files, code) is kept and checked
+
+
+def _writer_lock(path: Path, create: bool = True) -> int | None:
+    """Take ``<store>.lock`` for this process (module docstring); ValueError if another process
+    holds it. ``create=False``: None when there is no lock file (so no writer)."""
+    lock = Path(f"{path}.lock")
+    try:
+        fd = os.open(lock, os.O_RDWR | os.O_CLOEXEC | (os.O_CREAT if create else 0), 0o644)
+    except FileNotFoundError:
+        if not create:
+            return None
+        raise ValueError(f"sweep store {path}: its folder does not exist") from None
+    except OSError as e:
+        raise ValueError(f"sweep store {path}: cannot create its lock file {lock}: {e.strerror or e}") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        try:
+            writer = json.loads(_read_meta(path).get("writer") or "{}")
+        except ValueError:  # the other writer is creating the store
+            writer = {}
+        who = " (pid {pid} on {host})".format(**writer) if "pid" in writer else ""
+        raise ValueError(f"sweep store {path} is in use by another `qfb sweep run`{who}; a store has one "
+                         "writer at a time: wait for it to end (`qfb sweep status` shows its progress)"
+                         ) from None
+    return fd
+
+
+def _read_meta(path: Path) -> dict:
+    """The store's meta table, read only; ValueError if ``path`` is not a sweep store."""
+    if not path.exists():
+        raise ValueError(f"sweep store {path} does not exist")
+    try:
+        db = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=30.0)
+        try:
+            meta = dict(db.execute("SELECT key, value FROM meta"))
+        finally:
+            db.close()
+    except sqlite3.DatabaseError as e:
+        raise ValueError(f"{path} is not a sweep store, or is damaged: {e}") from None
+    if not {"digest", "spec", "draws"} <= set(meta):
+        raise ValueError(f"{path} is not a sweep store: its meta table lacks the spec")
+    return meta
+
+
 def open_store(path, spec: SweepSpec) -> Store:
-    """Open (or create) the store at ``path`` for ``spec``; ValueError if it holds another spec."""
+    """Open (or create) the store at ``path`` for ``spec`` as its one writer (module docstring);
+    ValueError if it is in use, holds another spec or identity, or is not a sweep store."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    db = _connect(path)
+    if path.is_dir():
+        raise ValueError(f"sweep store {path} is a folder, not a file")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"sweep store {path}: cannot make its folder: {e.strerror or e}") from None
+    if path.exists() and path.stat().st_size > 0:
+        try:
+            _read_meta(path)  # refuses another file before anything writes to it
+        except ValueError:
+            lock = _writer_lock(path, create=False)  # "in use" if another writer is creating it
+            if lock is not None:
+                os.close(lock)
+            raise
+    lock = _writer_lock(path)
+    try:
+        db = _connect(path)
+    except sqlite3.DatabaseError as e:
+        os.close(lock)
+        raise ValueError(f"sweep store {path} cannot be opened: {e}") from None
+    store = Store(path, spec, db, lock)
     try:
         with _transaction(db):
-            db.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
-            stored = dict(db.execute("SELECT key, value FROM meta WHERE key IN ('digest', 'draws')"))
-            if "digest" in stored and stored["digest"] != spec.digest():
-                old = json.loads(db.execute("SELECT value FROM meta WHERE key = 'spec'").fetchone()[0])
-                raise ValueError(
-                    f"store {path} holds the results of another sweep spec (hash "
-                    f"{stored['digest'][:12]}, this spec {spec.digest()[:12]}); changed: "
-                    f"{', '.join(_differences(old, spec.source)) or 'see the spec'}. "
-                    "Use another --store, or the spec the store was made with "
-                    "(`qfb sweep status STORE --spec` prints it).")
-            if "draws" in stored and int(stored["draws"]) > spec.draws:
-                raise ValueError(
-                    f"store {path} already plans {stored['draws']} draws per case; this spec has "
-                    f"draws: {spec.draws} (draws may only grow)")
-            columns = ", ".join(f'"{n}" {t}' for n, t in record_columns(spec))
-            db.execute(f"CREATE TABLE IF NOT EXISTS runs ({columns})")
-            have = [row[1] for row in db.execute("PRAGMA table_info(runs)")]
-            if have != [n for n, _ in record_columns(spec)]:
-                raise ValueError(f"store {path} was written by another version of qfb_drake (its "
-                                 "columns differ); use another --store")
-            for key, value in (("digest", spec.digest()), ("spec", json.dumps(spec.source)),
-                               ("draws", str(spec.draws)), ("n_cases", str(spec.n_cases)),
-                               ("schema", "1")):
-                db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
+            _claim(db, path, spec)
+    except sqlite3.DatabaseError as e:
+        store.close()
+        raise ValueError(f"{path} is not a sweep store, or is damaged: {e}") from None
     except BaseException:
-        db.close()
+        store.close()
         raise
-    return Store(path, spec, db)
+    return store
+
+
+def _claim(db: sqlite3.Connection, path: Path, spec: SweepSpec) -> None:
+    """Inside the opening transaction: check the store's spec, identity, draws and columns
+    against ``spec``, then record them."""
+    db.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
+    stored = dict(db.execute("SELECT key, value FROM meta"))
+    if "digest" in stored and stored["digest"] != spec.digest():
+        old = json.loads(stored["spec"])
+        raise ValueError(
+            f"store {path} holds the results of another sweep spec (hash "
+            f"{stored['digest'][:12]}, this spec {spec.digest()[:12]}); changed: "
+            f"{', '.join(_differences(old, spec.source)) or 'see the spec'}. "
+            "Use another --store, or the spec the store was made with "
+            "(`qfb sweep status STORE --spec` prints it).")
+    now = identity(spec)
+    if "digest" in stored and stored.get("schema") != SCHEMA:
+        raise ValueError(f"store {path} was written by another version of qfb_drake (store schema "
+                         f"{stored.get('schema')}, this one {SCHEMA}); use another --store")
+    if "identity" in stored and json.loads(stored["identity"]) != now:
+        raise ValueError(
+            f"store {path} holds results made with other model files or code; changed since: "
+            f"{'; '.join(changes(json.loads(stored['identity']), now))}. Resuming would mix the "
+            "results of both; use another --store (or restore what changed)")
+    if "draws" in stored and int(stored["draws"]) > spec.draws:
+        raise ValueError(
+            f"store {path} already plans {stored['draws']} draws per case; this spec has "
+            f"draws: {spec.draws} (draws may only grow)")
+    columns = ", ".join(f'"{n}" {t}' for n, t in record_columns(spec))
+    db.execute(f"CREATE TABLE IF NOT EXISTS runs ({columns})")
+    have = [row[1] for row in db.execute("PRAGMA table_info(runs)")]
+    if have != [n for n, _ in record_columns(spec)]:
+        raise ValueError(f"store {path} was written by another version of qfb_drake (its "
+                         "columns differ); use another --store")
+    for key, value in (("digest", spec.digest()), ("spec", json.dumps(spec.source)),
+                       ("identity", json.dumps(now, sort_keys=True)), ("draws", str(spec.draws)),
+                       ("n_cases", str(spec.n_cases)), ("schema", SCHEMA)):
+        db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
 
 
 def _differences(old: dict, new: dict) -> list[str]:
@@ -207,16 +311,7 @@ def _differences(old: dict, new: dict) -> list[str]:
 
 def read_spec(path) -> SweepSpec:
     """The spec a store was made with (with its current draws)."""
-    path = Path(path)
-    if not path.exists():
-        raise ValueError(f"sweep store {path} does not exist")
-    db = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=30.0)
-    try:
-        meta = dict(db.execute("SELECT key, value FROM meta"))
-    except sqlite3.DatabaseError as e:
-        raise ValueError(f"{path} is not a sweep store: {e}") from None
-    finally:
-        db.close()
+    meta = _read_meta(Path(path))
     data = json.loads(meta["spec"])
     data["draws"] = int(meta["draws"])
     return from_dict(data)
