@@ -160,3 +160,22 @@ def test_run_page_shows_a_health_record(run_folder):
     ok = write_run_report(folder, result, "run", "t", health=_Health("completed", []),
                           page="ok.html").read_text()
     assert "<p class=\"ok\">" in ok and "<li" not in ok.split("Health")[1].split("Replay")[0]
+
+
+def test_run_page_shows_the_configuration_as_a_user_writes_it(tmp_path):
+    """Drake's YAML tags a q0 mapping ``!dict`` (``_tag`` in plain data); the page shows the
+    mapping plain, and what it shows reads back as the same configuration."""
+    import html
+
+    import yaml
+
+    from qfb_drake.run.config import from_dict
+
+    config = SimulationConfig(duration=0.05, q0={"joint1": 0.1, "joint3": -0.4})
+    run_to_folder(config, tmp_path, "run", "q0 by name", replay=False, progress=False)
+    text = (tmp_path / "index.html").read_text()
+    block = html.unescape(re.search(r"<h2>Configuration</h2>\s*<pre>(.*?)</pre>", text, re.S).group(1))
+    assert "_tag" not in block and "!dict" not in block
+    shown = yaml.safe_load(block)
+    assert shown["q0"] == {"joint1": 0.1, "joint3": -0.4}
+    assert from_dict(shown).q0 == config.q0 and from_dict(shown).duration == config.duration

@@ -15,7 +15,10 @@ or a run's ``run.yaml``) < flags < ``--set field=value``. Every top-level field 
 ``simulator.accuracy``, ``health.*``, ``visual.*``) and any other are reachable with
 ``--set name=value`` (the value is read as YAML: ``0.3``, ``[1, 0, 0]``, ``true``).
 A run writes ``run.npz``, ``run.csv``, ``run.yaml``, ``run.png`` and ``run_replay.html`` into
-``--out``.
+``--out``, all at once when it ends (:mod:`qfb_drake.output.publish`: checked and locked before
+the run, staged, the record last). A ``--host`` other than loopback prints who can reach the
+live page. Errors are one line: a bad flag or choice, a bad configuration or an unusable folder
+exit 2.
 
 Examples::
 

@@ -52,16 +52,20 @@ def save_logs(result: SimulationResult, folder, stem: str) -> dict:
     return files
 
 
+def file_sha256(path) -> str:
+    """The SHA-256 of a file's bytes, as hex (read in blocks of 1 MiB)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def record_files(record, files) -> None:
     """Append to the run record ``record`` a ``files:`` block: the name, size and SHA-256 of
     each of ``files`` (paths beside it), so that the record says exactly what it describes."""
-    listed = {}
-    for path in map(Path, files):
-        digest = hashlib.sha256()
-        with open(path, "rb") as f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                digest.update(block)
-        listed[path.name] = {"bytes": path.stat().st_size, "sha256": digest.hexdigest()}
+    listed = {path.name: {"bytes": path.stat().st_size, "sha256": file_sha256(path)}
+              for path in map(Path, files)}
     with open(record, "a") as f:
         f.write(yaml.safe_dump({"files": listed}, sort_keys=False))
 

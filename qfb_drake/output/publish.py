@@ -42,6 +42,19 @@ def _reason(error: OSError) -> str:
     return error.strerror or str(error)
 
 
+def lock_file(path, create: bool = True) -> int | None:
+    """An exclusive ``fcntl.flock`` on the file ``path`` (made when ``create``): its descriptor,
+    or None when another open file holds the lock. The kernel drops it when the descriptor is
+    closed or its process dies. OSError if the file cannot be opened."""
+    fd = os.open(path, os.O_RDWR | os.O_CLOEXEC | (os.O_CREAT if create else 0), 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        return None
+    return fd
+
+
 def _fsync(path: Path, flags: int = os.O_RDONLY) -> None:
     fd = os.open(path, flags)
     try:
@@ -60,17 +73,12 @@ class OutputFolder:
             raise OutputError(f"output folder {self.path} is a file, not a folder")
         try:
             self.path.mkdir(parents=True, exist_ok=True)
-            fd = os.open(self.path / LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+            self._lock = lock_file(self.path / LOCK_NAME)
         except OSError as e:
             raise OutputError(f"output folder {self.path} cannot be written: {_reason(e)}") from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
+        if self._lock is None:
             raise OutputError(f"output folder {self.path} is in use by another run (it holds "
-                              f"{self.path / LOCK_NAME}); wait for it to end or choose another "
-                              "folder") from None
-        self._lock = fd
+                              f"{self.path / LOCK_NAME}); wait for it to end or choose another folder")
         for stale in self.path.glob(STAGE_PREFIX + "*"):  # left by a killed run: no live one holds the lock
             shutil.rmtree(stale, ignore_errors=True)
         try:

@@ -22,25 +22,18 @@ from pathlib import Path
 from urllib.parse import unquote, urlparse
 
 import qfb_drake
+from qfb_drake.output.files import file_sha256
 from qfb_drake.robot.arms import ARMS, FREE_HAND, models_dir, resolve_arm
 from qfb_drake.run import config as cfg
 
 MISSING = "missing"
 
 
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def _tree_hash(folder: Path, pattern: str) -> str:
     """One SHA-256 over the relative names and contents of ``folder``'s files matching ``pattern``."""
     digest = hashlib.sha256()
     for path in sorted(p for p in folder.rglob(pattern) if p.is_file() and "__pycache__" not in p.parts):
-        digest.update(path.relative_to(folder).as_posix().encode() + b"\0" + _sha256(path).encode())
+        digest.update(path.relative_to(folder).as_posix().encode() + b"\0" + file_sha256(path).encode())
     return digest.hexdigest()
 
 
@@ -72,7 +65,7 @@ def model_hashes(arm: str, packages: dict) -> dict[str, str]:
     if spec.url in {a.url for a in ARMS.values()}:
         return {"qfb_drake models folder": _tree_hash(models_dir(), "*")}
     path = _model_path(spec.url, packages)
-    return {spec.url: _sha256(path) if path is not None and path.is_file() else MISSING}
+    return {spec.url: file_sha256(path) if path is not None and path.is_file() else MISSING}
 
 
 def _arms(spec) -> set[tuple[str, str]]:

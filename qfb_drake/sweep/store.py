@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import fcntl
 import json
 import math
 import os
@@ -47,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
+from qfb_drake.output.publish import lock_file
 from qfb_drake.sweep.identity import changes, identity
 from qfb_drake.sweep.metrics import METRICS
 from qfb_drake.sweep.spec import INITIAL_ERROR_COLUMNS, SweepSpec, column_name, from_dict
@@ -190,25 +190,21 @@ def _writer_lock(path: Path, create: bool = True) -> int | None:
     holds it. ``create=False``: None when there is no lock file (so no writer)."""
     lock = Path(f"{path}.lock")
     try:
-        fd = os.open(lock, os.O_RDWR | os.O_CLOEXEC | (os.O_CREAT if create else 0), 0o644)
+        fd = lock_file(lock, create)
     except FileNotFoundError:
         if not create:
             return None
         raise ValueError(f"sweep store {path}: its folder does not exist") from None
     except OSError as e:
         raise ValueError(f"sweep store {path}: cannot create its lock file {lock}: {e.strerror or e}") from None
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        os.close(fd)
+    if fd is None:
         try:
             writer = json.loads(_read_meta(path).get("writer") or "{}")
         except ValueError:  # the other writer is creating the store
             writer = {}
         who = " (pid {pid} on {host})".format(**writer) if "pid" in writer else ""
         raise ValueError(f"sweep store {path} is in use by another `qfb sweep run`{who}; a store has one "
-                         "writer at a time: wait for it to end (`qfb sweep status` shows its progress)"
-                         ) from None
+                         "writer at a time: wait for it to end (`qfb sweep status` shows its progress)")
     return fd
 
 
@@ -385,15 +381,21 @@ def _pid_alive(pid: int) -> bool:
 
 
 def export_csv(path, out, status: str | None = None) -> int:
-    """Write the store's runs (all, or those of ``status``) to CSV; returns the row count."""
+    """Write the store's runs (all, or those of ``status``) to CSV, all at once (a full disk
+    leaves no cut file); returns the row count."""
     names, rows = _rows(path, "" if status is None else f"WHERE status = '{status}'")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out, "w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(names)
-        for row in rows:
-            writer.writerow(["" if v is None else repr(v) if isinstance(v, float) else v for v in row])
+    partial = out.with_name(f".{out.name}.partial")  # renamed into place whole: never a cut CSV
+    try:
+        with open(partial, "w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(names)
+            for row in rows:
+                writer.writerow(["" if v is None else repr(v) if isinstance(v, float) else v for v in row])
+        os.replace(partial, out)
+    finally:
+        partial.unlink(missing_ok=True)
     return len(rows)
 
 
