@@ -219,6 +219,7 @@ def _first_run_and_memory(tmp_path: Path, workers: int, limit_s: float) -> tuple
     return first - start, peak / 1e6
 
 
+@pytest.mark.slow
 def test_ten_million_runs_start_at_once_in_bounded_memory_in_process(tmp_path):
     seconds, megabytes = _first_run_and_memory(tmp_path, workers=0, limit_s=60)
     print(f"10^7 runs in process: first stored after {seconds:.1f} s, peak RSS {megabytes:.0f} MB")
