@@ -100,7 +100,7 @@ def test_a_full_disk_leaves_the_previous_result_whole(tmp_path):
         resource.setrlimit(resource.RLIMIT_FSIZE, (400_000, 400_000))
 
     process = _qfb("--out", str(out), *QUICK, "--offset-angle-deg", "30", preexec_fn=small_files)
-    stdout, stderr = process.communicate(timeout=300)
+    _, stderr = process.communicate(timeout=300)
     assert process.returncode == 2, stderr
     assert f"could not write the results into {out}" in stderr and "left as it was" in stderr
     assert "internal error" not in stderr and "Traceback" not in stderr

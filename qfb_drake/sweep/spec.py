@@ -266,6 +266,45 @@ def _short(value) -> str:
     return json.dumps(value) if isinstance(value, (list, dict)) else str(value)
 
 
+def _cases_and_grid(data: dict) -> tuple[list, dict]:
+    """The spec's ``cases`` (one empty case when left out; ``[]`` refused) and ``grid``, checked,
+    with at most :data:`MAX_CASES` points in their product."""
+    cases = data.get("cases")
+    if cases is None:
+        cases = [{}]
+    if not isinstance(cases, list) or not all(isinstance(c, dict) for c in cases):
+        _fail(f"'cases' must be a list of mappings of fields; got {cases!r}")
+    if not cases:
+        _fail("'cases' is empty: list at least one case, or leave 'cases' out for a single case")
+    grid = data.get("grid") or {}
+    if not isinstance(grid, dict):
+        _fail(f"'grid' must map fields to lists of values; got {grid!r}")
+    for k, values in grid.items():
+        if not isinstance(values, list) or not values:
+            _fail(f"grid field '{k}' must have a non-empty list of values; got {values!r}")
+    n_cases = len(cases) * math.prod(len(v) for v in grid.values())
+    if n_cases > MAX_CASES:
+        _fail(f"{n_cases:,} cases (cases × grid) is more than {MAX_CASES:,}; draw the field at "
+              "random instead, or split the sweep")
+    return cases, grid
+
+
+def _expand(cases: list, grid: dict, base: dict) -> tuple[list, tuple]:
+    """The points of ``cases × grid`` (each with every varied field, in column order) and the
+    varied field names."""
+    case_fields = list(dict.fromkeys(k for c in cases for k in c))
+    varied = tuple(case_fields + [k for k in grid if k not in case_fields])
+    expanded = []
+    for c, values in itertools.product(cases, itertools.product(*grid.values())):
+        point = {**c, **dict(zip(grid, values))}
+        expanded.append({k: point[k] for k in varied if k in point})  # in column order
+    for point in expanded:  # a field some cases set and others do not: the base's value
+        for k in varied:
+            if k not in point:
+                point[k] = _base_value(base, k)
+    return expanded, varied
+
+
 def from_dict(data: dict) -> SweepSpec:
     """A checked SweepSpec from plain data (ValueError naming the key on bad input)."""
     if not isinstance(data, dict):
@@ -285,19 +324,7 @@ def from_dict(data: dict) -> SweepSpec:
     base = data.get("base", {}) or {}
     if not isinstance(base, dict):
         _fail(f"'base' must be a mapping of SimulationConfig fields; got {base!r}")
-    cases = data.get("cases")
-    if cases is None:
-        cases = [{}]
-    if not isinstance(cases, list) or not all(isinstance(c, dict) for c in cases):
-        _fail(f"'cases' must be a list of mappings of fields; got {cases!r}")
-    if not cases:
-        _fail("'cases' is empty: list at least one case, or leave 'cases' out for a single case")
-    grid = data.get("grid") or {}
-    if not isinstance(grid, dict):
-        _fail(f"'grid' must map fields to lists of values; got {grid!r}")
-    for k, values in grid.items():
-        if not isinstance(values, list) or not values:
-            _fail(f"grid field '{k}' must have a non-empty list of values; got {values!r}")
+    cases, grid = _cases_and_grid(data)
     random = data.get("random") or {}
     if not isinstance(random, dict):
         _fail(f"'random' must map fields to distributions; got {random!r}")
@@ -310,20 +337,7 @@ def from_dict(data: dict) -> SweepSpec:
             initial_error = True
         else:
             distributions.append(_distribution(k, v))
-    n_cases = len(cases) * math.prod(len(v) for v in grid.values())
-    if n_cases > MAX_CASES:
-        _fail(f"{n_cases:,} cases (cases × grid) is more than {MAX_CASES:,}; draw the field at "
-              "random instead, or split the sweep")
-    case_fields = list(dict.fromkeys(k for c in cases for k in c))
-    varied = tuple(case_fields + [k for k in grid if k not in case_fields])
-    expanded = []
-    for c, values in itertools.product(cases, itertools.product(*grid.values())):
-        point = {**c, **dict(zip(grid, values))}
-        expanded.append({k: point[k] for k in varied if k in point})  # in column order
-    for point in expanded:  # a field some cases set and others do not: the base's value
-        for k in varied:
-            if k not in point:
-                point[k] = _base_value(base, k)
+    expanded, varied = _expand(cases, grid, base)
     overlap = {d.name for d in distributions} & set(varied)
     if initial_error:
         overlap |= {"offset_axis", "offset_angle_deg", "flip_desired_quaternion"} & (set(varied) | {d.name for d in distributions})
