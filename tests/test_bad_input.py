@@ -89,7 +89,7 @@ def test_yaml_file_errors(tmp_path):
     good = tmp_path / "good.yaml"
     good.write_text("law: acceleration\nKp: [1, 2, 3]\nK0: 1.0\ncircle: {radius: 0.1}\n")
     config = load_yaml(good)
-    assert config.law.value == "acceleration" and config.Kp.tolist() == [1, 2, 3] and config.circle.radius == 0.1
+    assert config.law == "acceleration" and config.Kp.tolist() == [1, 2, 3] and config.circle.radius == 0.1
 
 
 def test_log_file_with_nan_is_rejected(tmp_path):

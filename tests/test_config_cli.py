@@ -2,6 +2,7 @@
 and the regression tests of issue 8 (run.yaml round trip, the free hand from the CLI, V_eq37
 with k0 ≠ 1, the closed-form overlay under ``continuous``, a run that stops at t = 0)."""
 
+import copy
 import dataclasses
 import importlib.metadata
 import pickle
@@ -20,7 +21,7 @@ from qfb_drake.robot.arms import ARMS
 from qfb_drake.apps.cli import build_parser, config_from_args, experiments, main
 from qfb_drake.core.closed_form import dq_norm as closed_form_dq_norm
 from qfb_drake.core.choices import FeedbackForm, Law, SignPolicy
-from qfb_drake.run.config import from_dict, load_yaml, to_yaml, validate
+from qfb_drake.run.config import explicit, from_dict, load_yaml, to_dict, to_yaml, validate
 from qfb_drake.core.gains import gain_matrix
 from qfb_drake.run.reference import fixed_axis_closed_form
 from qfb_drake.output.run_folder import run_to_folder
@@ -60,31 +61,38 @@ def load_yaml_text(tmp_path, text):
     return load_yaml(path)
 
 
-def test_assignment_converts_and_validate_only_reads():
-    config = SimulationConfig(law="acceleration", feedback="euler", K0=3.0)
-    assert config.law is Law.ACCELERATION and config.feedback is FeedbackForm.EULER_ROTATION
-    config.sign_policy = "continuous"  # every assignment goes through the same conversion
-    assert config.sign_policy is SignPolicy.CONTINUOUS
-    with pytest.raises(ValueError, match="'sign_policy' must be one of shortest"):
-        config.sign_policy = "sometimes"
+def test_a_config_made_in_python_holds_its_schema_types_and_validate_only_reads():
+    """Choices are their value strings (equal to the StrEnum members), gains float arrays in
+    the shape given (the typed step of the constructor); validate checks without changing."""
+    config = SimulationConfig(law="acceleration", feedback=FeedbackForm.EULER_ROTATION, K0=3.0,
+                              Kp=[1, 2, 3])
+    assert config.law == Law.ACCELERATION and type(config.law) is str
+    assert config.feedback == "euler" and config.sign_policy == SignPolicy.SHORTEST
+    assert config.K0.shape == () and config.Kp.dtype == float and config.Kp.shape == (3,)
     before = to_yaml(config)
     validate(config)
     assert to_yaml(config) == before
-    config.K0 = [1.0, 2.0, 3.0]  # per-field conversion passes; the cross-field rule is validate's
+    config.sign_policy = "sometimes"  # a plain dataclass: checked by validate (and build_diagram)
+    with pytest.raises(ValueError, match="'sign_policy' must be one of shortest, continuous, hybrid"):
+        validate(config)
+    config.sign_policy, config.K0 = "continuous", np.array([1.0, 2.0, 3.0])
     with pytest.raises(ValueError, match="acceleration law takes a scalar k0"):
         validate(config)
-    assert config.K0.tolist() == [1.0, 2.0, 3.0]  # and validate did not touch it
     with pytest.raises(ValueError, match="'duration' must be a finite number > 0"):
-        SimulationConfig(duration=-1.0)  # checked when made
+        validate(SimulationConfig(duration=-1.0))
+    with pytest.raises(ValueError, match="gain 'Kp' must be a scalar"):
+        SimulationConfig(Kp="stiff")
 
 
 def test_pickle_and_copy_keep_the_config():
     config = SimulationConfig(law="acceleration", Kp=[1, 2, 3], q0={"joint2": 0.1},
                               simulator=SimulatorConfig(accuracy=1e-9))
     assert pickle.loads(pickle.dumps(config)) == config
-    other = dataclasses.replace(config)
+    other = copy.deepcopy(config)  # (dataclasses.replace is shallow, as for any dataclass)
     other.simulator.accuracy = 1e-6  # the nested SimulatorConfig is not shared
-    assert config.simulator.accuracy == 1e-9
+    other.circle.radius = 0.5
+    assert config.simulator.accuracy == 1e-9 and config.circle.radius == 0.2
+    assert other == from_dict(to_dict(other)) and other != config
 
 
 def test_simulator_config_defaults_are_drakes_with_the_old_accuracy():
@@ -287,9 +295,9 @@ def test_every_field_is_reachable_and_print_config_round_trips(tmp_path, capsys)
     assert config.locked_joints == ["joint6"] and config.circle.radius == 0.2  # merged, not replaced
     assert main(["--q0", "joint1=0.3", "joint2=-0.1", "--set", "circle.centre=[1.5, 0.3, 0.4]",
                  "--print-config"]) == 0
-    printed = capsys.readouterr().out
-    assert load_yaml_text(tmp_path, printed) == config_from_args(_args(
-        ["--q0", "joint1=0.3", "joint2=-0.1", "--set", "circle.centre=[1.5, 0.3, 0.4]"]))
+    printed = capsys.readouterr().out  # what a run.yaml holds: K0 written out (rate law: 0.2)
+    assert "\nK0: 0.2\n" in printed and load_yaml_text(tmp_path, printed) == explicit(config_from_args(
+        _args(["--q0", "joint1=0.3", "joint2=-0.1", "--set", "circle.centre=[1.5, 0.3, 0.4]"])))
 
 
 @pytest.mark.parametrize("argv,message", [

@@ -293,7 +293,7 @@ def test_shipped_section_v_start_is_unchanged(arm):
     (models/README.md); and qfb pose reports the registered q0 as it is."""
     spec = ARMS[arm]
     config = SimulationConfig(arm=arm)
-    assert config.task_frame is TaskFrame.WORLD
+    assert config.task_frame == TaskFrame.WORLD
     task = place_task(_hand_pose_at(arm, spec.q0), config)
     R_WD0 = RotationMatrix(np.array([[-1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0]]))
     from pydrake.common.eigen_geometry import Quaternion

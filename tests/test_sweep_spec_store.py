@@ -39,7 +39,7 @@ def test_runs_are_cases_times_draws_and_a_pure_function_of_seed_and_index():
         assert config.offset_axis == pytest.approx(axis.tolist(), abs=0) and config.offset_angle_deg == angle
         assert config.flip_desired_quaternion == opposite
         assert 0.5 <= config.Kp <= 2.0 and 0.1 <= config.hysteresis <= 0.3
-        assert config.law.value == spec.cases[case]["law"]
+        assert config.law == spec.cases[case]["law"]
     # The same draw for every case, another draw for the next index block; a spec built anew
     # gives the same values (no hidden state).
     assert spec.config(0).Kp == spec.config(7).Kp != spec.config(8).Kp

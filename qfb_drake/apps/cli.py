@@ -35,9 +35,10 @@ import typing
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from qfb_drake.run import config as cfg
+from qfb_drake.run.config_checks import GAINS, bounds_text
+from qfb_drake.run.yaml_input import read_yaml_text
 
 #: Subcommands other modules provide: name → module exposing configure_parser(parser), run(args).
 PLUGIN_COMMANDS = {
@@ -47,15 +48,13 @@ PLUGIN_COMMANDS = {
 }
 #: Older flag names kept working.
 ALIASES = {"offset_angle_deg": ["--offset-angle"]}
-#: The field's entries on the command line, for list fields.
-_GAINS = ("Kp", "K0", "Kv", "Kw")
 
 
 # ----------------------------------------------------------------------------- config flags
 
 
 def _flag(name: str) -> str:
-    return "--" + name.replace("_", "-")
+    return "--" + name if name in GAINS else "--" + name.replace("_", "-")
 
 
 def _q0_tokens(tokens: list[str]):
@@ -72,16 +71,14 @@ def _q0_tokens(tokens: list[str]):
 
 
 def _dotted(assignments: list[str], flag: str) -> dict:
-    """``["circle.radius=0.3", "Kp=[1, 2, 3]"]`` → nested mapping, values read as YAML."""
+    """``["circle.radius=0.3", "Kp=[1, 2, 3]"]`` → nested mapping, values read as YAML (with
+    the limits of :mod:`qfb_drake.run.yaml_input`)."""
     data: dict = {}
     for item in assignments:
         key, sep, text = item.partition("=")
         if not sep or not key:
             raise ValueError(f"flag {flag}: expected name=value; got {item!r}")
-        try:
-            value = yaml.safe_load(text)
-        except yaml.YAMLError as e:
-            raise ValueError(f"flag {flag} {key}: {text!r} is not a YAML value: {e}") from None
+        value = read_yaml_text(text, f"flag {flag} {key}")
         *parents, leaf = key.split(".")
         node = data
         for p in parents:
@@ -92,57 +89,58 @@ def _dotted(assignments: list[str], flag: str) -> dict:
     return data
 
 
-def _default_text(value) -> str:
+def _default_text(f: dataclasses.Field) -> str:
+    value = f.default_factory() if f.default is dataclasses.MISSING else f.default
     if isinstance(value, np.ndarray):
-        return str(value.tolist())
-    return str(value.value if hasattr(value, "value") else value)
+        value = value.tolist()
+    return "none" if value is None or value == [] else str(value)
+
+
+def _flag_options(f: dataclasses.Field, annotation) -> dict | None:
+    """argparse options of the flag of field ``f`` (type, nargs, choices), None for a nested one."""
+    if f.name == "q0":
+        return dict(nargs="+", metavar="ANGLE|JOINT=ANGLE")
+    if f.name in GAINS:
+        return dict(nargs="+", type=float, metavar="K", help="1, 3 (diagonal) or 9 (row-major) numbers")
+    if "choices" in f.metadata:
+        return dict(choices=[m.value for m in f.metadata["choices"]])
+    if annotation is bool:
+        return dict(action=argparse.BooleanOptionalAction)
+    if annotation in (float, int):
+        return dict(type=annotation, metavar="N" if annotation is int else "X")
+    if annotation in (str, typing.Optional[str]):
+        return dict(metavar="NAME")
+    if annotation == list[float]:
+        return dict(nargs=f.metadata.get("vector", "+"), type=float, metavar="X")
+    if annotation == list[str]:
+        return dict(nargs="*", metavar="NAME")
+    return None
 
 
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:
     """Add ``--config``, one flag per top-level SimulationConfig field (generated from the
-    schema, defaults in the help), ``--package``, ``--set``, ``--realtime-rate`` and
-    ``--print-config``. Read them back with :func:`config_from_args`."""
+    schema: help text from the field's metadata, the default from the field), ``--package``,
+    ``--set``, ``--realtime-rate`` and ``--print-config``. Read them back with
+    :func:`config_from_args`."""
     group = parser.add_argument_group(
         "configuration", "defaults < --config file < flags < --set (nested fields: --set circle.radius=0.3)")
     group.add_argument("--config", metavar="YAML",
                        help="a configuration file, or a run.yaml a run wrote (its config: block)")
-    defaults = cfg.SimulationConfig()
-    helps = cfg.field_help(cfg.SimulationConfig)
     hints = typing.get_type_hints(cfg.SimulationConfig)
     for f in dataclasses.fields(cfg.SimulationConfig):
-        annotation, default = hints[f.name], getattr(defaults, f.name)
-        help_text = helps.get(f.name, "")
-        names = [_flag(f.name) if f.name not in _GAINS else f"--{f.name}"] + ALIASES.get(f.name, [])
-        kwargs = dict(dest=f"cfg_{f.name}", default=None)
-        choices = cfg.field_choices(cfg.SimulationConfig, f.name)
-        if dataclasses.is_dataclass(annotation) or annotation is type(defaults.simulator):
-            continue  # nested: --set name.field=value
+        help_text = f.metadata.get("help", "")
         if f.name == "packages":
             group.add_argument("--package", action="append", metavar="NAME=PATH", dest="cfg_packages",
                                help="folder of package://NAME (repeatable); " + help_text)
             continue
-        if f.name == "q0":
-            kwargs.update(nargs="+", metavar="ANGLE|JOINT=ANGLE")
-        elif f.name in _GAINS:
-            kwargs.update(nargs="+", type=float, metavar="K",
-                          help_suffix="1, 3 (diagonal) or 9 (row-major) numbers")
-        elif choices is not None:
-            kwargs.update(choices=[m.value for m in choices])
-        elif annotation is bool:
-            kwargs.update(action=argparse.BooleanOptionalAction)
-        elif annotation in (float, int):
-            kwargs.update(type=annotation, metavar="N" if annotation is int else "X")
-        elif annotation in (str, typing.Optional[str]):
-            kwargs.update(metavar="NAME")
-        elif annotation == list[float]:
-            kwargs.update(nargs=len(default), type=float, metavar="X")
-        elif annotation == list[str]:
-            kwargs.update(nargs="*", metavar="NAME")
-        suffix = kwargs.pop("help_suffix", None)
-        help_text = "; ".join(p for p in (help_text, suffix) if p)
-        shown = "none" if default is None else _default_text(default)
-        kwargs["help"] = f"{help_text} (default: {shown})".lstrip()
-        group.add_argument(*names, **kwargs)
+        options = _flag_options(f, hints[f.name])
+        if options is None:
+            continue  # nested: --set name.field=value
+        bounds = bounds_text(f.metadata)
+        help_text = "; ".join(p for p in (help_text, options.pop("help", ""),
+                                          bounds and "a number " + bounds) if p)
+        group.add_argument(_flag(f.name), *ALIASES.get(f.name, []), dest=f"cfg_{f.name}", default=None,
+                           help=f"{help_text} (default: {_default_text(f)})", **options)
     group.add_argument("--realtime-rate", type=float, metavar="RATE",
                        help="= --set simulator.target_realtime_rate=RATE (default: 1 with "
                             "--meshcat, else 0: as fast as possible)")
@@ -150,13 +148,12 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
                        help="any field, nested ones by dotted name (circle.radius=0.3, "
                             "simulator.accuracy=1e-10); the value is read as YAML")
     group.add_argument("--print-config", action="store_true",
-                       help="print the resolved configuration as YAML and exit")
+                       help="print the resolved configuration as YAML (what run.yaml holds) and exit")
 
 
-def config_from_args(args) -> cfg.SimulationConfig:
-    """Defaults < ``--config`` file < flags < ``--set``; validated (ValueError names the field)."""
-    base = cfg.load_yaml(args.config) if getattr(args, "config", None) else cfg.SimulationConfig()
-    overrides: dict = {}
+def _flag_values(args) -> dict:
+    """The configuration fields the flags set (``--realtime-rate`` included)."""
+    values: dict = {}
     for f in dataclasses.fields(cfg.SimulationConfig):
         value = getattr(args, f"cfg_{f.name}", None)
         if value is None:
@@ -169,21 +166,27 @@ def config_from_args(args) -> cfg.SimulationConfig:
                 raise ValueError("flag --package: a package name has no dots")
             # absolute, so that the run.yaml reruns from any folder
             value = {k: str(Path(str(v)).expanduser().resolve()) for k, v in value.items()}
-        elif f.name in _GAINS and len(value) == 1:
+        elif f.name in GAINS and len(value) == 1:
             value = value[0]
-        overrides[f.name] = value
+        values[f.name] = value
     if getattr(args, "realtime_rate", None) is not None:
-        overrides["simulator"] = {"target_realtime_rate": args.realtime_rate}
-    for key, value in _dotted(getattr(args, "cfg_set", []), "--set").items():
-        if isinstance(value, dict) and isinstance(overrides.get(key), dict):
-            overrides[key] = {**overrides[key], **value}
-        else:
-            overrides[key] = value
-    return cfg.merge(overrides, defaults=base)
+        values["simulator"] = {"target_realtime_rate": args.realtime_rate}
+    return values
+
+
+def config_from_args(args) -> cfg.SimulationConfig:
+    """Defaults < ``--config`` file < flags < ``--set``, read in that order by Drake's loader and
+    validated once (ValueError names the field)."""
+    layers = []
+    if getattr(args, "config", None):
+        layers.append((f"configuration file {args.config}", cfg.read_config_file(args.config)))
+    layers.append(("flags", _flag_values(args)))
+    layers.append(("flag --set", _dotted(getattr(args, "cfg_set", []), "--set")))
+    return cfg.from_layers(layers)
 
 
 def print_config(config: cfg.SimulationConfig) -> None:
-    print(cfg.to_yaml(config), end="")
+    print(cfg.to_yaml(cfg.explicit(config)), end="")
 
 
 # ----------------------------------------------------------------------------- qfb run
@@ -211,14 +214,14 @@ def _run(args) -> int:
     if args.meshcat and not live:
         print(f"qfb: {config.arm} has no geometry to show; running without meshcat", file=sys.stderr)
     if live and args.realtime_rate is None and config.simulator.target_realtime_rate == 0.0:
-        config = cfg.merge({"simulator": {"target_realtime_rate": 1.0}}, defaults=config)
+        config.simulator.target_realtime_rate = 1.0  # a valid value: no second validation
     if args.print_config:
         print_config(config)
         return 0
     meshcat = start_meshcat(args.host, args.port) if live else None
     if meshcat is not None:
         print(f"meshcat: open {meshcat.web_url()}", file=sys.stderr)
-    title = f"{config.arm}: {config.law.value} law, e0 = {config.feedback.value}, {config.joint_level.value}"
+    title = f"{config.arm}: {config.law} law, e0 = {config.feedback}, {config.joint_level}"
     result = run_to_folder(config, args.out, "run", title, meshcat=meshcat,
                            replay=not args.no_replay, progress=not args.quiet)
     if len(result.t):

@@ -86,12 +86,12 @@ def run(args) -> int:
     """``qfb pose``: print the table, write ``<out>/start_pose.yaml``; 0 if feasible."""
     try:
         config = config_from_args(args)
-        has_q0 = config.q0 is not None or bool(resolve_arm(config.arm).q0)
+        has_q0 = bool(len(config.q0)) or bool(resolve_arm(config.arm).q0)
         if has_q0 and not args.search:
             found = check_start_pose(config, cond_bound=args.cond_bound)
         else:
             found = find_start_pose(
-                replace(config, q0=None), tool_axis=args.tool_axis, tool_direction=args.tool_direction,
+                replace(config, q0=[]), tool_axis=args.tool_axis, tool_direction=args.tool_direction,
                 start_position_W=args.start_position, reach_fraction=args.reach_fraction,
                 cond_bound=args.cond_bound, seeds=args.seeds, rng_seed=args.rng_seed)
     except ValueError as e:

@@ -1,147 +1,81 @@
 """SimulationConfig: one typed configuration for every run, loaded and saved with Drake's YAML.
 
-The dataclasses below are the schema of Drake's ``yaml_load_typed`` / ``yaml_dump_typed``
-(``pydrake.common.yaml``); the integration is a nested Drake ``SimulatorConfig``, applied with
-``ApplySimulatorConfig``. A configuration is checked once, when it is made (``__post_init__``)
-or loaded (:func:`load_yaml`, :func:`from_dict`, :func:`merge`): every error is a ValueError
-naming the field. Fields that need the arm model (the end-effector frame, joint names in
-``q0``) are checked when the diagram is built, still before any simulation step.
-:func:`validate` only reads the configuration.
+The dataclasses below are a plain schema of Drake's ``yaml_load_typed`` / ``yaml_dump_typed``
+(``pydrake.common.yaml``), as manipulation's ``Scenario`` is; the integration is a nested
+Drake ``SimulatorConfig``, applied with ``ApplySimulatorConfig``. Each field's help text, and
+its allowed values or bounds, are in its ``metadata`` (the ``qfb`` flags are generated from
+them). The types are what the fields hold:
 
-Friendly forms, converted in one place (the "friendly forms" section below: :func:`_schema_form`
-on the YAML side, the :class:`_Converted` fields on assignment):
+* a choice (``law``, ``feedback``, ...) is the value string of its StrEnum in
+  :mod:`qfb_drake.core.choices` (``config.law == Law.RATE``; compare with ``==``);
+* a gain (``Kp``, ``K0``, ``Kv``, ``Kw``) is a float array: a scalar, 3 diagonal entries, 9
+  numbers (row-major) or a nested 3×3, symmetric positive definite, acting on vectors in W;
+  ``K0`` None is the law's default (:meth:`SimulationConfig.resolved_K0`);
+* ``q0`` is a list of angles in plant order or ``{joint name: angle}`` (Drake's tag ``!dict``;
+  an untagged mapping is read as that option too); empty: the arm's registered start, and
+  joints a mapping does not name start there.
 
-* gains (``Kp``, ``K0``, ``Kv``, ``Kw``): a scalar, 3 diagonal entries, 9 numbers (row-major)
-  or a nested 3×3, symmetric positive definite, acting on vectors in W; held as the numpy
-  array of that shape (Drake's ``np.ndarray`` schema keeps the shape both ways);
-* ``q0``: a list in plant order or ``{joint name: angle}``;
-* enums (``law``, ``feedback``, ...): the value strings; held as the enum members, so
-  ``config.law is Law.RATE`` holds however the value was given.
+Reading (:func:`from_dict`, :func:`load_yaml`, :func:`from_layers`) runs Drake's loader once
+per field given, so a value it rejects is named by its field; the YAML text is read with the
+limits of :mod:`qfb_drake.run.yaml_input`; the gains become float arrays (the one typed step,
+also run by the constructor) and the result is checked once
+(:func:`qfb_drake.run.config_checks.validate`). A configuration made in Python is checked when
+a diagram is built from it (or by calling :func:`validate`).
 
-A field whose assignment needs converting is a :class:`_Converted` descriptor: the constructor,
-Drake's loader and user code all go through the same conversion. Gains read back as numpy
-arrays (``config.Kp.tolist()``), in the shape they were given.
-
-A run's ``run.yaml`` (:func:`save_run_yaml`) holds ``config:`` (this schema), ``run:`` (how it
-ended) and ``versions:``; :func:`load_yaml` reads a bare configuration file or the ``config:``
-child of a run.yaml.
+A run's ``run.yaml`` (:func:`save_run_yaml`) holds ``config:`` (:func:`explicit`: every field,
+K0 included), ``run:`` (how it ended) and ``versions:``; :func:`load_yaml` reads a bare
+configuration file or the ``config:`` child of a run.yaml.
 """
 
 import copy
 import dataclasses
 import importlib.metadata
-import inspect
-import math
-import re
+import typing
 from dataclasses import dataclass, field
-from enum import StrEnum  # noqa: F401 (annotations)
 from pathlib import Path
 from typing import Optional, Union
 
 import numpy as np
+from yaml import YAMLError
 from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load, yaml_load_typed
-from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
+from pydrake.systems.analysis import SimulatorConfig
 
 from qfb_drake.core.choices import (
     FeedbackForm, HeldSignal, Implementation, InverseKind, JointLevel, KinematicsBackend, Law,
     SignPolicy, TaskFrame,
 )
-from qfb_drake.core.gains import gain_matrix
-from qfb_drake.robot.arms import resolve_arm
+from qfb_drake.run.config_checks import GAINS, is_union, validate
+from qfb_drake.run.yaml_input import read_yaml_file
+
+__all__ = [
+    "CircleConfig", "HealthRules", "Law", "RunRecord", "RunStatus", "SimulationConfig", "Versions",
+    "VisualConfig", "current_versions", "default_simulator", "distribution_version", "explicit",
+    "from_dict", "from_layers", "load_yaml", "merge", "read_config_file", "save_run_yaml",
+    "to_dict", "to_yaml", "typed", "validate",
+]
 
 
-# ----------------------------------------------------------------------------- friendly forms
+def setting(default=dataclasses.MISSING, help: str = "", *, factory=None, **rules):
+    """A schema field with its help text and rules (``choices``, ``above``, ``at_least``,
+    ``below``, ``vector``, ``nonzero``; :mod:`qfb_drake.run.config_checks`) in its metadata."""
+    metadata = {"help": help, **rules}
+    if factory is not None:
+        return field(default_factory=factory, metadata=metadata)
+    return field(default=default, metadata=metadata)
 
 
-class _Converted:
-    """A dataclass field whose every assignment passes through ``convert(value, name)``.
-
-    The dataclass reads the default from ``__get__(None, cls)``; the constructor, Drake's
-    ``yaml_load_typed`` (which sets attributes) and user code all call ``__set__``. The value
-    is kept in the instance ``__dict__`` under the field's own name.
-    """
-
-    def __init__(self, convert, default, choices=None):
-        self.convert, self.default, self.choices = convert, default, choices
-
-    def __set_name__(self, owner, name):
-        self.name = name
-
-    def __get__(self, obj, owner=None):
-        if obj is None:
-            return self.default
-        return obj.__dict__[self.name]
-
-    def __set__(self, obj, value):
-        obj.__dict__[self.name] = self.convert(value, self.name)
+def _vector(*values, help: str, **rules):
+    return setting(help=help, factory=lambda: list(values), vector=len(values), **rules)
 
 
-def _enum_field(enum: type[StrEnum], default) -> _Converted:
-    def convert(value, name):
-        try:
-            return enum(value)
-        except ValueError:
-            allowed = ", ".join(m.value for m in enum)
-            raise ValueError(f"config field '{name}' must be one of {allowed}; got {value!r}") from None
-
-    return _Converted(convert, enum(default), choices=enum)
-
-
-def _gain(value, name):
-    """A gain as the float array of the shape it was given in (checked by :func:`validate`)."""
-    try:
-        K = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"gain '{name}' must be a scalar, 3 diagonal entries or a 3x3 matrix; got {value!r}"
-        ) from None
-    if K.shape == (1,):  # how _schema_form hands a scalar K0 to Drake's loader
-        K = K.reshape(())
-    return K
-
-
-def _optional_gain(value, name):
-    return None if value is None else _gain(value, name)
-
-
-def _joint_positions(value, name):
-    """``q0``: None, a list of angles (rad) in plant order, or ``{joint name: angle}``."""
-    if value is None or isinstance(value, dict):
-        return None if value is None else dict(value)
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [v.item() if isinstance(v, np.generic) else v for v in value]
-    raise ValueError(f"config field '{name}' must be a list of angles or {{joint: angle}}; got {value!r}")
-
-
-def _simulator(value, name):
-    if not isinstance(value, SimulatorConfig):
-        raise ValueError(f"config field '{name}' must be a pydrake SimulatorConfig; got {value!r}")
-    return SimulatorConfig(**{f.name: getattr(value, f.name) for f in SimulatorConfig.__fields__})
+def _choice(default, help: str):
+    return setting(default.value, help, choices=type(default))
 
 
 def default_simulator() -> SimulatorConfig:
     """Drake's Simulator defaults (RK3, error control, max step 0.1 s, real time off) with the
     accuracy of the plant integration at 1e-8."""
     return SimulatorConfig(accuracy=1e-8)
-
-
-def _schema_form(data: dict) -> dict:
-    """The YAML mapping of a SimulationConfig with the friendly forms Drake's loader cannot read
-    rewritten to ones it can (a copy; everything else is left to the loader):
-
-    * a scalar ``K0``: the loader sizes a new ``Optional[np.ndarray]`` by ``len(value)``, so
-      the scalar goes in as one entry (``_gain`` reads it back as a scalar);
-    * a ``q0`` mapping: a ``Union[list, dict]`` takes its first option unless tagged, so an
-      untagged mapping gets the ``!dict`` tag.
-    """
-    data = dict(data)
-    K0 = data.get("K0")
-    if K0 is not None and not isinstance(K0, (list, dict)):
-        data["K0"] = [K0]
-    q0 = data.get("q0")
-    if isinstance(q0, dict) and "_tag" not in q0:
-        data["q0"] = {**q0, "_tag": "!dict"}
-    return data
 
 
 # ----------------------------------------------------------------------------- the schema
@@ -151,101 +85,113 @@ def _schema_form(data: dict) -> dict:
 class HealthRules:
     """Thresholds of the run-health rules (qfb_drake.run.health); a breach is a warning."""
 
-    max_position_error: float = 0.01  # m, peak ‖e_p‖ after the start
-    max_orientation_gap: float = 0.01  # rad, |φ − φ_closed form| (where a closed form exists)
-    final_angle_tolerance_deg: float = 5.0  # φ(T) without a closed form, if converging is asked
-    velocity_limit_fraction: float = 1.0  # peak |θ̇_i| ≤ this × the URDF velocity limit
-    min_sigma_ratio: float = 1e-3  # worst σ_min/σ_max of J before a warning
-    joint_limit_margin: float = 0.0  # rad, allowed past a position limit
+    max_position_error: float = setting(0.01, "m, peak ‖e_p‖ after the start")
+    max_orientation_gap: float = setting(0.01, "rad, |φ − φ_closed form| (where a closed form exists)")
+    final_angle_tolerance_deg: float = setting(5.0, "φ(T) without a closed form, if converging is asked")
+    velocity_limit_fraction: float = setting(1.0, "peak |θ̇_i| ≤ this × the URDF velocity limit")
+    min_sigma_ratio: float = setting(1e-3, "worst σ_min/σ_max of J before a warning")
+    joint_limit_margin: float = setting(0.0, "rad, allowed past a position limit")
 
 
 @dataclass
 class VisualConfig:
     """What the meshcat view and replay draw besides the arm (qfb_drake.systems.task_overlay)."""
 
-    show_path: bool = True  # the desired path as a line
-    show_frames: bool = True  # desired and actual hand frames as triads
-    show_error_axis: bool = True  # δq_W as an arrow
-    show_trail: bool = True  # the hand's trail
+    show_path: bool = setting(True, "the desired path as a line")
+    show_frames: bool = setting(True, "desired and actual hand frames as triads")
+    show_error_axis: bool = setting(True, "δq_W as an arrow")
+    show_trail: bool = setting(True, "the hand's trail")
 
 
 @dataclass
 class CircleConfig:
     """The section-V path: a circle of ``radius`` at ``speed`` in the plane with ``normal``."""
 
-    radius: float = 0.2  # m
-    speed: float = 0.1  # m/s
-    normal: list[float] = field(default_factory=lambda: [0.0, 1.0, 0.0])
-    first_direction: list[float] = field(default_factory=lambda: [1.0, 0.0, 0.0])
-    start_phase_deg: float = 0.0
-    # None: the circle is placed so that p_d(0) = hand start position − position_offset.
-    centre: Optional[list[float]] = None
+    radius: float = setting(0.2, "m", above=0.0)
+    speed: float = setting(0.1, "m/s")
+    normal: list[float] = _vector(0.0, 1.0, 0.0, help="normal of the circle's plane", nonzero=True)
+    first_direction: list[float] = _vector(1.0, 0.0, 0.0, help="from the centre to phase 0",
+                                           nonzero=True)
+    start_phase_deg: float = setting(0.0, "phase of p_d(0)")
+    centre: Optional[list[float]] = setting(
+        None, "m; none: placed so that p_d(0) = hand start position − position_offset", vector=3)
 
 
 @dataclass(eq=False)
 class SimulationConfig:
     """A closed-loop run. Defaults are the paper's section V experiment (Fig. 4)."""
 
-    arm: str = "t3_776"  # a name from qfb_drake.robot.arms.ARMS, or a package:// URL or file path
-    ee_frame: Optional[str] = None  # None: the arm's registered hand frame
-    # A tool-centre point not in the file: frame ``ee_frame`` (default "tcp") is added on the
-    # body or frame ``ee_parent`` at this offset (m) and roll-pitch-yaw (deg).
-    ee_parent: Optional[str] = None  # body or frame the TCP frame is added on
-    ee_offset: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # m, TCP in ee_parent
-    ee_rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # TCP orientation
-    # package:// name -> folder, besides package.xml files beside/above the model, ROS_PACKAGE_PATH
-    # and AMENT_PREFIX_PATH
-    packages: dict[str, str] = field(default_factory=dict)  # package:// name -> folder
-    base_frame: Optional[str] = None  # None: the model's root body (no joint's child)
-    base_position: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # m, in W
-    base_rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # base orientation
-    locked_joints: list[str] = field(default_factory=list)  # besides those off the root→EE chain
-    q0: Optional[Union[list[float], dict[str, float]]] = _Converted(_joint_positions, None)  # rad; plant order or {joint: angle}; none: the arm's start pose
-    law: str = _enum_field(Law, Law.RATE)  # rate: eq. 20; acceleration: eq. 34
-    feedback: str = _enum_field(FeedbackForm, FeedbackForm.QUATERNION)  # e0 = δq or 2 δη δq
-    sign_policy: str = _enum_field(SignPolicy, SignPolicy.SHORTEST)  # the q ≡ −q choice
-    hysteresis: float = 0.2  # δ of the hybrid sign policy, 0 < δ < 1
-    flip_desired_quaternion: bool = False  # start q_WD in the other hemisphere (same rotation)
-    orientation_noise_deg: float = 0.0  # rms measurement noise on the hand orientation
-    noise_seed: int = 0  # seed of the orientation noise
-    joint_level: str = _enum_field(JointLevel, JointLevel.KINEMATIC)  # ideal servos or dynamics
-    # plant: the MultibodyPlant's kinematics; zero_reference: the same from the joint axes at
-    # q = 0, read off the plant (qfb_drake.robot.zero_reference)
-    kinematics: str = _enum_field(KinematicsBackend, KinematicsBackend.PLANT)  # hand kinematics
-    # fused: kinematics + error + law in one system per tick (the default, bench/README.md);
-    # modular: one system per equation (the readable parts), the same numbers
-    implementation: str = _enum_field(Implementation, Implementation.FUSED)  # controller build
-    Kp: np.ndarray = _Converted(_gain, 1.0)  # position gain (eqs. 20/34)
-    K0: Optional[np.ndarray] = _Converted(_optional_gain, None)  # orientation gain; none: 0.2 for the rate law (section V), 1 for eqs. 40/44
-    Kv: np.ndarray = _Converted(_gain, 2.0)  # velocity gain, acceleration law, eq. 34
-    Kw: np.ndarray = _Converted(_gain, 2.0)  # angular velocity gain, acceleration law, eq. 34
-    Kv_joint: float = 100.0  # 1/s, joint velocity servo (rate law under computed torque)
-    deta_min: float = 1e-3  # bound on |δη| in eq. 44
-    control_period: float = 1e-3  # s; 0 = continuous-time control
-    offset_axis: list[float] = field(default_factory=lambda: [0.0, 0.0, 1.0])  # in W
-    offset_angle_deg: float = 90.0  # hand starts rotated by this about offset_axis from desired
-    position_offset: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # p(0) − p_d(0), W
-    desired_angular_velocity: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # w_WD_W
-    circle: CircleConfig = field(default_factory=CircleConfig)
-    start_at_rest: bool = False  # False: v(0) = θ̇_C(0) (rate) or J⁺ V_d(0) (acceleration)
-    duration: float = 40.0  # s
-    log_period: float = 0.01  # s
-    # Drake's integrator settings (ApplySimulatorConfig); the accuracy is that of the plant's
-    # error-controlled integration; target_realtime_rate 0 runs as fast as possible
-    simulator: SimulatorConfig = _Converted(_simulator, default_simulator())
-    singular_tolerance: float = 1e-6  # stop when σ_min/σ_max of J falls below this
-    inverse: str = _enum_field(InverseKind, InverseKind.EXACT)  # how J⁺ is formed
-    damping_threshold: float = 0.05  # ε: damping starts when σ_min of J falls below this
-    damping_max: float = 0.05  # λ_max: the damping at σ_min = 0
-    nullspace_gain: float = 0.0  # k of Liégeois's joint-centring term (rate law, n > 6)
-    nullspace_damping: float = 0.0  # K_n of the self-motion damping (acceleration law, n > 6)
-    task_frame: str = _enum_field(TaskFrame, TaskFrame.WORLD)  # frame of the task vectors
-    computed_torque_hold: str = _enum_field(HeldSignal, HeldSignal.TORQUE)  # held signal
-    health: HealthRules = field(default_factory=HealthRules)
-    visual: VisualConfig = field(default_factory=VisualConfig)
+    arm: str = setting("t3_776", "a name from qfb_drake.robot.arms.ARMS, or a package:// URL or file path")
+    ee_frame: Optional[str] = setting(None, "hand frame; none: the arm's registered one (with "
+                                            "ee_parent: the name of the added TCP frame, default tcp)")
+    ee_parent: Optional[str] = setting(None, "body or frame a TCP frame is added on, at ee_offset "
+                                             "and ee_rpy_deg")
+    ee_offset: list[float] = _vector(0.0, 0.0, 0.0, help="m, TCP in ee_parent")
+    ee_rpy_deg: list[float] = _vector(0.0, 0.0, 0.0, help="TCP orientation in ee_parent")
+    packages: dict[str, str] = setting(
+        help="package:// name -> folder, besides package.xml files beside/above the model, "
+             "ROS_PACKAGE_PATH and AMENT_PREFIX_PATH", factory=dict)
+    base_frame: Optional[str] = setting(None, "welded to the world; none: the model's root body")
+    base_position: list[float] = _vector(0.0, 0.0, 0.0, help="m, base in W")
+    base_rpy_deg: list[float] = _vector(0.0, 0.0, 0.0, help="base orientation in W")
+    locked_joints: list[str] = setting(help="locked besides those off the root→EE chain", factory=list)
+    q0: Union[list[float], dict[str, float]] = setting(
+        help="rad; plant order, or joint=angle (the other joints at the arm's start pose); "
+             "none: the arm's start pose", factory=list)
+    law: str = _choice(Law.RATE, "rate: eq. 20; acceleration: eq. 34")
+    feedback: str = _choice(FeedbackForm.QUATERNION, "e0 = δq (quaternion) or 2 δη δq (euler)")
+    sign_policy: str = _choice(SignPolicy.SHORTEST, "the q ≡ −q choice")
+    hysteresis: float = setting(0.2, "δ of the hybrid sign policy", above=0.0, below=1.0)
+    flip_desired_quaternion: bool = setting(False, "start q_WD in the other hemisphere (same rotation)")
+    orientation_noise_deg: float = setting(0.0, "rms measurement noise on the hand orientation",
+                                           at_least=0.0)
+    noise_seed: int = setting(0, "seed of the orientation noise")
+    joint_level: str = _choice(JointLevel.KINEMATIC, "ideal servos or MultibodyPlant dynamics")
+    kinematics: str = _choice(KinematicsBackend.PLANT, "hand kinematics: the plant's, or the "
+                              "same from the joint axes at q = 0 (qfb_drake.robot.zero_reference)")
+    implementation: str = _choice(Implementation.FUSED, "controller build: one system per tick "
+                                  "(fused) or one per equation (modular), the same numbers")
+    Kp: np.ndarray = setting(help="position gain (eqs. 20/34)", factory=lambda: np.array(1.0))
+    K0: Optional[np.ndarray] = setting(
+        None, "orientation gain; none: 0.2 for the rate law (section V), 1 for eqs. 40/44")
+    Kv: np.ndarray = setting(help="velocity gain, acceleration law, eq. 34", factory=lambda: np.array(2.0))
+    Kw: np.ndarray = setting(help="angular velocity gain, acceleration law, eq. 34",
+                             factory=lambda: np.array(2.0))
+    Kv_joint: float = setting(100.0, "1/s, joint velocity servo (rate law under computed torque)",
+                              above=0.0)
+    deta_min: float = setting(1e-3, "bound on |δη| in eq. 44", above=0.0, below=1.0)
+    control_period: float = setting(1e-3, "s; 0 = continuous-time control", at_least=0.0)
+    offset_axis: list[float] = _vector(0.0, 0.0, 1.0, help="in the task frame", nonzero=True)
+    offset_angle_deg: float = setting(90.0, "hand starts rotated by this about offset_axis from desired")
+    position_offset: list[float] = _vector(0.0, 0.0, 0.0, help="m, p(0) − p_d(0)")
+    desired_angular_velocity: list[float] = _vector(0.0, 0.0, 0.0, help="rad/s, w_WD")
+    circle: CircleConfig = setting(help="the desired path", factory=CircleConfig)
+    start_at_rest: bool = setting(False, "False: v(0) = θ̇_C(0) (rate) or J⁺ V_d(0) (acceleration)")
+    duration: float = setting(40.0, "s", above=0.0)
+    log_period: float = setting(0.01, "s", above=0.0)
+    simulator: SimulatorConfig = setting(
+        help="Drake's integrator settings (ApplySimulatorConfig); accuracy of the plant's "
+             "error-controlled integration; target_realtime_rate 0: as fast as possible",
+        factory=default_simulator)
+    singular_tolerance: float = setting(1e-6, "stop when σ_min/σ_max of J falls below this",
+                                        at_least=0.0, below=1.0)
+    inverse: str = _choice(InverseKind.EXACT, "how J⁺ is formed")
+    damping_threshold: float = setting(0.05, "ε: damping starts when σ_min of J falls below this",
+                                       above=0.0)
+    damping_max: float = setting(0.05, "λ_max: the damping at σ_min = 0", above=0.0)
+    nullspace_gain: float = setting(0.0, "k of Liégeois's joint-centring term (rate law, n > 6)",
+                                    at_least=0.0)
+    nullspace_damping: float = setting(0.0, "K_n of the self-motion damping (acceleration law, "
+                                            "n > 6)", at_least=0.0)
+    task_frame: str = _choice(TaskFrame.WORLD, "frame of the task vectors (offset axis, ω_d, "
+                              "circle normal and direction, position offset)")
+    computed_torque_hold: str = _choice(HeldSignal.TORQUE, "signal a digital computed-torque loop "
+                                        "holds over a control period")
+    health: HealthRules = setting(help="run-health thresholds", factory=HealthRules)
+    visual: VisualConfig = setting(help="what the meshcat view draws", factory=VisualConfig)
 
     def __post_init__(self):
-        validate(self)
+        typed(self)
 
     def __eq__(self, other):
         if type(other) is not type(self):
@@ -254,6 +200,11 @@ class SimulationConfig:
 
     def __reduce__(self):  # SimulatorConfig does not pickle: travel as the (exact) YAML text
         return (_from_yaml_text, (to_yaml(self),))
+
+    def __copy__(self):  # copy and deepcopy not through __reduce__
+        new = object.__new__(type(self))
+        new.__dict__.update(self.__dict__)
+        return new
 
     def __deepcopy__(self, memo):
         new = object.__new__(type(self))
@@ -264,7 +215,30 @@ class SimulationConfig:
         """The K0 field, or its default: 0.2 for the rate law (section V), 1 for eqs. 40/44."""
         if self.K0 is not None:
             return self.K0
-        return 0.2 if self.law is Law.RATE else 1.0
+        return 0.2 if self.law == Law.RATE else 1.0
+
+
+def typed(config: SimulationConfig) -> SimulationConfig:
+    """The one typed step: every gain a float array (from a number or nested lists); ValueError
+    names a gain that is not numeric. In place; returns ``config``."""
+    for name in GAINS:
+        value = getattr(config, name)
+        if value is None and name == "K0" or isinstance(value, np.ndarray) and value.dtype == float:
+            continue
+        try:
+            setattr(config, name, np.array(value, dtype=float))
+        except (TypeError, ValueError):
+            raise ValueError(f"gain '{name}' must be a scalar, 3 diagonal entries or a 3x3 matrix; "
+                             f"got {value!r}") from None
+    return config
+
+
+def explicit(config: SimulationConfig) -> SimulationConfig:
+    """A copy with the defaults that depend on another field written out (K0 by the law): what
+    a run.yaml and ``qfb --print-config`` hold; it runs the same numbers."""
+    out = copy.deepcopy(config)
+    out.K0 = np.asarray(config.resolved_K0(), dtype=float)
+    return out
 
 
 @dataclass
@@ -318,86 +292,135 @@ def current_versions() -> Versions:
                     platform.python_version())
 
 
-# ----------------------------------------------------------------------------- loading, saving
+# ----------------------------------------------------------------------------- reading
 
 
-def _from_yaml_text(text: str) -> SimulationConfig:
-    return _load(yaml_load(data=text), None, "configuration")
-
-
-def _schema_fields(schema) -> dict:
+def _field_types(schema) -> dict:
     """Field name → type of a dataclass or a Drake-bound struct (``__fields__``), else {}."""
     if dataclasses.is_dataclass(schema):
         return {f.name: f.type for f in dataclasses.fields(schema)}
     return {f.name: f.type for f in getattr(schema, "__fields__", ())}
 
 
-def _first_rejected(schema, data: dict, prefix: str = "") -> str:
-    """The dotted name of a field of ``data`` that Drake's loader rejects (for the message)."""
-    types = _schema_fields(schema)
-    for key, value in data.items():
-        if key not in types:
-            return prefix + key
-        try:
-            yaml_load_typed(schema=schema, data=yaml_dump(_schema_form({key: value})))
-        except Exception:  # noqa: BLE001 - any rejection: look inside a nested mapping
-            if _schema_fields(types[key]) and isinstance(value, dict):
-                return _first_rejected(types[key], value, f"{prefix}{key}.")
-            return prefix + key
-    return ""
+def _plain(value):
+    """numpy values and paths as the plain numbers, lists and strings YAML holds (Python
+    callers pass them)."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return str(value) if isinstance(value, Path) else value
 
 
-def _load(data, defaults: Optional[SimulationConfig], source: str = "",
-          child_name=None) -> SimulationConfig:
-    """``data`` (a raw YAML mapping, or one whose ``child_name`` is the config) merged into
-    ``defaults`` by Drake's yaml_load_typed, then validated. ``source`` prefixes the errors."""
-    where = f"{source}: " if source else ""
-    node = data.get(child_name) if child_name and isinstance(data, dict) else data
-    if node is None:
-        node = {}
-    if not isinstance(node, dict):
-        raise ValueError(f"{where}a configuration must be a mapping of fields; got {type(node).__name__}")
-    document = {**data, child_name: _schema_form(node)} if child_name else _schema_form(node)
+def _as_variant(kind, value):
+    """An untagged mapping for a Union field whose first option is a list (``q0``): Drake's
+    loader reads an untagged value as the first option, so it gets the mapping option's tag."""
+    if not isinstance(value, dict) or "_tag" in value or not is_union(kind):
+        return value
+    options = [typing.get_origin(option) for option in typing.get_args(kind)]
+    return {**value, "_tag": "!dict"} if dict in options[1:] and options[0] is not dict else value
+
+
+def _loader_target(target, name: str, kind, value):
+    """What Drake's loader reads field ``name`` over: ``target``, except that an
+    ``Optional[np.ndarray]`` that is None is given an empty array for a value to replace (the
+    loader sizes a new array with ``len(value)``, which a scalar does not have)."""
+    if value is None or getattr(target, name) is not None or not is_union(kind) \
+            or set(typing.get_args(kind)) != {np.ndarray, type(None)}:
+        return target
+    primed = copy.copy(target)
+    setattr(primed, name, np.zeros(0))
+    return primed
+
+
+def _read_field(target, name: str, kind, value, label: str) -> None:
+    """Field ``name`` of ``target`` from its YAML ``value``, by Drake's ``yaml_load_typed``."""
+    defaults = _loader_target(target, name, kind, value)
     try:
-        config = yaml_load_typed(schema=SimulationConfig, data=yaml_dump(document),
-                                 child_name=child_name, defaults=defaults)
-    except (RuntimeError, TypeError, ValueError) as e:
-        if isinstance(e, ValueError) and ("config field" in str(e) or "gain '" in str(e)):
-            raise ValueError(f"{where}{e}") from None  # a _Converted field: the message names it
-        # Drake's loader: name the field it stopped at
-        name = _first_rejected(SimulationConfig, node)
-        if name and ("were unknown to the schema" in str(e) or "." not in name and name not in {
-                f.name for f in dataclasses.fields(SimulationConfig)}):
-            known = ", ".join(sorted(f.name for f in dataclasses.fields(SimulationConfig)))
-            raise ValueError(f"{where}unknown config field(s) {name}"
-                             + ("" if "." in name else f"; known: {known}")) from None
-        raise ValueError(f"{where}config field '{name}': {e}") from None
-    validate(config)
+        document = yaml_dump({name: _as_variant(kind, _plain(value))})
+        loaded = yaml_load_typed(schema=type(target), data=document, defaults=defaults)
+    except (RuntimeError, TypeError, ValueError, AttributeError, AssertionError, YAMLError) as e:
+        raise ValueError(f"{label}: {e}") from None
+    setattr(target, name, getattr(loaded, name))
+
+
+def _read_fields(target, data: dict, where: str, prefix: str = "") -> None:
+    """``data`` read into ``target`` (a schema dataclass or Drake struct) one field at a time:
+    a nested mapping into the nested struct, every other value by :func:`_read_field`."""
+    types = _field_types(type(target))
+    unknown = [prefix + str(k) for k in data if k not in types]
+    if unknown:
+        known = ", ".join(prefix + name for name in types)
+        raise ValueError(f"{where}unknown config field(s) {', '.join(unknown)}; known: {known}")
+    for name, value in data.items():
+        label = f"{where}config field '{prefix}{name}'"
+        if not _field_types(types[name]):
+            _read_field(target, name, types[name], value, label)
+            continue
+        if not isinstance(value, dict):
+            raise ValueError(f"{label} must be a mapping of its fields; got {value!r}")
+        child = copy.deepcopy(getattr(target, name))
+        _read_fields(child, value, where, f"{prefix}{name}.")
+        setattr(target, name, child)
+
+
+def from_layers(layers, defaults: Optional[SimulationConfig] = None) -> SimulationConfig:
+    """``defaults`` (SimulationConfig's if None) with the mappings of ``layers`` — ``(source,
+    data)`` pairs, ``source`` naming ``data`` in the errors — read over it in turn, then the
+    typed step and one validation. A mapping updates a nested struct or a dict field key by
+    key (Drake's ``retain_map_defaults``); any other value replaces the field."""
+    config = copy.deepcopy(defaults) if defaults is not None else SimulationConfig()
+    for source, data in layers:
+        where = f"{source}: " if source else ""
+        if data is None:
+            continue
+        if not isinstance(data, dict):
+            raise ValueError(f"{where}a configuration must be a mapping of fields; got "
+                             f"{type(data).__name__}")
+        _read_fields(config, data, where)
+    validate(typed(config))
     return config
 
 
 def from_dict(data: Optional[dict], defaults: Optional[SimulationConfig] = None) -> SimulationConfig:
     """A validated SimulationConfig from a mapping (parsed YAML; nested mappings for the
-    nested dataclasses), merged into ``defaults`` (a fresh SimulationConfig if None)."""
-    return _load({} if data is None else data, defaults or SimulationConfig())
+    nested dataclasses), read over ``defaults`` (SimulationConfig's if None)."""
+    return from_layers([("", data)], defaults)
 
 
 merge = from_dict
 
 
+def read_config_file(path) -> dict:
+    """The configuration mapping of a YAML file: a bare configuration, or the ``config:`` child
+    of a run.yaml (:func:`save_run_yaml`); read with :mod:`qfb_drake.run.yaml_input`'s limits."""
+    source = f"configuration file {path}"
+    data = read_yaml_file(path, source)
+    if isinstance(data, dict) and "config" in data:  # a run record (no field is named config)
+        data = data["config"]
+    if data is not None and not isinstance(data, dict):
+        raise ValueError(f"{source}: a configuration must be a mapping of fields; got "
+                         f"{type(data).__name__}")
+    return data or {}
+
+
 def load_yaml(path, defaults: Optional[SimulationConfig] = None) -> SimulationConfig:
-    """A validated SimulationConfig from a YAML file: a bare configuration, or a run.yaml
-    (its ``config:`` child)."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"configuration file {path} does not exist")
-    try:
-        data = yaml_load(filename=str(path))
-    except Exception as e:  # noqa: BLE001 - any parser error is the file's
-        raise ValueError(f"configuration file {path} is not valid YAML: {e}") from None
-    names = {f.name for f in dataclasses.fields(SimulationConfig)}
-    child = "config" if isinstance(data, dict) and "config" in data and "config" not in names else None
-    return _load(data, defaults or SimulationConfig(), f"configuration file {path}", child)
+    """A validated SimulationConfig from a YAML file (:func:`read_config_file`)."""
+    return from_layers([(f"configuration file {path}", read_config_file(path))], defaults)
+
+
+def _from_yaml_text(text: str) -> SimulationConfig:
+    """The configuration of :func:`to_yaml` (unpickling; our own text): read, not validated."""
+    config = SimulationConfig()
+    _read_fields(config, yaml_load(data=text), "")
+    return typed(config)
+
+
+# ----------------------------------------------------------------------------- writing
 
 
 def to_yaml(config: SimulationConfig) -> str:
@@ -405,150 +428,22 @@ def to_yaml(config: SimulationConfig) -> str:
     return yaml_dump_typed(config, schema=SimulationConfig)
 
 
+def _untagged(data):
+    if isinstance(data, dict):
+        return {k: _untagged(v) for k, v in data.items() if k != "_tag"}
+    if isinstance(data, list):
+        return [_untagged(v) for v in data]
+    return data
+
+
 def to_dict(config: SimulationConfig) -> dict:
-    """Plain data (enums as strings, gains as numbers or lists) of :func:`to_yaml`."""
-    return yaml_load(data=to_yaml(config), private=True)
+    """Plain data of :func:`to_yaml` (no YAML tags): :func:`from_dict` reads it back equal."""
+    return _untagged(yaml_load(data=to_yaml(config)))
 
 
 def save_run_yaml(path, config: SimulationConfig, status: RunStatus) -> Path:
-    """Write a run.yaml: ``config:`` (loads back with :func:`load_yaml`), ``run:``, ``versions:``."""
+    """Write a run.yaml: ``config:`` (:func:`explicit`; loads back with :func:`load_yaml` and
+    reruns the same numbers), ``run:``, ``versions:``."""
     path = Path(path)
-    yaml_dump_typed(RunRecord(config, status, current_versions()), filename=str(path))
+    yaml_dump_typed(RunRecord(explicit(config), status, current_versions()), filename=str(path))
     return path
-
-
-# ----------------------------------------------------------------------------- checks
-
-
-def _finite_vector(value, size: int, name: str, nonzero: bool = False) -> np.ndarray:
-    try:
-        v = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"config field '{name}' must be {size} numbers; got {value!r}") from None
-    if v.shape != (size,):
-        raise ValueError(f"config field '{name}' must have {size} entries; got {np.shape(value)}")
-    if not np.all(np.isfinite(v)):
-        raise ValueError(f"config field '{name}' has a non-finite entry: {v.tolist()}")
-    if nonzero and np.linalg.norm(v) == 0.0:
-        raise ValueError(f"config field '{name}' must not be the zero vector")
-    return v
-
-
-def _number(value, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ValueError(f"config field '{name}' must be a number; got {value!r}")
-    if not math.isfinite(value):
-        raise ValueError(f"config field '{name}' must be finite; got {value}")
-    return float(value)
-
-
-def _positive(value, name: str, allow_zero: bool = False) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) \
-            or not math.isfinite(value) or not (value >= 0.0 if allow_zero else value > 0.0):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"config field '{name}' must be a finite number {bound}; got {value!r}")
-
-
-def _check_types(obj, prefix: str = "") -> None:
-    """bool/int/str fields hold what they say (the Python API takes anything)."""
-    for f in dataclasses.fields(obj):
-        value, name = getattr(obj, f.name), prefix + f.name
-        if f.type is bool and not isinstance(value, bool):
-            raise ValueError(f"config field '{name}' must be true or false; got {value!r}")
-        if f.type is int and (isinstance(value, bool) or not isinstance(value, (int, np.integer))):
-            raise ValueError(f"config field '{name}' must be an integer; got {value!r}")
-        if f.type in (str, Optional[str]) and not isinstance(value, (str, type(None))):
-            raise ValueError(f"config field '{name}' must be a string; got {value!r}")
-        if f.type is float:
-            _number(value, name)
-
-
-def validate(config: SimulationConfig) -> None:
-    """Check every field that can be checked without the arm model; raise ValueError.
-
-    Reads only: the conversions happen on assignment (:class:`_Converted`).
-    """
-    for obj, prefix in ((config, ""), (config.circle, "circle."), (config.health, "health."),
-                        (config.visual, "visual.")):
-        _check_types(obj, prefix)
-    for name in ("Kp", "K0", "Kv", "Kw"):
-        if getattr(config, name) is not None:
-            gain_matrix(getattr(config, name), f"'{name}'")
-    if config.K0 is not None and config.law is Law.ACCELERATION and np.size(config.K0) != 1:
-        raise ValueError(
-            "config field 'K0': the acceleration law takes a scalar k0 (K0 = k0 I, eq. 40, "
-            f"or k0 (2 δη)^-1 I, eq. 44); got {config.K0.tolist()!r}"
-        )
-    if not 0.0 < config.hysteresis < 1.0:
-        raise ValueError(f"config field 'hysteresis' must be in (0, 1); got {config.hysteresis}")
-    _positive(config.orientation_noise_deg, "orientation_noise_deg", allow_zero=True)
-    _positive(config.Kv_joint, "Kv_joint")
-    _positive(config.deta_min, "deta_min")
-    if config.deta_min >= 1.0:
-        raise ValueError(f"config field 'deta_min' must be < 1; got {config.deta_min}")
-    _positive(config.control_period, "control_period", allow_zero=True)
-    _positive(config.duration, "duration")
-    _positive(config.log_period, "log_period")
-    s = config.simulator
-    if s.integration_scheme not in GetIntegrationSchemes():
-        raise ValueError(f"config field 'simulator.integration_scheme' must be one of "
-                         f"{', '.join(GetIntegrationSchemes())}; got {s.integration_scheme!r}")
-    _positive(s.accuracy, "simulator.accuracy")
-    _positive(s.max_step_size, "simulator.max_step_size")
-    _positive(s.target_realtime_rate, "simulator.target_realtime_rate", allow_zero=True)
-    if s.start_time != 0.0:
-        raise ValueError(f"config field 'simulator.start_time' must be 0 (runs start at t = 0); "
-                         f"got {s.start_time}")
-    if not 0.0 <= config.singular_tolerance < 1.0:
-        raise ValueError(
-            f"config field 'singular_tolerance' must be in [0, 1); got {config.singular_tolerance}"
-        )
-    _positive(config.damping_threshold, "damping_threshold")
-    _positive(config.damping_max, "damping_max")
-    _positive(config.nullspace_gain, "nullspace_gain", allow_zero=True)
-    _positive(config.nullspace_damping, "nullspace_damping", allow_zero=True)
-    for name in ("ee_offset", "ee_rpy_deg", "base_position", "base_rpy_deg"):
-        _finite_vector(getattr(config, name), 3, name)
-    if not isinstance(config.packages, dict) or not all(
-            isinstance(k, str) and isinstance(v, (str, Path)) for k, v in config.packages.items()):
-        raise ValueError(f"config field 'packages' must map package names to folders; got {config.packages!r}")
-    if not isinstance(config.locked_joints, (list, tuple)) or not all(
-            isinstance(j, str) for j in config.locked_joints):
-        raise ValueError(f"config field 'locked_joints' must be a list of joint names; got {config.locked_joints!r}")
-    _finite_vector(config.offset_axis, 3, "offset_axis", nonzero=True)
-    _finite_vector(config.position_offset, 3, "position_offset")
-    _finite_vector(config.desired_angular_velocity, 3, "desired_angular_velocity")
-    c = config.circle
-    _positive(c.radius, "circle.radius")
-    _finite_vector(c.normal, 3, "circle.normal", nonzero=True)
-    _finite_vector(c.first_direction, 3, "circle.first_direction", nonzero=True)
-    if c.centre is not None:
-        _finite_vector(c.centre, 3, "circle.centre")
-    if config.q0 is not None:
-        values = config.q0.values() if isinstance(config.q0, dict) else config.q0
-        for v in values:
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ValueError(f"config field 'q0' must hold finite numbers (rad); got {v!r}")
-    try:
-        resolve_arm(config.arm)
-    except ValueError as e:
-        raise ValueError(f"config field 'arm': {e}") from None
-
-
-# ----------------------------------------------------------------------------- introspection
-
-
-def field_help(cls) -> dict[str, str]:
-    """Each field's trailing ``# comment`` in this file (the help text of its CLI flag)."""
-    try:
-        source = inspect.getsource(cls)
-    except (OSError, TypeError):
-        return {}
-    pattern = re.compile(r"^    (\w+): [^=]+=.*?  # (.*)$")
-    return {m.group(1): m.group(2) for m in map(pattern.match, source.splitlines()) if m}
-
-
-def field_choices(cls, name: str):
-    """The StrEnum of an enum field, else None."""
-    attribute = cls.__dict__.get(name)
-    return attribute.choices if isinstance(attribute, _Converted) else None

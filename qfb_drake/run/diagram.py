@@ -224,7 +224,7 @@ def _add_arm(builder, config: SimulationConfig, arm: ArmSpec, needs_velocity: bo
     The arm is loaded as published (:mod:`qfb_drake.robot.loading`): the plant holds only the
     joints on the chain from the root to the EE frame, each with an actuator, in chain order.
     """
-    if config.joint_level is JointLevel.COMPUTED_TORQUE:
+    if config.joint_level == JointLevel.COMPUTED_TORQUE:
         plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
     else:
         scene_graph = builder.AddSystem(SceneGraph())
@@ -245,7 +245,7 @@ def _add_arm(builder, config: SimulationConfig, arm: ArmSpec, needs_velocity: bo
 
 def _hand_model(config: SimulationConfig, plant, frame_E, arm: ArmSpec):
     """The kinematics backend: the plant's, or the zero-reference description read off it."""
-    if config.kinematics is KinematicsBackend.ZERO_REFERENCE:  # same sample, from the axes at q = 0
+    if config.kinematics == KinematicsBackend.ZERO_REFERENCE:  # same sample, from the axes at q = 0
         try:
             return ZeroReferenceHand(zero_reference.from_plant(plant, frame_E, arm.name))
         except ValueError as e:
@@ -255,9 +255,9 @@ def _hand_model(config: SimulationConfig, plant, frame_E, arm: ArmSpec):
 
 def _add_free_hand(builder, config: SimulationConfig) -> _Hand:
     """A FreeHand starting at the world origin, aligned with W."""
-    if config.joint_level is JointLevel.COMPUTED_TORQUE:
+    if config.joint_level == JointLevel.COMPUTED_TORQUE:
         raise ValueError("config field 'joint_level': the free hand has no dynamics; use kinematic")
-    hand = builder.AddSystem(FreeHand(RigidTransform(), second_order=config.law is Law.ACCELERATION,
+    hand = builder.AddSystem(FreeHand(RigidTransform(), second_order=config.law == Law.ACCELERATION,
                                       period=config.control_period))
     hand.set_name("free_hand")
     return _Hand(IdealHand(), 6, RigidTransform(), free_hand=hand)
@@ -267,7 +267,7 @@ def law_gains(config: SimulationConfig, num_velocities: int) -> laws.LawGains:
     """The law's gains from the configuration (checked; ValueError names the field). The
     null-space terms apply to redundant arms only (n > 6: a 6 × 6 J of full rank has no null
     space), so they are 0 otherwise, in every implementation."""
-    acceleration = config.law is Law.ACCELERATION
+    acceleration = config.law == Law.ACCELERATION
     redundant = num_velocities > 6
     try:
         return laws.LawGains.make(
@@ -281,7 +281,7 @@ def law_gains(config: SimulationConfig, num_velocities: int) -> laws.LawGains:
 
 
 def inverse_settings(config: SimulationConfig) -> InverseSettings:
-    return InverseSettings(damped=config.inverse is InverseKind.DAMPED,
+    return InverseSettings(damped=config.inverse == InverseKind.DAMPED,
                            singular_tolerance=config.singular_tolerance,
                            damping_threshold=config.damping_threshold,
                            damping_max=config.damping_max)
@@ -289,7 +289,7 @@ def inverse_settings(config: SimulationConfig) -> InverseSettings:
 
 def _joint_ranges(config: SimulationConfig, hand: _Hand):
     """Joint ranges for Liégeois's null-space term (rate law, n > 6, a null-space gain)."""
-    if config.law is not Law.RATE or config.nullspace_gain <= 0.0 or hand.nv <= 6 or hand.plant is None:
+    if config.law != Law.RATE or config.nullspace_gain <= 0.0 or hand.nv <= 6 or hand.plant is None:
         return None
     return JointRanges(np.asarray(hand.plant.GetPositionLowerLimits()),
                        np.asarray(hand.plant.GetPositionUpperLimits()))
@@ -315,7 +315,7 @@ def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_
         DesiredTrajectory(path or circle, q_WD0, angular_velocity, period=period or 1e-3)
     )
     trajectory.set_name("desired_trajectory")
-    if config.implementation is Implementation.FUSED:
+    if config.implementation == Implementation.FUSED:
         # A constant desired orientation: the law calls the same path itself (the trajectory
         # system stays for the logs); a rotating one, or one from q_WD_source, comes through
         # the ports.
@@ -342,7 +342,7 @@ def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_
     error.set_name("quaternion_error")
     gains = law_gains(config, hand.nv)
     common = dict(inverse=inverse_settings(config), update_period=period)
-    if config.law is Law.RATE:
+    if config.law == Law.RATE:
         ranges = _joint_ranges(config, hand)
         law = ResolvedRateController(hand.nv, np.reshape(gains.Kp, (3, 3)),
                                      np.reshape(gains.K0, (3, 3)), config.feedback,
@@ -390,7 +390,7 @@ def _add_fused_law(builder, config, hand: _Hand, needs_velocity: bool, path, q_W
     computes the joint velocity servo (its ``desired_acceleration``); at the kinematic level it
     holds its own command (``<command>_held``, no ZeroOrderHold) when the control is sampled.
     """
-    dynamic = config.joint_level is JointLevel.COMPUTED_TORQUE
+    dynamic = config.joint_level == JointLevel.COMPUTED_TORQUE
     noise = None
     if config.orientation_noise_deg > 0.0:
         noise = NoiseSequence(np.radians(config.orientation_noise_deg), config.control_period or 1e-3,
@@ -400,7 +400,7 @@ def _add_fused_law(builder, config, hand: _Hand, needs_velocity: bool, path, q_W
                   path=path, q_WD=q_WD, noise=noise, track_switches=_track_switches(config),
                   hold_command=not dynamic and config.control_period > 0.0)
     gains = law_gains(config, hand.nv)
-    if config.law is Law.RATE:
+    if config.law == Law.RATE:
         law = FusedResolvedRate(hand.model, needs_velocity, gains,
                                 Kv_joint=config.Kv_joint if dynamic else None,
                                 joint_ranges=_joint_ranges(config, hand), **common)
@@ -448,7 +448,7 @@ def _add_joint_level(builder, config, hand: _Hand, law):
     connect = builder.Connect
     plant, kinematics, nv = hand.plant, hand.kinematics, hand.nv
     period = config.control_period
-    if config.joint_level is JointLevel.COMPUTED_TORQUE:
+    if config.joint_level == JointLevel.COMPUTED_TORQUE:
         inverse_dynamics = builder.AddSystem(
             InverseDynamics(plant, InverseDynamics.InverseDynamicsMode.kInverseDynamics)
         )
@@ -463,7 +463,7 @@ def _add_joint_level(builder, config, hand: _Hand, law):
             _connect_nullspace_inputs(builder, law, split.get_output_port(0), state_port)
         else:
             _connect_nullspace_inputs(builder, law, None, state_port)
-        if config.law is Law.RATE and not law.HasOutputPort("desired_acceleration"):
+        if config.law == Law.RATE and not law.HasOutputPort("desired_acceleration"):
             velocity_servo = builder.AddSystem(JointVelocityServo(nv, nv, config.Kv_joint))
             velocity_servo.set_name("joint_velocity_servo")
             connect(state_port, velocity_servo.GetInputPort("estimated_state"))
@@ -474,7 +474,7 @@ def _add_joint_level(builder, config, hand: _Hand, law):
             acceleration = law.GetOutputPort("desired_acceleration")
         # computed_torque_hold: hold the torque (a digital torque loop), or hold θ̈_C and let the
         # inverse dynamics act on the current state (the paper's idealised loop at a fixed rate).
-        hold_acceleration = config.computed_torque_hold is HeldSignal.ACCELERATION
+        hold_acceleration = config.computed_torque_hold == HeldSignal.ACCELERATION
         acceleration, zoh = _held(builder, acceleration, period) if hold_acceleration else (acceleration, None)
         connect(acceleration, inverse_dynamics.get_input_port_desired_acceleration())
         B = plant.MakeActuationMatrix()
@@ -488,7 +488,7 @@ def _add_joint_level(builder, config, hand: _Hand, law):
             torque, zoh = _held(builder, torque, period)
         connect(torque, plant.get_actuation_input_port())
         return inverse_dynamics, state_port, zoh
-    if config.law is Law.RATE:
+    if config.law == Law.RATE:
         servo = builder.AddSystem(Integrator(nv))
         servo.set_name("ideal_rate_servo")
         rate, zoh = _held(builder, law.GetOutputPort("velocity_command"), period)
@@ -538,7 +538,7 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
     validate(config)
     arm = resolve_arm(config.arm)
     builder = DiagramBuilder()
-    needs_velocity = config.joint_level is JointLevel.COMPUTED_TORQUE or config.law is Law.ACCELERATION
+    needs_velocity = config.joint_level == JointLevel.COMPUTED_TORQUE or config.law == Law.ACCELERATION
     free = arm is FREE_HAND
     hand = _add_free_hand(builder, config) if free else _add_arm(builder, config, arm, needs_velocity)
     q_WD_source = None
@@ -549,7 +549,7 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
     if q_WD_source is None:
         q_WD_source = trajectory.GetOutputPort("quaternion_desired")
     if free:
-        command = "desired_acceleration" if config.law is Law.ACCELERATION else "velocity_command"
+        command = "desired_acceleration" if config.law == Law.ACCELERATION else "velocity_command"
         # The free hand samples the command at each period and steps exactly over it: no hold.
         builder.Connect(law.GetOutputPort(command), hand.free_hand.get_input_port())
         servo, state_port, zoh = hand.free_hand, hand.free_hand.GetOutputPort("state"), None
@@ -564,7 +564,7 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         estimated_state=None if free else state_port,
         inverse_telemetry=None if free else law.GetOutputPort("inverse_telemetry"),
         generalized_force=servo.get_output_port_generalized_force()
-        if config.joint_level is JointLevel.COMPUTED_TORQUE else None,
+        if config.joint_level == JointLevel.COMPUTED_TORQUE else None,
         reference=closed_form_reference(config) if angular_velocity is None else None)
 
     kinematics = hand.kinematics

@@ -253,7 +253,7 @@ def closed_form_reference(config, step: float | None = None) -> Optional[Referen
     continuous-time solution."""
     step = step or config.control_period or 1e-3
     t = np.arange(int(math.ceil(config.duration / step)) + 2) * step
-    sampled = config.joint_level.value == "kinematic"
+    sampled = config.joint_level == "kinematic"
     phi = fixed_axis_angle(config, t, sampled=sampled)
     if phi is None:
         return None

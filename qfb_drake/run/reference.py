@@ -29,7 +29,7 @@ def initial_error_angle(config) -> float:
     half = 0.5 * np.radians(config.offset_angle_deg)
     deta = -np.cos(half) if config.flip_desired_quaternion else np.cos(half)
     phi = 2.0 * np.arctan2(abs(np.sin(half)), deta)
-    if config.sign_policy is SignPolicy.CONTINUOUS and config.feedback is FeedbackForm.QUATERNION:
+    if config.sign_policy == SignPolicy.CONTINUOUS and config.feedback == FeedbackForm.QUATERNION:
         return float(phi)
     return float(min(phi, 2.0 * np.pi - phi))
 
@@ -43,7 +43,7 @@ def fixed_axis_angle(config, t: np.ndarray, sampled: bool = False):
     of in continuous time.
     """
     K0 = config.resolved_K0()
-    if config.law is not Law.RATE or np.size(K0) != 1 or any(config.desired_angular_velocity):
+    if config.law != Law.RATE or np.size(K0) != 1 or any(config.desired_angular_velocity):
         return None
     phi0, k = initial_error_angle(config), float(np.ravel(K0)[0])
     if sampled and config.control_period > 0.0:

@@ -103,19 +103,19 @@ def initialize(built: BuiltDiagram, context) -> None:
     ``InitializeParams(suppress_initialization_events=True)`` (as :func:`simulate` does)."""
     config, plant, diagram = built.config, built.plant, built.diagram
     servo, law = built.servo, built.law
-    dynamic = config.joint_level is JointLevel.COMPUTED_TORQUE
+    dynamic = config.joint_level == JointLevel.COMPUTED_TORQUE
 
     def set_state(q, v):
         if built.free_hand is not None:
             hand_context = servo.GetMyMutableContextFromRoot(context)
             servo.set_default_state(hand_context)
-            if config.law is Law.ACCELERATION:
+            if config.law == Law.ACCELERATION:
                 servo.set_twist(hand_context, v)
         elif dynamic:
             plant_context = plant.GetMyMutableContextFromRoot(context)
             plant.SetPositions(plant_context, q)
             plant.SetVelocities(plant_context, v)
-        elif config.law is Law.RATE:
+        elif config.law == Law.RATE:
             servo.set_integral_value(servo.GetMyMutableContextFromRoot(context), q)
         else:
             servo.GetMyMutableContextFromRoot(context).SetContinuousState(np.concatenate((q, v)))
@@ -125,9 +125,9 @@ def initialize(built: BuiltDiagram, context) -> None:
     # The sign memory's h(0) and the trajectory's anchor come from initialization events: run
     # them now (once) so that v(0) and the held commands below are computed with them.
     diagram.ExecuteInitializationEvents(context)
-    if not config.start_at_rest and (dynamic or config.law is Law.ACCELERATION):
+    if not config.start_at_rest and (dynamic or config.law == Law.ACCELERATION):
         law_context = law.GetMyContextFromRoot(context)
-        if config.law is Law.RATE:
+        if config.law == Law.RATE:
             v0 = law.GetOutputPort("velocity_command").Eval(law_context)
         else:  # move with the desired twist: J⁺ V_d(0)
             kinematics = built.kinematics

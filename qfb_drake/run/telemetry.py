@@ -87,7 +87,7 @@ def derived_columns(columns: dict[str, np.ndarray], config) -> dict[str, np.ndar
         "yaw_err": rpy[:, 2],
         "K0_used": np.linalg.eigvalsh(0.5 * (K0 + K0.transpose(0, 2, 1)))[:, -1],
     }
-    if config.law is Law.ACCELERATION:  # the measured twist is logged: the law reads it
+    if config.law == Law.ACCELERATION:  # the measured twist is logged: the law reads it
         k0 = float(np.ravel(config.resolved_K0())[0])  # a scalar for this law (config.validate)
         w = np.stack([columns[f"w_WE_W_{c}"] for c in XYZ], axis=1)
         w_d = np.stack([columns[f"w_WD_W_{c}"] for c in XYZ], axis=1)

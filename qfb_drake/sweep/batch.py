@@ -70,7 +70,7 @@ def config_unsupported(config: cfg.SimulationConfig) -> str | None:
     """Why the batch stepper cannot run ``config`` (None if it can)."""
     if config.arm != "free_hand":
         return f"arm is {config.arm!r}, the batch stepper runs the free hand only"
-    if config.joint_level is not cfg.JointLevel.KINEMATIC:
+    if config.joint_level != cfg.JointLevel.KINEMATIC:
         return "joint_level must be kinematic"
     if config.control_period <= 0.0:
         return "control_period must be > 0 (the exact step over each held period)"
@@ -192,7 +192,7 @@ def _tasks(configs):
 def simulate_batch(configs: list, keep=LOG_COLUMNS) -> BatchResult:
     """Run ``configs`` (free hand, sharing all but :data:`PER_RUN`) together; logs ``keep``."""
     first = configs[0]
-    cfg.validate(first)  # checks the shared fields, and turns enum strings into enums
+    cfg.validate(first)  # checks the shared fields
     reason = config_unsupported(first)
     if reason:
         raise ValueError(f"batch stepper: {reason}")
@@ -208,7 +208,7 @@ def simulate_batch(configs: list, keep=LOG_COLUMNS) -> BatchResult:
     hc = first.control_period
     ticks = int(round(first.duration / hc))
     stride = int(round(first.log_period / hc))
-    acceleration = law is cfg.Law.ACCELERATION
+    acceleration = law == cfg.Law.ACCELERATION
     Kp, K0, Kv, Kw = (_gain_rows(configs, name) for name in ("Kp", "K0", "Kv", "Kw"))
     k0 = K0[0]  # the acceleration law's scalar k0 (K0 = k0 I, validated by the config)
     hysteresis = _per_run([c.hysteresis for c in configs])

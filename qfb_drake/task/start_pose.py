@@ -408,7 +408,7 @@ class StartPose:
                 lines.append(f"   {k:2d}  {s.max_cond:11.3f}  {margin:>16}  "
                              f"{'feasible' if s.feasible else s.reason}")
         status = "FEASIBLE" if c.feasible else f"NOT FEASIBLE: {c.reason}"
-        lines.append(f"  along the task ({c.samples} poses, task_frame {self.config.task_frame.value}, "
+        lines.append(f"  along the task ({c.samples} poses, task_frame {self.config.task_frame}, "
                      f"{self.config.duration:g} s): {status}")
         lines.append(f"  cond(J): at q0 {c.cond_at_q0:.3f}, max {c.max_cond:.3f} (bound "
                      f"{self.cond_bound:g}), min {c.min_cond:.3f}; largest joint step between "
@@ -468,11 +468,11 @@ def check_start_pose(config, q0=None, plant=None, frame_E=None, *,
         plant, frame_E, loaded = plant_for(config)
     kin = ArmKinematics(plant, frame_E, config.locked_joints)
     arm = resolve_arm(config.arm)
-    if q0 is None and loaded is None and (config.q0 is not None or arm.q0):
+    if q0 is None and loaded is None and (len(config.q0) or arm.q0):
         _, _, loaded = plant_for(config)  # the joint order the configuration's q0 refers to
     if q0 is not None:
         source = "given"
-    elif config.q0 is not None:
+    elif len(config.q0):
         q0, source = configured_q0(plant, config.q0, arm, loaded), "given"
     elif arm.q0:
         q0, source = configured_q0(plant, config.q0, arm, loaded), "registered"

@@ -1,0 +1,207 @@
+"""The checks of a configuration that need no arm model: :func:`validate`.
+
+Each check reads the schema's field metadata where the rule is a property of one field
+(``choices``, the bounds ``above``/``at_least``/``below``, ``vector`` size and ``nonzero``) and
+is written out where it ties fields together (the acceleration law's scalar k0, the size
+budget). Every error is a ValueError naming the field. The model-dependent fields (the
+end-effector frame, joint names in ``q0``) are checked when the diagram is built.
+
+The size budget: a run is refused before anything is allocated when it would take more than
+:data:`MAX_STEPS` control ticks (or, under continuous control, at least that many integration
+steps, ``duration / simulator.max_step_size``) or log more than :data:`MAX_LOG_SAMPLES`
+samples (8 bytes each per logged column, about 60 columns for a 6-joint arm).
+"""
+
+import dataclasses
+import math
+import types
+import typing
+from typing import Union
+
+import numpy as np
+from pydrake.systems.analysis import GetIntegrationSchemes
+
+from qfb_drake.core.choices import Law
+from qfb_drake.core.gains import gain_matrix
+from qfb_drake.robot.arms import resolve_arm
+
+#: Most control ticks (or least integration steps) of one run: 1e7 ticks (a 10^4 s run at the
+#: default 1 ms) are 1-2 h of wall time at the 0.3-0.6 ms a t3_776 run takes per tick here.
+MAX_STEPS = 10_000_000
+#: Most log samples of one run: 1e6 samples of 61 columns (t3_776) are 0.49 GB of float64.
+MAX_LOG_SAMPLES = 1_000_000
+GAINS = ("Kp", "K0", "Kv", "Kw")
+
+
+def schema_fields(obj, prefix: str = ""):
+    """``(dotted name, dataclasses.Field, value)`` of every field of ``obj`` and of its nested
+    dataclasses (Drake's SimulatorConfig is checked by :func:`_check_simulator`)."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value):
+            yield from schema_fields(value, f"{prefix}{f.name}.")
+        else:
+            yield prefix + f.name, f, value
+
+
+def is_union(kind) -> bool:
+    """``Union[...]``, ``Optional[...]`` or ``X | Y``."""
+    return typing.get_origin(kind) in (Union, types.UnionType)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+
+
+def holds(value, kind) -> bool:
+    """Whether ``value`` is of the schema type ``kind`` (the Python API takes anything)."""
+    origin, args = typing.get_origin(kind), typing.get_args(kind)
+    if kind in (bool, str):
+        return isinstance(value, kind)
+    if kind is int:
+        return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+    if kind is float:
+        return _is_number(value)
+    if kind is type(None):
+        return value is None
+    if is_union(kind):
+        return any(holds(value, option) for option in args)
+    if origin is list:
+        return isinstance(value, (list, tuple, np.ndarray)) and all(holds(v, args[0]) for v in value)
+    if origin is dict:
+        return isinstance(value, dict) and all(
+            isinstance(k, str) and holds(v, args[1]) for k, v in value.items())
+    if isinstance(kind, type):
+        return isinstance(value, kind)
+    return True
+
+
+def _kind_text(kind) -> str:
+    names = {bool: "true or false", int: "an integer", float: "a number", str: "a string",
+             type(None): "none", np.ndarray: "a numeric array"}
+    origin, args = typing.get_origin(kind), typing.get_args(kind)
+    if is_union(kind):
+        return " or ".join(_kind_text(option) for option in args)
+    if origin is list:
+        return f"a list of {_kind_text(args[0]).removeprefix('a ').removeprefix('an ')}s"
+    if origin is dict:
+        return f"a mapping of names to {_kind_text(args[1]).removeprefix('a ')}s"
+    return names.get(kind, getattr(kind, "__name__", str(kind)))
+
+
+def _bounds(meta) -> list[tuple[str, float]]:
+    return [(op, meta[key]) for key, op in (("above", ">"), ("at_least", ">="), ("below", "<"))
+            if key in meta]
+
+
+def bounds_text(meta) -> str:
+    """A field's bounds from its metadata, e.g. ``> 0 and < 1`` ("" if it has none)."""
+    return " and ".join(f"{op} {b:g}" for op, b in _bounds(meta))
+
+
+def _check_field(name: str, f: dataclasses.Field, value) -> None:
+    """The field's own rules: its type, finite numbers, ``choices``, bounds, vector size."""
+    if not holds(value, f.type):
+        raise ValueError(f"config field '{name}' must be {_kind_text(f.type)}; got {value!r}")
+    meta = f.metadata
+    if f.type is float and not math.isfinite(value):
+        raise ValueError(f"config field '{name}' must be finite; got {value}")
+    if "choices" in meta and value not in {m.value for m in meta["choices"]}:
+        allowed = ", ".join(m.value for m in meta["choices"])
+        raise ValueError(f"config field '{name}' must be one of {allowed}; got {value!r}")
+    bounds = _bounds(meta)
+    if bounds and not all(value > b if op == ">" else value >= b if op == ">=" else value < b
+                          for op, b in bounds):
+        raise ValueError(f"config field '{name}' must be a finite number {bounds_text(meta)}; "
+                         f"got {value!r}")
+    if "vector" in meta and value is not None:
+        _check_vector(name, value, meta["vector"], meta.get("nonzero", False))
+
+
+def _check_vector(name: str, value, size: int, nonzero: bool) -> None:
+    v = np.asarray(value, dtype=float)
+    if v.shape != (size,):
+        raise ValueError(f"config field '{name}' must have {size} entries; got {len(value)}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"config field '{name}' has a non-finite entry: {v.tolist()}")
+    if nonzero and not np.any(v):
+        raise ValueError(f"config field '{name}' must not be the zero vector")
+
+
+def _check_gains(config) -> None:
+    for name in GAINS:
+        if getattr(config, name) is not None:
+            gain_matrix(getattr(config, name), f"'{name}'")
+    if config.K0 is not None and config.law == Law.ACCELERATION and np.size(config.K0) != 1:
+        raise ValueError(
+            "config field 'K0': the acceleration law takes a scalar k0 (K0 = k0 I, eq. 40, "
+            f"or k0 (2 δη)^-1 I, eq. 44); got {np.asarray(config.K0).tolist()!r}")
+
+
+def _check_simulator(s) -> None:
+    """Drake's SimulatorConfig: a known integrator, positive accuracy and step, start at 0."""
+    if s.integration_scheme not in GetIntegrationSchemes():
+        raise ValueError(f"config field 'simulator.integration_scheme' must be one of "
+                         f"{', '.join(GetIntegrationSchemes())}; got {s.integration_scheme!r}")
+    for name, allow_zero in (("accuracy", False), ("max_step_size", False),
+                             ("target_realtime_rate", True)):
+        value = getattr(s, name)
+        if not (math.isfinite(value) and (value >= 0.0 if allow_zero else value > 0.0)):
+            raise ValueError(f"config field 'simulator.{name}' must be a finite number "
+                             f"{'>= 0' if allow_zero else '> 0'}; got {value!r}")
+    if s.start_time != 0.0:
+        raise ValueError(f"config field 'simulator.start_time' must be 0 (runs start at t = 0); "
+                         f"got {s.start_time}")
+
+
+def _check_names(config) -> None:
+    """``q0`` holds finite angles; ``arm`` is a registered arm or a model path."""
+    values = config.q0.values() if isinstance(config.q0, dict) else config.q0
+    for v in values:
+        if not math.isfinite(v):
+            raise ValueError(f"config field 'q0' must hold finite numbers (rad); got {v!r}")
+    try:
+        resolve_arm(config.arm)
+    except ValueError as e:
+        raise ValueError(f"config field 'arm': {e}") from None
+
+
+def _size(n_bytes: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
+        if n_bytes < 1000.0 or unit == "PB":
+            return f"{n_bytes:.3g} {unit}"
+        n_bytes /= 1000.0
+
+
+def check_budget(config) -> None:
+    """Refuse a run whose periods exceed its duration, or whose ticks, integration steps or
+    log samples exceed the module's limits, with the size it would need."""
+    T = config.duration
+    for name in ("control_period", "log_period"):
+        if getattr(config, name) > T:
+            raise ValueError(f"config field '{name}' ({getattr(config, name):g} s) is longer than "
+                             f"the duration ({T:g} s)")
+    h, max_step = config.control_period, config.simulator.max_step_size
+    steps, what = (T / h, f"at a control_period of {h:g} s is {T / h:.3g} control ticks") \
+        if h > 0.0 else (T / max_step, f"is at least {T / max_step:.3g} integration steps "
+                                       f"of simulator.max_step_size = {max_step:g} s")
+    if steps > MAX_STEPS:
+        raise ValueError(f"config field 'duration': {T:g} s {what}; the limit is {MAX_STEPS:.0e} "
+                         "(qfb_drake.run.config_checks.MAX_STEPS)")
+    samples = math.floor(T / config.log_period) + 1
+    if samples > MAX_LOG_SAMPLES:
+        raise ValueError(
+            f"config field 'log_period': {config.log_period:g} s over a duration of {T:g} s is "
+            f"{samples:.3g} log samples, {_size(8.0 * samples)} per logged column; the limit is "
+            f"{MAX_LOG_SAMPLES:.0e} samples (qfb_drake.run.config_checks.MAX_LOG_SAMPLES)")
+
+
+def validate(config) -> None:
+    """Check every field that can be checked without the arm model; raise ValueError naming
+    the field. Reads only."""
+    for name, f, value in schema_fields(config):
+        _check_field(name, f, value)
+    _check_gains(config)
+    _check_simulator(config.simulator)
+    _check_names(config)
+    check_budget(config)
