@@ -50,9 +50,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from qfb_drake.run import config as cfg
+from qfb_drake.run.yaml_input import read_yaml_file
 
 EXECUTORS = ("auto", "diagram", "batch")
 DISTRIBUTIONS = ("uniform", "log_uniform", "integers", "choice")
@@ -331,15 +331,9 @@ def _check_configs(spec: SweepSpec) -> None:
 
 
 def load(path) -> SweepSpec:
-    """A checked SweepSpec from a YAML file."""
-    path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise ValueError(f"sweep spec {path} does not exist") from None
-    except yaml.YAMLError as e:
-        raise ValueError(f"sweep spec {path} is not valid YAML: {e}") from None
-    return from_dict(data)
+    """A checked SweepSpec from a YAML file, read with the size, alias and duplicate-key limits
+    of run configurations (:mod:`qfb_drake.run.yaml_input`)."""
+    return from_dict(read_yaml_file(path, f"sweep spec {Path(path)}"))
 
 
 def with_changes(spec: SweepSpec, **changes) -> SweepSpec:
