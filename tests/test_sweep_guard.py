@@ -247,14 +247,19 @@ def test_an_alias_chain_is_refused_quickly_not_expanded_forever(tmp_path):
     spec_file.write_text(text)
     code = f"from qfb_drake.sweep.spec import load; s = load({str(spec_file)!r}); print(s.digest())"
     done = subprocess.run([sys.executable, "-c", code], env=ENV, capture_output=True, text=True, timeout=60)
-    assert done.returncode == 1 and "more than 1,000,000 values" in done.stderr, done.stderr[-500:]
+    # refused by the YAML reader's node count before anything expands it (qfb_drake.run.yaml_input)
+    assert done.returncode == 1 and "nodes once its aliases are expanded" in done.stderr, done.stderr[-500:]
 
 
 def test_a_spec_that_contains_itself_or_lists_no_cases_is_refused(tmp_path):
     looped = tmp_path / "loop.yaml"
     looped.write_text("name: loop\nbase: &b {arm: free_hand, x: *b}\n")
+    with pytest.raises(ValueError, match="alias refers to its own anchor"):
+        load(looped)  # the YAML reader refuses it
+    base = {"arm": "free_hand"}
+    base["x"] = base  # the same from Python, where no YAML reader stands in between
     with pytest.raises(ValueError, match="contains itself"):
-        load(looped)
+        from_dict(_spec(base=base))
     with pytest.raises(ValueError, match="'cases' is empty"):
         from_dict(_spec(cases=[]))
     assert from_dict(_spec(cases=None)).n_cases == 2  # left out: one case × the grid
