@@ -104,6 +104,14 @@ def test_sliders_steer_the_hand_as_the_closed_form_says(implementation):
     law = view.built.law
     e_p = law.GetOutputPort("e_p_W").Eval(law.GetMyContextFromRoot(view.context))
     assert np.linalg.norm(e_p) < H * 0.1
+    # The view's health record is folded from every control tick, as a run's: the last tick's
+    # error angle is the one the law sees now, and nothing was judged against a closed form
+    # (the sliders move the target).
+    health = view.health()
+    assert health.completed and not health.closed_form
+    assert health.ticks == round(view.context.get_time() / H) + 1
+    phi = view.built.error.GetOutputPort("phi").Eval(view.built.error.GetMyContextFromRoot(view.context))[0]
+    assert health.final_angle == pytest.approx(min(phi, 2 * np.pi - phi), abs=1e-9)
 
 
 def test_stop_button(view):

@@ -32,10 +32,13 @@ from pydrake.math import RollPitchYaw, RotationMatrix
 from pydrake.systems.analysis import InitializeParams
 from pydrake.systems.primitives import ConstantVectorSource
 
+from qfb_drake.apps.cli import OneLineErrors, add_config_arguments, config_from_args, start_view
 from qfb_drake.core import quaternion as quat
 from qfb_drake.core.choices import FeedbackForm
-from qfb_drake.run.config import SimulationConfig, validate
 from qfb_drake.core.errors import ControlFailure
+from qfb_drake.run.config import SimulationConfig, validate
+from qfb_drake.run.health import RunHealth
+from qfb_drake.run.health_signals import HealthPeaks, fold_health, health_record
 
 ROLL, PITCH, YAW = "roll (deg)", "pitch (deg)", "yaw (deg)"
 KP_SLIDER, K0_SLIDER, FEEDBACK, STOP = "Kp", "K0", "feedback (0 = δq, 1 = 2δη δq)", "Stop"
@@ -88,6 +91,9 @@ class LiveView:
         meshcat.AddButton(STOP, "Escape")
         self._read = self._controls()
         self.message = ""
+        self._inputs = self.built.health_inputs(self.config)
+        joints = len(self._inputs.limits.names) if self._inputs.limits is not None else 0
+        self._peaks = HealthPeaks.start(1, joints, self._inputs.reference)
 
     # ------------------------------------------------------------------ controls
 
@@ -142,28 +148,23 @@ class LiveView:
         except (ControlFailure, RuntimeError) as e:
             self.message = f"stopped at t = {self.context.get_time():.6g} s: {e}"
             return False
+        finally:  # the ticks so far, folded as simulate folds them (bounded memory)
+            self._peaks = fold_health(self._peaks, self.built.health_log.read(self.context), self._inputs)
         return True
+
+    def health(self) -> RunHealth:
+        """The run-health record of the view so far (qfb_drake.run.health), as a run's."""
+        completed = not self.message
+        return health_record(self._peaks, 0, self._inputs, completed, self.message or "completed",
+                             self.config.health, self.context.get_time())
 
     def close(self) -> None:
         self.meshcat.DeleteAddedControls()
 
 
-def _shared_flags() -> bool:
-    """Whether qfb_drake.apps.cli offers the shared configuration flags (add_config_arguments)."""
-    from qfb_drake.apps import cli
-
-    return hasattr(cli, "add_config_arguments") and hasattr(cli, "config_from_args")
-
-
 def configure_parser(parser: argparse.ArgumentParser) -> None:
     """The configuration flags of ``qfb`` and the live view's own."""
-    if _shared_flags():
-        from qfb_drake.apps.cli import add_config_arguments
-
-        add_config_arguments(parser)
-    else:  # before the shared flags exist: the file and the arm
-        parser.add_argument("--config", help="YAML file with SimulationConfig fields")
-        parser.add_argument("--arm", help="registered arm name or a package:// URL / file path")
+    add_config_arguments(parser)
     if not any(a.dest == "host" for a in parser._actions):
         parser.add_argument("--host", default="localhost",
                             help="meshcat host (default localhost; any other lets whoever reaches "
@@ -174,28 +175,13 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="simulated seconds between reads of the controls (default 0.05)")
 
 
-def _config(args) -> SimulationConfig:
-    if _shared_flags():
-        from qfb_drake.apps.cli import config_from_args
-
-        return config_from_args(args)
-    from qfb_drake.run import config as cfg
-
-    data = cfg.to_dict(cfg.load_yaml(args.config)) if args.config else {}
-    if args.arm:
-        data["arm"] = args.arm
-    return cfg.from_dict(data)
-
-
 def run(args) -> int:
     """Serve the live view until Stop or Ctrl-C; 0 on a normal stop, 2 on a bad configuration."""
-    from qfb_drake.apps.cli import start_view
-
     if not (np.isfinite(args.step) and args.step > 0.0):
         print(f"qfb live: --step must be > 0; got {args.step}", file=sys.stderr)
         return 2
     try:
-        config = _config(args)
+        config = config_from_args(args)
         meshcat = start_view(args.host, args.port, controls=True)  # warns when not loopback
         view = LiveView(config, meshcat)
     except ValueError as e:
@@ -217,13 +203,11 @@ def run(args) -> int:
     except KeyboardInterrupt:
         pass
     view.close()
-    print("qfb live: stopped", file=sys.stderr)
+    print(f"qfb live: stopped; health: {view.health().summary_line()}", file=sys.stderr)
     return 0
 
 
 def main(argv=None) -> int:
-    from qfb_drake.apps.cli import OneLineErrors
-
     parser = OneLineErrors(prog="qfb live", description=__doc__.split("\n\n")[0])
     configure_parser(parser)
     return run(parser.parse_args(argv))

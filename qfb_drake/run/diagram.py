@@ -616,5 +616,5 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         trajectory=trajectory, kinematics=kinematics, error=error, law=law, servo=servo, zoh=zoh,
         visualizer=visualizer, free_hand=hand.free_hand, X_WE0=hand.X_WE0,
         loaded_arm=hand.loaded, health_log=health_log, joint_limits=limits,
-        closed_form_from_config=angular_velocity is None,
+        closed_form_from_config=angular_velocity is None and desired_orientation is None,
     )

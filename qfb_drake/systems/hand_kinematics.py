@@ -40,8 +40,8 @@ from qfb_drake.robot.hand_models import PlantHand
 class HandKinematics(LeafSystem):
     """Forward kinematics of frame ``frame_E`` of ``plant`` (see the module docstring).
 
-    ``HandKinematics(plant, frame_E, with_velocity)``, or ``HandKinematics.of_model(model,
-    with_velocity)`` for any hand model of :mod:`qfb_drake.robot.hand_models`.
+    ``HandKinematics(plant, frame_E, with_velocity)``, or ``HandKinematics(None, None,
+    with_velocity, model=model)`` for any hand model of :mod:`qfb_drake.robot.hand_models`.
     """
 
     def __init__(self, plant, frame_E, with_velocity: bool, model=None):
