@@ -87,10 +87,15 @@ def test_a_second_writer_is_refused_while_the_first_runs(tmp_path):
     store = tmp_path / "s.sqlite"
     first = _sweep("run", spec_file, "--store", store, "--workers", "0", "--quiet",
                    env=dict(ENV, **{COMMIT_SLEEP_ENV: "0.3"}))
-    line = first.stdout.readline()
-    assert line.startswith("commit-begin"), first.communicate()  # the first is writing
-    second = _sweep("run", spec_file, "--store", store, "--workers", "0", "--quiet")
-    _, err = second.communicate(timeout=300)
+    lines = [first.stdout.readline() for _ in range(3)]  # one run committed, the next begun
+    assert [x.split()[0] for x in lines] == ["commit-begin", "commit-end", "commit-begin"], (
+        lines, first.communicate())
+    os.kill(first.pid, signal.SIGSTOP)  # paused in its second transaction, holding the store
+    try:
+        second = _sweep("run", spec_file, "--store", store, "--workers", "0", "--quiet")
+        _, err = second.communicate(timeout=300)
+    finally:
+        os.kill(first.pid, signal.SIGCONT)
     assert second.returncode == 2 and "is in use by another `qfb sweep run` (pid" in err, err
     assert str(first.pid) in err
     first.communicate(timeout=300)
