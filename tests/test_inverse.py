@@ -129,7 +129,7 @@ def test_telemetry_against_a_jacobian_built_from_its_svd(n):
     v = rng.normal(size=n)
     null = W[:, 6:] @ (W[:, 6:].T @ v)  # the self-motion part of v (0 for n = 6)
     for settings in (EXACT, InverseSettings(damped=True)):
-        tel = dict(zip(TELEMETRY, ResolvedInverse(J, settings).telemetry(J @ v)))
+        tel = dict(zip(TELEMETRY, ResolvedInverse(J, settings).telemetry(v)))
         assert tel["sigma_min"] == pytest.approx(0.01, rel=1e-9)
         assert tel["sigma_max"] == pytest.approx(2.0, rel=1e-12)
         # λ² = (1 − (σ_min/ε)²) λ_max² with ε = λ_max = 0.05 (the defaults), σ_min = 0.01

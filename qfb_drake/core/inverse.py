@@ -80,11 +80,12 @@ class ResolvedInverse:
 
     ``sigma_min``, ``sigma_max``, ``damping`` (λ²) and ``det_sign`` (n = 6, else 0) are kept
     for the logs and the run-health record (:meth:`telemetry`). Raises at construction, as the
-    exact law must.
+    exact law must. J⁺ is applied from the factors (``Vᵀ (w ⊙ (Uᵀ V))`` with
+    ``wᵢ = σᵢ/(σᵢ² + λ²)``), never formed, unless asked for (:attr:`J_plus`).
     """
 
-    __slots__ = ("J", "J_plus", "row_space", "sigma_min", "sigma_max", "damping", "det_sign", "_U",
-                 "_s")
+    __slots__ = ("J", "row_space", "sigma_min", "sigma_max", "damping", "det_sign", "_U", "_s",
+                 "_w")
 
     def __init__(self, J: np.ndarray, settings: InverseSettings):
         if not np.isfinite(J).all():
@@ -103,7 +104,7 @@ class ResolvedInverse:
                     f"{np.array2string(s, precision=4)}); the damped inverse (inverse: damped) passes through singularities")
             lam2 = 0.0
         self.damping = lam2
-        self.J_plus = (Vt.T * (s / (s * s + lam2))).dot(U.T)
+        self._w = s / (s * s + lam2) if lam2 > 0.0 else 1.0 / s
         self.row_space = Vt  # orthonormal rows spanning J's row space (rank 6)
         self.det_sign = float(np.sign(np.linalg.det(J))) if J.shape[1] == 6 else 0.0
 
@@ -111,26 +112,41 @@ class ResolvedInverse:
     def sigma_ratio(self) -> float:
         return self.sigma_min / self.sigma_max if self.sigma_max > 0.0 else 0.0
 
-    def telemetry(self, twist) -> tuple[float, ...]:
-        """The ``inverse_telemetry`` port (:data:`TELEMETRY`): ``(σ_min, σ_max, λ², sign det J
-        (n = 6, else 0), ‖V‖, ‖Σ⁻¹ Uᵀ V‖)`` for ``twist`` V = J θ̇, the hand twist of the
-        tick's joint rates θ̇ (the run-health record's singularity checks read these, not J).
+    @property
+    def J_plus(self) -> np.ndarray:
+        """J⁺ itself, ``Σ wᵢ vᵢ uᵢᵀ`` (formed on request; :meth:`solve` does not need it)."""
+        return (self.row_space.T * self._w).dot(self._U.T)
 
-        ``‖Σ⁻¹ Uᵀ V‖ = ‖Wᵀ θ̇‖`` (J = U Σ Wᵀ) is the speed of θ̇ in the row space of J: ‖θ̇‖
-        itself for n = 6, without the self-motion in the null space for n > 6; it needs only V,
-        not θ̇. A zero singular value contributes 0.
+    def telemetry(self, rates) -> tuple[float, ...]:
+        """The ``inverse_telemetry`` port (:data:`TELEMETRY`): ``(σ_min, σ_max, λ², sign det J
+        (n = 6, else 0), ‖J θ̇‖, ‖Wᵀ θ̇‖)`` for the tick's joint rates θ̇ (the rate law's command,
+        the acceleration law's measured rate); the run-health record's singularity checks read
+        these, not J.
+
+        With J = U Σ Wᵀ: ``Wᵀ θ̇`` are θ̇'s components in the row space of J, so ``‖Wᵀ θ̇‖`` is
+        the speed of θ̇ without its self-motion in the null space (‖θ̇‖ itself for n = 6), and
+        ``‖J θ̇‖ = ‖Σ Wᵀ θ̇‖`` is the norm of the hand twist V = J θ̇. A zero singular value's
+        direction contributes 0 to the row-space speed.
         """
-        s, V = self._s, np.asarray(twist, dtype=float)
-        if self.sigma_min > 0.0:
-            row = V.dot(self._U) / s
-        else:
-            row = np.divide(V.dot(self._U), s, out=np.zeros_like(s), where=s > 0.0)
+        s = self._s
+        row = self.row_space.dot(np.asarray(rates, dtype=float))
+        twist = s * row
+        if not self.sigma_min > 0.0:
+            row = np.where(s > 0.0, row, 0.0)
         return (self.sigma_min, self.sigma_max, self.damping, self.det_sign,
-                math.sqrt(V.dot(V)), math.sqrt(row.dot(row)))
+                math.sqrt(twist.dot(twist)), math.sqrt(row.dot(row)))
+
+    def row_rates(self, V) -> np.ndarray:
+        """The joint rates in J's row space that make the twist ``V`` (undamped: ``W Σ⁻¹ Uᵀ V``,
+        a zero singular value's direction left out), for the telemetry of a law that knows the
+        hand twist V = J θ̇ but not θ̇ (:meth:`telemetry` of them equals that of θ̇)."""
+        s = self._s
+        scaled = np.divide(self._U.T.dot(V), s, out=np.zeros_like(s), where=s > 0.0)
+        return self.row_space.T.dot(scaled)
 
     def solve(self, V) -> np.ndarray:
         """``J⁺ V``; raises :class:`NonFiniteSignalError` for a non-finite result."""
-        x = self.J_plus.dot(V)
+        x = self.row_space.T.dot(self._w * self._U.T.dot(V))
         if not np.isfinite(x.dot(x)):
             raise NonFiniteSignalError(
                 "non-finite value in the resolved-motion inputs: commanded twist/acceleration = "

@@ -52,8 +52,8 @@ class FusedResolvedAcceleration(FusedResolvedMotion):
             prerequisites_of_calc={self._tick.ticket()},
         )
 
-    def _telemetry_twist(self, t) -> np.ndarray:
-        return t.sample.V_WE_W  # V = J θ̇ measured, as the modular law
+    def _telemetry_rates(self, t) -> np.ndarray:
+        return t.x[self._nq:]  # θ̇ measured, as the modular law
 
     def _calc_law(self, t) -> None:
         t.commands["desired_acceleration"] = laws.acceleration_command(

@@ -66,7 +66,6 @@ from qfb_drake.systems.law_base import LawSystem
 from qfb_drake.systems.resolved_motion import check_crossing
 
 _H, _SWITCHES = 4, 5  # the memory layout of QuaternionError: [q_WE (4), h, switch count]
-_ZERO3 = np.zeros(3)
 
 
 class _Tick:
@@ -200,7 +199,7 @@ class FusedResolvedMotion(LawSystem):
         )
 
     def _telemetry(self, t: _Tick) -> tuple:
-        return t.inverse.telemetry(self._telemetry_twist(t))
+        return t.inverse.telemetry(self._telemetry_rates(t))
 
     # -- for subclasses -------------------------------------------------------------------------
 
@@ -208,9 +207,8 @@ class FusedResolvedMotion(LawSystem):
         """Fill ``tick.commands`` (subclasses)."""
         raise NotImplementedError
 
-    def _telemetry_twist(self, tick: _Tick) -> np.ndarray:
-        """The hand twist J θ̇ of the tick's joint rates, for ``inverse_telemetry`` (subclasses:
-        as the modular law)."""
+    def _telemetry_rates(self, tick: _Tick) -> np.ndarray:
+        """The tick's joint rates θ̇ for ``inverse_telemetry`` (subclasses: as the modular law)."""
         raise NotImplementedError
 
     def _declare_command(self, name: str, size: int) -> None:
@@ -302,24 +300,26 @@ class FusedResolvedMotion(LawSystem):
     def _switches(self, t: _Tick) -> float:
         return t.switches if self._memory is not None else 0.0
 
-    def _desired(self, context, t: _Tick):
+    def _desired(self, context, t: _Tick) -> tuple:
+        """p_d (returned) and q_WD, V_d, A_d (set in ``t``), as tuples of floats."""
         if self._path is None:
-            p_d = self._X_WE_desired.Eval(context).translation()
+            p_d = tuple(self._X_WE_desired.Eval(context).translation().tolist())
             q = self._q_WD_port.Eval(context)
             w, x, y, z = q.tolist()
             if not abs((w * w + x * x + y * y + z * z) ** 0.5 - 1.0) <= 1e-6:
                 quat.require_unit(q, "input quaternion_desired", 1e-6)  # raises, as QuaternionError
             t.q_WD = (w, x, y, z)
-            t.V_d = self._V_desired.Eval(context)
-            t.A_d = self._A_desired.Eval(context) if self._needs_A else None
-        else:
-            p_d, v_d, a_d = self._path(context.get_time())
-            task = context.get_numeric_parameter(self._task).value().tolist()
-            t.q_WD = tuple(task[:4])
-            p_d = p_d + task[4:]
-            t.V_d = np.concatenate((_ZERO3, v_d))
-            t.A_d = np.concatenate((_ZERO3, a_d)) if self._needs_A else None
-        return p_d
+            t.V_d = tuple(self._V_desired.Eval(context).tolist())
+            t.A_d = tuple(self._A_desired.Eval(context).tolist()) if self._needs_A else None
+            return p_d
+        p, v, a = self._path(context.get_time())
+        w, x, y, z, ox, oy, oz = context.get_numeric_parameter(self._task).value().tolist()
+        t.q_WD = (w, x, y, z)
+        vx, vy, vz = v.tolist()
+        t.V_d = (0.0, 0.0, 0.0, vx, vy, vz)
+        t.A_d = (0.0, 0.0, 0.0, *a.tolist()) if self._needs_A else None
+        px, py, pz = p.tolist()
+        return px + ox, py + oy, pz + oz
 
     def _measured_quaternion(self, context, X_WE: RigidTransform) -> tuple:
         if self._noise is not None:
@@ -343,7 +343,7 @@ class FusedResolvedMotion(LawSystem):
         if self._memory is None:
             t.h = t.sign  # without memory, h is the sign applied now (as QuaternionError)
         t.e0 = f.feedback(gains.feedback, t.deta, t.dq_W)
-        t.e_p = f.position_error(sample.X_WE.translation().tolist(), p_d.tolist())  # eq. 2
+        t.e_p = f.position_error(sample.X_WE.translation().tolist(), p_d)  # eq. 2
         t.inverse = ResolvedInverse(sample.Jv_V_WE_W, self._settings)
         if self._det is not None:
             check_crossing(context.get_discrete_state(self._det).value()[0], t.inverse,

@@ -64,8 +64,8 @@ class FusedResolvedRate(FusedResolvedMotion):
             prerequisites_of_calc={self.all_parameters_ticket()},
         )
 
-    def _telemetry_twist(self, t):
-        return t.inverse.J.dot(t.commands["velocity_command"])  # V = J θ̇_C, as the modular law
+    def _telemetry_rates(self, t):
+        return t.commands["velocity_command"]  # θ̇_C, as the modular law
 
     def _calc_law(self, t) -> None:
         q = t.x[: self._nq]

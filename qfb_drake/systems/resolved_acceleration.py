@@ -69,8 +69,9 @@ class ResolvedAccelerationController(ResolvedMotionLaw):
             lambda c, out: out.SetFromVector(self.desired_acceleration(c)),
             prerequisites_of_calc=prerequisites,
         )
-        # Telemetry of the measured joint rates: V = J θ̇ is the V_WE_W input.
-        self._declare_inverse_telemetry(self._V_WE.Eval, {self._V_WE.ticket()})
+        # Telemetry of the measured joint rates, from the V_WE_W input V = J θ̇ (row-space part).
+        self._declare_inverse_telemetry(lambda c: self._inverse.Eval(c).row_rates(self._V_WE.Eval(c)),
+                                        {self._V_WE.ticket()})
         self.DeclareVectorOutputPort(
             "K0_used", 9, lambda c, out: out.SetFromVector(self.k0_used(c) * np.eye(3).ravel()),
             prerequisites_of_calc={self._deta.ticket(), self.all_parameters_ticket()},

@@ -97,12 +97,12 @@ class ResolvedMotionLaw(LawSystem):
             prerequisites_of_calc={self._X_WE.ticket(), self._X_WE_desired.ticket()},
         )
 
-    def _declare_inverse_telemetry(self, twist, prerequisites) -> None:
+    def _declare_inverse_telemetry(self, rates, prerequisites) -> None:
         """The ``inverse_telemetry`` output (:meth:`ResolvedInverse.telemetry`), with
-        ``twist(context)`` the hand twist J θ̇ of the tick's joint rates (subclasses)."""
+        ``rates(context)`` the tick's joint rates θ̇ (subclasses)."""
         self.DeclareVectorOutputPort(
             "inverse_telemetry", len(TELEMETRY),
-            lambda c, out: out.SetFromVector(self._inverse.Eval(c).telemetry(twist(c))),
+            lambda c, out: out.SetFromVector(self._inverse.Eval(c).telemetry(rates(c))),
             prerequisites_of_calc={self._inverse.ticket()} | set(prerequisites),
         )
 

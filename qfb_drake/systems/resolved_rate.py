@@ -66,8 +66,7 @@ class ResolvedRateController(ResolvedMotionLaw):
             prerequisites_of_calc=base,
         )
         # Telemetry of the command's joint rates: V = J θ̇_C (the cached command port).
-        self._declare_inverse_telemetry(
-            lambda c: self._inverse.Eval(c).J.dot(command.Eval(c)), base)
+        self._declare_inverse_telemetry(command.Eval, base)  # θ̇ = the command (cached port)
         self.DeclareVectorOutputPort(
             "acceleration_feedforward", num_velocities,
             lambda c, out: out.SetFromVector(self.acceleration_feedforward(c)),
