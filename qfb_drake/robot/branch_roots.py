@@ -12,14 +12,14 @@ b exists where its ``margin_b(θ) ≥ 0``; where an arc of it ends, it meets a p
    sample the fold's curve in t from one grid step inside b, through θ_e, to the same place on
    b' (:data:`FOLD_SAMPLES` samples);
 3. an arc shorter than a grid step shows as a local maximum of a negative margin: maximise it
-   (golden section); if it reaches 0 it has two ends, each handled as in 2;
-4. on every sampled curve, every sign change is refined by regula falsi with the Illinois step
-   (superlinear, bracketed), and every local minimum of |g| small enough to reach 0 between
-   samples (≤ twice the second difference; a parabola dips at most 1/8 of it below its lowest
-   sample) is minimised by golden section: two roots if it crosses zero, a double root if it
-   touches (|g| < ``touch``).
+   (zooming in); if it reaches 0 it has two ends, each handled as in 2;
+4. on every sampled curve (the grid's and the folds', all in one batch), every sign change is
+   refined by regula falsi with the Illinois step (superlinear, bracketed), and every local
+   minimum of |g| small enough to reach 0 between samples (≤ twice the second difference; a
+   parabola dips at most 1/8 of it below its lowest sample) is minimised by zooming in on a
+   grid: two roots if it crosses zero, a double root if it touches (|g| < ``touch``).
 
-Vectorized over branches and brackets: one numpy call per step. A sign change across a jump of
+Vectorized over branches, curves and brackets: one numpy call per step. A sign change across a jump of
 g (where a branch is itself undefined) is returned like a root, and a root near a fold or in
 an overlap can be found twice: the caller checks and deduplicates its roots (the inverse
 kinematics checks them by forward kinematics).
@@ -27,16 +27,18 @@ kinematics checks them by forward kinematics).
 
 from __future__ import annotations
 
-import math
+from dataclasses import dataclass
 
 import numpy as np
 
-#: Regula-falsi and golden-section iterations (regula falsi stops early when converged).
-ROOT_ITERATIONS, GOLDEN_ITERATIONS = 60, 40
+#: Regula-falsi iterations (it stops early when converged).
+ROOT_ITERATIONS = 60
+#: Zooming in on a minimum: levels × points per level (resolution (interval)/(points−1)^levels).
+ZOOM_LEVELS, ZOOM_POINTS = 5, 17
 #: Samples of each fold's curve in t.
 FOLD_SAMPLES = 17
-#: On a fold's curve a margin down to −this counts as ≥ 0 (at θ_e it is 0 up to rounding).
-FOLD_SLACK = 1e-12
+#: A margin down to −this counts as ≥ 0 (at an arc's end it is 0 up to rounding).
+SLACK = 1e-12
 
 
 def illinois(f, a, b, fa, fb):
@@ -55,19 +57,38 @@ def illinois(f, a, b, fa, fb):
     return b
 
 
-def golden_minimum(f, a, b):
-    """The minimiser of f on each [a, b] (f unimodal there) by golden-section search."""
-    ratio = 0.5 * (math.sqrt(5.0) - 1.0)
-    c, d = b - ratio * (b - a), a + ratio * (b - a)
-    fc, fd = f(c), f(d)
-    for _ in range(GOLDEN_ITERATIONS):
-        left = fc < fd  # the minimum is in [a, d]: d becomes c; else c becomes d
-        a, b = np.where(left, a, c), np.where(left, d, b)
-        new = np.where(left, b - ratio * (b - a), a + ratio * (b - a))
-        f_new = f(new)
-        c, d, fc, fd = (np.where(left, new, d), np.where(left, c, new),
-                        np.where(left, f_new, fd), np.where(left, fc, f_new))
-    return 0.5 * (a + b)
+def zoom_minimum(f, a, b):
+    """The minimiser of f(x) (x: (m, k) arrays) on each [a, b], by sampling and zooming in."""
+    fractions = np.linspace(0.0, 1.0, ZOOM_POINTS)
+    for _ in range(ZOOM_LEVELS):
+        x = a[:, None] + (b - a)[:, None] * fractions
+        values = f(x)
+        best = np.argmin(np.where(np.isfinite(values), values, np.inf), axis=1)
+        step = (b - a) / (ZOOM_POINTS - 1)
+        centre = a + best * step
+        a, b = centre - step, centre + step
+    return centre
+
+
+@dataclass(frozen=True)
+class _Curves:
+    """Sampled curves: θ = base + side·x (grid) or base + side·x² (fold), on branch ``low`` for
+    x < 0 and ``high`` for x ≥ 0."""
+
+    base: np.ndarray
+    side: np.ndarray
+    fold: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+
+    def g(self, f, x, c):
+        """g on curves c at parameters x (NaN where the branch does not exist)."""
+        theta = self.base[c] + self.side[c] * np.where(self.fold[c], x * x, x)
+        g, margin, _ = f(theta, np.where(x < 0.0, self.low[c], self.high[c]))
+        return np.where(margin >= -SLACK, g, np.nan)
+
+    def theta(self, x, c):
+        return self.base[c] + self.side[c] * np.where(self.fold[c], x * x, x), np.where(x < 0.0, self.low[c], self.high[c])
 
 
 def roots_along(F, x, G, touch):
@@ -77,17 +98,17 @@ def roots_along(F, x, G, touch):
     absent); ``F(x, curve) -> g`` evaluates curves ``curve`` (int array) at ``x``.
     """
     curve = np.broadcast_to(np.arange(x.shape[0])[:, None], x.shape)
-    pair = np.isfinite(G[:, :-1]) & np.isfinite(G[:, 1:]) & (G[:, :-1] * G[:, 1:] <= 0.0)
-    a, b, ga, gb, c = (v[pair] for v in (x[:, :-1], x[:, 1:], G[:, :-1], G[:, 1:], curve[:, :-1]))
-    g0, g1, g2 = G[:, :-2], G[:, 1:-1], G[:, 2:]
     with np.errstate(invalid="ignore"):
+        pair = np.isfinite(G[:, :-1]) & np.isfinite(G[:, 1:]) & (G[:, :-1] * G[:, 1:] <= 0.0)
+        g0, g1, g2 = G[:, :-2], G[:, 1:-1], G[:, 2:]
         dip = ((np.sign(g0) == np.sign(g1)) & (np.sign(g2) == np.sign(g1)) & (g1 != 0.0)
                & (np.abs(g1) <= np.minimum(np.abs(g0), np.abs(g2)))
                & (np.abs(g1) <= 2.0 * (np.abs(g0) + np.abs(g2) - 2.0 * np.abs(g1))))
+    a, b, ga, gb, c = (v[pair] for v in (x[:, :-1], x[:, 1:], G[:, :-1], G[:, 1:], curve[:, :-1]))
     doubles, double_curve = np.zeros(0), np.zeros(0, int)
     if np.any(dip):
         lo, hi, c_dip, sign = x[:, :-2][dip], x[:, 2:][dip], curve[:, 1:-1][dip], np.sign(g1[dip])
-        bottom = golden_minimum(lambda t: sign * F(t, c_dip), lo, hi)
+        bottom = zoom_minimum(lambda t: sign[:, None] * F(t, c_dip[:, None]), lo, hi)
         g_bottom = F(bottom, c_dip)
         cross, touching = sign * g_bottom < 0.0, (sign * g_bottom >= 0.0) & (np.abs(g_bottom) < touch)
         a = np.concatenate((a, lo[cross], bottom[cross]))
@@ -104,16 +125,17 @@ def roots_along(F, x, G, touch):
 def _arc_ends(f, theta, margin, branch, h):
     """``(θ_e, b, side, reach)`` of every arc end between two samples: the arc is on the
     ``side`` (±1) of θ_e, and the fold's curve reaches ``reach`` (in θ) into it."""
-    nxt = np.roll(np.arange(theta.shape[1]), -1)
-    valid, valid_next = margin >= 0.0, margin[:, nxt] >= 0.0
-    ends = []
-    for side, idx in ((-1.0, valid & ~valid_next), (1.0, ~valid & valid_next)):
-        if np.any(idx):
-            b = branch[idx]
-            good, bad = (theta[idx], theta[idx] + h) if side < 0 else (theta[idx] + h, theta[idx])
-            edge = illinois(lambda t, b=b: f(t, b)[1], good, bad, f(good, b)[1], f(bad, b)[1])
-            ends.append((edge, b, np.full(b.size, side), np.abs(edge - good) + h))
-    return ends
+    valid = margin >= 0.0
+    valid_next = np.roll(valid, -1, axis=1)
+    leaving, entering = valid & ~valid_next, ~valid & valid_next
+    idx = leaving | entering
+    if not np.any(idx):
+        return []
+    b, side = branch[idx], np.where(leaving[idx], -1.0, 1.0)
+    good = theta[idx] + np.where(side < 0.0, 0.0, h)
+    bad = theta[idx] + np.where(side < 0.0, h, 0.0)
+    edge = illinois(lambda t: f(t, b)[1], good, bad, f(good, b)[1], f(bad, b)[1])
+    return [(edge, b, side, np.abs(edge - good) + h)]
 
 
 def _islands(f, theta, margin, branch, h):
@@ -122,31 +144,15 @@ def _islands(f, theta, margin, branch, h):
     if not np.any(idx):
         return []
     b, centre = branch[idx], theta[idx]
-    top = golden_minimum(lambda t: -f(t, b)[1], centre - h, centre + h)
+    top = zoom_minimum(lambda t: -f(t, b[:, None])[1], centre - h, centre + h)
     m_top = f(top, b)[1]
     real = m_top >= 0.0
-    b, top, m_top, centre = b[real], top[real], m_top[real], centre[real]
-    ends = []
-    for side in (-1.0, 1.0):  # the end below the top has the arc on its + side
-        out = centre + side * h
-        edge = illinois(lambda t, b=b: f(t, b)[1], top, out, m_top, f(out, b)[1])
-        ends.append((edge, b, np.full(b.size, -side), np.abs(edge - top)))
-    return ends
-
-
-def _fold_roots(f, ends, touch):
-    """Roots on the folds' curves θ = θ_e + side t², branch b for t < 0, its partner for t > 0."""
-    edge, b, side, reach = (np.concatenate(x) for x in zip(*ends))
-    partner = f(edge, b)[2]
-    t = np.linspace(-1.0, 1.0, FOLD_SAMPLES) * np.sqrt(reach)[:, None]
-
-    def G(t, k):
-        on = np.where(t < 0.0, b[k], partner[k])
-        g, margin, _ = f(edge[k] + side[k] * t * t, on)
-        return np.where(margin >= -FOLD_SLACK, g, np.nan)
-
-    t_root, k, double = roots_along(G, t, G(t, np.arange(edge.size)[:, None]), touch)
-    return edge[k] + side[k] * t_root * t_root, np.where(t_root < 0.0, b[k], partner[k]), double
+    if not np.any(real):
+        return []
+    b, top, m_top = np.tile(b[real], 2), np.tile(top[real], 2), np.tile(m_top[real], 2)
+    out = np.concatenate((centre[real] - h, centre[real] + h))  # the end below the top, above it
+    edge = illinois(lambda t: f(t, b)[1], top, out, m_top, f(out, b)[1])
+    return [(edge, b, np.where(out < top, 1.0, -1.0), np.abs(edge - top))]
 
 
 def every_root(f, branches: int, grid: int, touch: float):
@@ -160,10 +166,24 @@ def every_root(f, branches: int, grid: int, touch: float):
     theta = np.broadcast_to(np.arange(grid) * h, (branches, grid))
     branch = np.broadcast_to(np.arange(branches)[:, None], (branches, grid))
     g, margin, _ = f(theta, branch)
-    wrap = np.concatenate((theta, theta[:, :2] + 2.0 * np.pi), axis=1)  # periodic: 0, h after 2π
-    values = np.where(margin >= 0.0, g, np.nan)
-    found = [roots_along(lambda t, b: f(t, b)[0], wrap, np.concatenate((values, values[:, :2]), axis=1), touch)]
     ends = _arc_ends(f, theta, margin, branch, h) + _islands(f, theta, margin, branch, h)
-    if ends:
-        found.append(_fold_roots(f, ends, touch))
-    return tuple(np.concatenate(x) for x in zip(*found))
+    edge, end_branch, side, reach = (np.concatenate(x) for x in zip(*ends)) if ends else (
+        np.zeros(0), np.zeros(0, int), np.zeros(0), np.zeros(0))
+    partner = f(edge, end_branch)[2] if edge.size else end_branch
+    ids = np.arange(branches)
+    curves = _Curves(np.concatenate((np.zeros(branches), edge)),
+                     np.concatenate((np.ones(branches), side)),
+                     np.concatenate((np.zeros(branches, bool), np.ones(edge.size, bool))),
+                     np.concatenate((ids, end_branch)), np.concatenate((ids, partner)))
+    width = grid + 2  # the grid's curves run on to 2π + h: periodic
+    x = np.full((branches + edge.size, width), np.nan)
+    x[:branches] = np.arange(width) * h
+    x[branches:, :FOLD_SAMPLES] = np.linspace(-1.0, 1.0, FOLD_SAMPLES) * np.sqrt(reach)[:, None]
+    values = np.where(margin >= -SLACK, g, np.nan)
+    G = np.full(x.shape, np.nan)
+    G[:branches] = np.concatenate((values, values[:, :2]), axis=1)
+    if edge.size:
+        G[branches:, :FOLD_SAMPLES] = curves.g(f, x[branches:, :FOLD_SAMPLES], np.arange(branches, x.shape[0])[:, None])
+    roots, curve, double = roots_along(lambda t, c: curves.g(f, t, c), x, G, touch)
+    theta_root, branch_root = curves.theta(roots, curve)
+    return theta_root, branch_root, double

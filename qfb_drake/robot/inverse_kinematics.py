@@ -82,11 +82,7 @@ import numpy as np
 
 from qfb_drake.robot import subproblems as sp
 from qfb_drake.robot.branch_roots import every_root
-from qfb_drake.robot.zero_reference import (
-    ZeroReferenceDescription,
-    forward_kinematics,
-    jacobian,
-)
+from qfb_drake.robot.zero_reference import ZeroReferenceDescription, evaluate
 
 #: Samples of q_6 on [0, 2π) per branch for the offset wrist's root search.
 GRID = 256
@@ -235,6 +231,7 @@ class ArmInverse:
         self.offset = _distance_to_axis(self.W, u[5], r[5])  # s: 0 for a spherical wrist
         self.wrist = "spherical" if self.offset < GEOMETRY_TOLERANCE else "offset"
         self.c45 = float(u[3] @ u[4])
+        self._elbow = sp.DistanceAngles(self.axes[2], self.W - r[2], self.O - r[2])
         # Fixed unit vectors perpendicular to u5 (offset: q5) and to u6 (spherical: q6).
         self._v5, self._v6 = _perpendicular(u[4]), _perpendicular(u[5])
 
@@ -261,7 +258,7 @@ class ArmInverse:
         r3, O, W = self.r[2], self.O, self.W
         y = W_now - O
         rho = np.sqrt(sp.dot(y, y))
-        q3, cos_beta = sp.angles_to_distance(a3, W - r3, O - r3, rho, s3)
+        q3, cos_beta = self._elbow(rho, s3)
         x = a3.rotate(q3, W - r3) + (r3 - O)  # T3 W − O
         q1, q2, gamma2, z_perp = sp.two_axis_angles(a1, a2, x, y, s2)
         elbow = 1.0 - cos_beta * cos_beta
@@ -328,14 +325,14 @@ class ArmInverse:
         kept: list[Solution] = []
         for q, branch, flags in found:
             q = wrap(q)
-            R_now, p_now, _, _ = forward_kinematics(self.desc, q)
-            position_error = float(np.linalg.norm(p_now - p_WE))
-            orientation_error = rotation_angle_between(R_now, R_WE)
+            now = evaluate(self.desc, q)
+            position_error = float(np.linalg.norm(now.p_WE_W - p_WE))
+            orientation_error = rotation_angle_between(now.R_WE, R_WE)
             if max(position_error, orientation_error) > ACCEPT:
                 continue
             if any(joint_distance(s.q, q) < SAME for s in kept):
                 continue
-            sigma = np.linalg.svd(jacobian(self.desc, q), compute_uv=False)
+            sigma = np.linalg.svd(now.Jv_V_WE_W, compute_uv=False)
             kept.append(Solution(q, branch, position_error, orientation_error,
                                  float(sigma[-1] / sigma[0]), flags))
         return tuple(kept)

@@ -9,7 +9,7 @@ array (``(..., 3)``) and angles and signs have the leading shape, so one call se
 grid of candidates.
 
 * :meth:`Axis.angle_to` (subproblem 1): θ with ``Rot(u, θ) x = y``;
-* :func:`angles_to_distance` (subproblem 3): θ with ``‖Rot(u, θ) x − y‖ = d``, two branches;
+* :class:`DistanceAngles` (subproblem 3): θ with ``‖Rot(u, θ) x − y‖ = d``, two branches;
 * :func:`two_axis_angles` (subproblem 2): θ1, θ2 with ``Rot(u1, θ1) Rot(u2, θ2) x = y`` for
   axes through one point, two branches.
 
@@ -57,27 +57,38 @@ class Axis:
     def angle_to(self, x: np.ndarray, y: np.ndarray):
         """Subproblem 1: ``(θ, ‖x⊥‖)`` with ``Rot(u, θ) x⊥ ∥ y⊥`` (⊥: perpendicular to u).
 
-        θ = atan2(u · (x × y), x · y − (u · x)(u · y)) ∈ (−π, π]; exact when u · x = u · y and
-        ‖x⊥‖ = ‖y⊥‖, the best angle otherwise; arbitrary (‖x⊥‖ says so) when x⊥ = 0.
+        θ = atan2(u · (x⊥ × y⊥), x⊥ · y⊥) ∈ (−π, π]; exact when u · x = u · y and
+        ‖x⊥‖ = ‖y⊥‖, the best angle otherwise; arbitrary (‖x⊥‖ says so) when x⊥ = 0. The
+        projections are formed explicitly (not as ‖x‖² − (u · x)²), so θ keeps its relative
+        accuracy for vectors close to the axis.
         """
-        ux, uy = self.along(x), self.along(y)
-        theta = np.arctan2(dot(self.cross(x), y), dot(x, y) - ux * uy)
-        return theta, np.sqrt(np.maximum(dot(x, x) - ux * ux, 0.0))
+        xp = x - self.along(x)[..., None] * self.u
+        yp = y - self.along(y)[..., None] * self.u
+        theta = np.arctan2(dot(self.cross(xp), yp), dot(xp, yp))
+        return theta, np.sqrt(dot(xp, xp))
 
 
-def angles_to_distance(axis: Axis, x: np.ndarray, y: np.ndarray, d, sign):
-    """Subproblem 3: ``(θ, cos β)`` with ``‖Rot(u, θ) x − y‖ = d``; θ = θ0 + sign · β.
+class DistanceAngles:
+    """Subproblem 3 for fixed x, y: θ with ``‖Rot(u, θ) x − y‖ = d``; θ = θ0 + sign · β.
 
-    For fixed x, y (3,) and distances d (...): with x⊥, y⊥ perpendicular to u and
-    ``d⊥² = d² − (u · (x − y))²``, ``cos β = (‖x⊥‖² + ‖y⊥‖² − d⊥²) / (2 ‖x⊥‖ ‖y⊥‖)`` and θ0
-    the angle taking x⊥ along y⊥. Real only where |cos β| ≤ 1 (cos β is returned unclipped; θ
-    uses the clipped value). The caller makes sure x⊥, y⊥ ≠ 0 (neither vector on the axis).
+    With x⊥, y⊥ perpendicular to u and ``d⊥² = d² − (u · (x − y))²``:
+    ``cos β = (‖x⊥‖² + ‖y⊥‖² − d⊥²) / (2 ‖x⊥‖ ‖y⊥‖)``, θ0 the angle taking x⊥ along y⊥. Real
+    only where |cos β| ≤ 1. Everything but d is fixed, so it is computed once here.
     """
-    theta0, nx = axis.angle_to(x, y)
-    ny = axis.angle_to(y, x)[1]
-    d_perp2 = d * d - axis.along(x - y) ** 2
-    cos_beta = (nx * nx + ny * ny - d_perp2) / (2.0 * nx * ny)
-    return theta0 + sign * np.arccos(np.clip(cos_beta, -1.0, 1.0)), cos_beta
+
+    def __init__(self, axis: Axis, x: np.ndarray, y: np.ndarray):
+        theta0, nx = axis.angle_to(x, y)
+        ny = axis.angle_to(y, x)[1]
+        if min(nx, ny) == 0.0:
+            raise ValueError("subproblem 3 needs x and y off the axis")
+        self.theta0, self._axial2 = float(theta0), float(axis.along(x - y)) ** 2
+        self._sum2, self._twice = float(nx * nx + ny * ny), float(2.0 * nx * ny)
+
+    def __call__(self, d, sign):
+        """``(θ, cos β)`` for distances d and branches sign = ±1 (cos β unclipped; θ from the
+        clipped value)."""
+        cos_beta = (self._sum2 - (d * d - self._axial2)) / self._twice
+        return self.theta0 + sign * np.arccos(np.clip(cos_beta, -1.0, 1.0)), cos_beta
 
 
 def two_axis_angles(axis1: Axis, axis2: Axis, x: np.ndarray, y: np.ndarray, sign):
@@ -85,23 +96,26 @@ def two_axis_angles(axis1: Axis, axis2: Axis, x: np.ndarray, y: np.ndarray, sign
 
     Axes u1, u2 (not parallel) through one point; ``‖x‖ = ‖y‖``. The intermediate vector
     ``z = Rot(u2, θ2) x = Rot(u1, −θ1) y`` satisfies u2 · z = u2 · x and u1 · z = u1 · y, so
-    ``z = α u1 + β u2 + γ (u1 × u2)`` with
+    ``z = α u1 + β u2 + γ w`` (w = u1 × u2) with
 
         α = ((u1·u2)(u2·x) − u1·y) / ((u1·u2)² − 1),  β = ((u1·u2)(u1·y) − u2·x) / ((u1·u2)² − 1),
-        γ² = (‖x‖² − α² − β² − 2 α β (u1·u2)) / ‖u1 × u2‖²,  γ = sign · √γ²;
 
-    then θ2 takes x to z and θ1 takes z to y (subproblem 1). Real only where γ² ≥ 0 (returned;
-    clipped at 0 for θ). θ1 is arbitrary where z lies on u1 (‖z⊥1‖ = 0, returned), that is
-    where y lies on u1.
+    and, since z's part perpendicular to u1 is β (u2 − (u1·u2) u1) + γ w and has the length of
+    y's (Rot(u1, θ1) keeps it), ``γ² = ‖u1 × y‖² / ‖w‖² − β²``, ``γ = sign · √γ²``. (Written so,
+    γ² keeps its accuracy where z is near u1 — a wrist whose axes 4 and 6 nearly line up —
+    where ‖x‖² − α² − β² − 2αβ (u1·u2) would lose it all.) Then θ2 takes x to z and θ1 takes
+    z to y (subproblem 1). Real only where γ² ≥ 0 (returned; clipped at 0 for θ). θ1 is
+    arbitrary where z lies on u1 (‖z⊥1‖ = 0, returned), that is where y lies on u1.
     """
     u1, u2 = axis1.u, axis2.u
     c12 = float(u1 @ u2)
     w = axis1.cross(u2)
-    denominator = c12 * c12 - 1.0
+    w2 = float(w @ w)
     x2, y1 = axis2.along(x), axis1.along(y)
-    alpha = (c12 * x2 - y1) / denominator
-    beta = (c12 * y1 - x2) / denominator
-    gamma2 = (dot(x, x) - alpha ** 2 - beta ** 2 - 2.0 * alpha * beta * c12) / float(w @ w)
+    alpha = (c12 * x2 - y1) / (c12 * c12 - 1.0)
+    beta = (c12 * y1 - x2) / (c12 * c12 - 1.0)
+    y_cross = axis1.cross(y)
+    gamma2 = dot(y_cross, y_cross) / w2 - beta ** 2
     gamma = sign * np.sqrt(np.maximum(gamma2, 0.0))
     z = alpha[..., None] * u1 + beta[..., None] * u2 + gamma[..., None] * w
     theta2 = axis2.angle_to(x, z)[0]
