@@ -13,16 +13,23 @@ b exists where its ``margin_b(θ) ≥ 0``; where an arc of it ends, it meets a p
    b' (:data:`FOLD_SAMPLES` samples);
 3. an arc shorter than a grid step shows as a local maximum of a negative margin: maximise it
    (zooming in); if it reaches 0 it has two ends, each handled as in 2;
-4. on every sampled curve (the grid's and the folds', all in one batch), every sign change is
-   refined by regula falsi with the Illinois step (superlinear, bracketed), and every local
+4. a branch function may also swing by O(1) over a width much narrower than the grid step
+   where the caller's ``near`` (≥ 0) has a small local minimum (the inverse kinematics: the
+   wrist point passing close to axis 1, where q1 turns by π); there it behaves like
+   √(near_min² + (slope Δθ)²), so the swing's half width is near_min/slope, and the branch is
+   sampled again at θ_min + width · tan φ, φ uniform: as densely in the swing as the grid is
+   elsewhere. (A swing narrower than 1e-14 rad — the wrist point through the axis itself — is a
+   jump; the roots inside it are not found.)
+5. on every sampled curve (the grid's, the folds' and the swings', in one batch), every sign
+   change is refined by regula falsi with the Illinois step (superlinear, bracketed), and every local
    minimum of |g| small enough to reach 0 between samples (≤ twice the second difference; a
    parabola dips at most 1/8 of it below its lowest sample) is minimised by zooming in on a
    grid: two roots if it crosses zero, a double root if it touches (|g| < ``touch``).
 
-Vectorized over branches, curves and brackets: one numpy call per step. A sign change across a jump of
-g (where a branch is itself undefined) is returned like a root, and a root near a fold or in
-an overlap can be found twice: the caller checks and deduplicates its roots (the inverse
-kinematics checks them by forward kinematics).
+Vectorized over branches, curves and brackets: one numpy call per step. A sign change across a
+jump of g is returned like a root, and a root near a fold or in an overlap can be found twice:
+the caller checks and deduplicates its roots (the inverse kinematics checks them by forward
+kinematics).
 """
 
 from __future__ import annotations
@@ -34,11 +41,13 @@ import numpy as np
 #: Regula-falsi iterations (it stops early when converged).
 ROOT_ITERATIONS = 60
 #: Zooming in on a minimum: levels × points per level (resolution (interval)/(points−1)^levels).
-ZOOM_LEVELS, ZOOM_POINTS = 5, 17
+ZOOM_LEVELS, ZOOM_POINTS = 7, 17
 #: Samples of each fold's curve in t.
 FOLD_SAMPLES = 17
 #: A margin down to −this counts as ≥ 0 (at an arc's end it is 0 up to rounding).
 SLACK = 1e-12
+#: A sampled local minimum of ``near`` below this may hide a swing of g; samples across one.
+SWING_NEAR, SWING_SAMPLES = 0.05, 33
 
 
 def illinois(f, a, b, fa, fb):
@@ -84,7 +93,7 @@ class _Curves:
     def g(self, f, x, c):
         """g on curves c at parameters x (NaN where the branch does not exist)."""
         theta = self.base[c] + self.side[c] * np.where(self.fold[c], x * x, x)
-        g, margin, _ = f(theta, np.where(x < 0.0, self.low[c], self.high[c]))
+        g, margin = f(theta, np.where(x < 0.0, self.low[c], self.high[c]))[:2]
         return np.where(margin >= -SLACK, g, np.nan)
 
     def theta(self, x, c):
@@ -92,7 +101,7 @@ class _Curves:
 
 
 def roots_along(F, x, G, touch):
-    """Roots of sampled smooth curves: ``(x_root, curve, double)`` (module docstring, step 4).
+    """Roots of sampled smooth curves: ``(x_root, curve, double)`` (module docstring, step 5).
 
     Row i of ``x`` holds increasing parameters of curve i and ``G`` its values there (NaN:
     absent); ``F(x, curve) -> g`` evaluates curves ``curve`` (int array) at ``x``.
@@ -155,35 +164,55 @@ def _islands(f, theta, margin, branch, h):
     return [(edge, b, np.where(out < top, 1.0, -1.0), np.abs(edge - top))]
 
 
+def _swings(f, theta, near, branch, h) -> list:
+    """Dense curves ``(x, b)`` where g swings faster than the grid resolves (module docstring, 4)."""
+    idx = ((near < SWING_NEAR) & (near <= np.roll(near, 1, axis=1)) & (near <= np.roll(near, -1, axis=1)))
+    if not np.any(idx):
+        return []
+    b, centre = branch[idx], theta[idx]
+    bottom = zoom_minimum(lambda t: f(t, b[:, None])[3], centre - h, centre + h)
+    lowest = f(bottom, b)[3]
+    slope = np.maximum(f(bottom - h, b)[3], f(bottom + h, b)[3]) / h  # near ≈ √(lowest² + (slope Δθ)²)
+    width = lowest / slope  # the swing's half width in θ
+    keep = (width < 0.25 * h) & (width > 1e-14)
+    if not np.any(keep):
+        return []
+    width, bottom, b = width[keep], bottom[keep], b[keep]
+    phi = np.linspace(-1.0, 1.0, SWING_SAMPLES) * np.arctan(h / width)[:, None]
+    return [(bottom[:, None] + width[:, None] * np.tan(phi), b)]
+
+
 def every_root(f, branches: int, grid: int, touch: float):
     """Every root of ``f(θ, b)[0]`` on [0, 2π) for b = 0 … branches − 1 (module docstring).
 
-    ``f(theta, b) -> (g, margin, partner)``, arrays of theta's shape (``b`` an int array of that
-    shape; ``partner``: the branch b meets where its margin reaches 0 near θ). Returns
-    ``(theta, b, double)``: roots, their branches and whether each is a double root.
+    ``f(theta, b) -> (g, margin, partner, near)``, arrays of theta's shape (``b`` an int array
+    of that shape): ``partner`` is the branch b meets where its margin reaches 0 near θ;
+    ``near`` ≥ 0 is small near a point where g_b jumps. Returns ``(theta, b, double)``: roots,
+    their branches and whether each is a double root.
     """
     h = 2.0 * np.pi / grid
     theta = np.broadcast_to(np.arange(grid) * h, (branches, grid))
     branch = np.broadcast_to(np.arange(branches)[:, None], (branches, grid))
-    g, margin, _ = f(theta, branch)
-    ends = _arc_ends(f, theta, margin, branch, h) + _islands(f, theta, margin, branch, h)
-    edge, end_branch, side, reach = (np.concatenate(x) for x in zip(*ends)) if ends else (
-        np.zeros(0), np.zeros(0, int), np.zeros(0), np.zeros(0))
-    partner = f(edge, end_branch)[2] if edge.size else end_branch
+    g, margin, _, near = f(theta, branch)
     ids = np.arange(branches)
-    curves = _Curves(np.concatenate((np.zeros(branches), edge)),
-                     np.concatenate((np.ones(branches), side)),
-                     np.concatenate((np.zeros(branches, bool), np.ones(edge.size, bool))),
-                     np.concatenate((ids, end_branch)), np.concatenate((ids, partner)))
-    width = grid + 2  # the grid's curves run on to 2π + h: periodic
-    x = np.full((branches + edge.size, width), np.nan)
-    x[:branches] = np.arange(width) * h
-    x[branches:, :FOLD_SAMPLES] = np.linspace(-1.0, 1.0, FOLD_SAMPLES) * np.sqrt(reach)[:, None]
-    values = np.where(margin >= -SLACK, g, np.nan)
-    G = np.full(x.shape, np.nan)
-    G[:branches] = np.concatenate((values, values[:, :2]), axis=1)
-    if edge.size:
-        G[branches:, :FOLD_SAMPLES] = curves.g(f, x[branches:, :FOLD_SAMPLES], np.arange(branches, x.shape[0])[:, None])
+    x_grid = np.broadcast_to(np.arange(grid + 2) * h, (branches, grid + 2))  # on to 2π + h: periodic
+    groups = [(x_grid, np.zeros(branches), np.ones(branches), np.zeros(branches, bool), ids, ids)]
+    ends = _arc_ends(f, theta, margin, branch, h) + _islands(f, theta, margin, branch, h)
+    if ends:
+        edge, b, side, reach = (np.concatenate(x) for x in zip(*ends))
+        t = np.linspace(-1.0, 1.0, FOLD_SAMPLES) * np.sqrt(reach)[:, None]
+        groups.append((t, edge, side, np.ones(edge.size, bool), b, f(edge, b)[2]))
+    for x, b in _swings(f, theta, near, branch, h):
+        zeros = np.zeros(b.size)
+        groups.append((x, zeros, zeros + 1.0, zeros.astype(bool), b, b))
+    curves = _Curves(*(np.concatenate([grp[k] for grp in groups]) for k in range(1, 6)))
+    x = np.full((curves.base.size, max(grp[0].shape[1] for grp in groups)), np.nan)
+    row = 0
+    for grp in groups:
+        x[row:row + grp[0].shape[0], :grp[0].shape[1]] = grp[0]
+        row += grp[0].shape[0]
+    G, finite = np.full(x.shape, np.nan), np.isfinite(x)
+    G[finite] = curves.g(f, x[finite], np.broadcast_to(np.arange(x.shape[0])[:, None], x.shape)[finite])
     roots, curve, double = roots_along(lambda t, c: curves.g(f, t, c), x, G, touch)
     theta_root, branch_root = curves.theta(roots, curve)
     return theta_root, branch_root, double

@@ -48,16 +48,21 @@ square root's argument ≥ 0.
   must be perpendicular to axis 5, i.e. to the line from W' to B'. Each root gives q_4 from
   R_4 u_5 = M R_6ᵀ u_5 and q_5 from the rest (subproblem 1, unique).
 
-**Finding every root.** g is smooth on each branch's domain (the arcs of the circle where W' is
-within reach); there the two elbow (or shoulder) branches meet with equal values. g is sampled
-on a grid of :data:`GRID` angles per branch; each arc's ends are located by bisection and
-appended; every sign change is refined by regula falsi (Illinois); and every sampled local
-minimum of |g| that could dip to zero between samples is refined by golden section, which
-finds pairs of close roots and double roots (where two solutions merge: J is singular there).
-A root is kept when forward kinematics (:func:`~qfb_drake.robot.zero_reference.forward_kinematics`)
-reproduces the pose to :data:`ACCEPT` (a jump of atan2 across a branch's singular point gives a
-sign change that is no root; this check drops it). Solutions closer than :data:`SAME` (in every
-joint, modulo 2π) are one.
+**Finding every root** (:func:`qfb_drake.robot.branch_roots.every_root`). g is smooth on each
+branch's domain (the arcs of the circle where W' is within reach), but not in q_6 at an arc's
+end, where two elbow (or shoulder) branches meet like ``A ± B √(θ_e − q_6)``; and it swings by
+O(1) where W' passes close to axis 1. The search samples g on a grid of :data:`GRID` angles per
+branch, follows every arc's end in ``t = ±√(θ_e − q_6)`` and every swing densely, refines
+each sign change by regula falsi and each local minimum of |g| that could dip to zero by
+zooming in (pairs of close roots; double roots, where two solutions merge and J is singular).
+
+**Checked.** A root gives a candidate; the acos and atan2 of the subproblems lose digits where
+they degenerate (at an arc's end, W' near axis 1) although J itself may be regular there, so a
+candidate within :data:`POLISH_FROM` of the pose gets up to :data:`POLISH_STEPS` Newton steps
+``q ← q + J⁻¹ [ω; v]`` (zero-reference J, each step kept only if it lowers the error), and is
+a solution when forward kinematics then reproduces the pose to :data:`ACCEPT` (a sign change
+across a jump is no root; this drops it). Solutions closer than :data:`SAME` (every joint,
+modulo 2π) are one.
 
 **Singular sets, said per solution** (``Solution.singular``) and measured by σ_min/σ_max of J:
 
@@ -88,6 +93,8 @@ from qfb_drake.robot.zero_reference import ZeroReferenceDescription, evaluate
 GRID = 256
 #: A candidate is a solution when FK reproduces the pose to this (m and rad).
 ACCEPT = 1e-10
+#: Candidates this close to the pose (m, rad) are polished by up to POLISH_STEPS Newton steps.
+POLISH_FROM, POLISH_STEPS = 1e-6, 3
 #: Two solutions are one when every joint differs by less than this (rad, modulo 2π).
 SAME = 1e-7
 #: Axes meet when they pass closer than this (m); a vector is on an axis closer than this.
@@ -301,7 +308,7 @@ class ArmInverse:
         """The roots of g on every branch (module docstring), then joints 4 and 5."""
         def g_and_margin(t, b):
             g, arm = self._g(t, b, pose)
-            return g, arm.margin, arm.partner(b)
+            return g, arm.margin, arm.partner(b), arm.shoulder
 
         theta, branch, double = every_root(g_and_margin, 4, self.grid, ACCEPT)
         arm = self._g(theta, branch, pose)[1]
@@ -324,10 +331,7 @@ class ArmInverse:
         """Candidates that forward kinematics confirms, one per distinct joint vector."""
         kept: list[Solution] = []
         for q, branch, flags in found:
-            q = wrap(q)
-            now = evaluate(self.desc, q)
-            position_error = float(np.linalg.norm(now.p_WE_W - p_WE))
-            orientation_error = rotation_angle_between(now.R_WE, R_WE)
+            q, now, position_error, orientation_error = _polish(self.desc, wrap(q), R_WE, p_WE)
             if max(position_error, orientation_error) > ACCEPT:
                 continue
             if any(joint_distance(s.q, q) < SAME for s in kept):
@@ -338,11 +342,30 @@ class ArmInverse:
         return tuple(kept)
 
 
-def rotation_angle_between(R_a: np.ndarray, R_b: np.ndarray) -> float:
-    """The angle of R_aᵀ R_b (rad), accurate near 0 (from the skew part, not the trace alone)."""
-    D = R_a.T @ R_b
-    s = 0.5 * np.linalg.norm((D[2, 1] - D[1, 2], D[0, 2] - D[2, 0], D[1, 0] - D[0, 1]))
-    return float(math.atan2(s, 0.5 * (np.trace(D) - 1.0)))
+def _pose_error(desc, q, R_WE, p_WE):
+    now = evaluate(desc, q)
+    D = R_WE @ now.R_WE.T
+    w = 0.5 * np.array((D[2, 1] - D[1, 2], D[0, 2] - D[2, 0], D[1, 0] - D[0, 1]))
+    angle = math.atan2(np.linalg.norm(w), 0.5 * (np.trace(D) - 1.0))
+    return now, np.concatenate((w, p_WE - now.p_WE_W)), float(np.linalg.norm(p_WE - now.p_WE_W)), angle
+
+
+def _polish(desc, q, R_WE, p_WE):
+    """``(q, evaluation, position error, orientation error)`` after up to POLISH_STEPS Newton
+    steps ``q ← q + J⁻¹ [ω; v]`` (module docstring), each kept only if it lowers the error."""
+    now, twist, position_error, angle = _pose_error(desc, q, R_WE, p_WE)
+    error = max(position_error, angle)
+    for _ in range(POLISH_STEPS if 1e-15 < error < POLISH_FROM else 0):
+        try:
+            q_new = wrap(q + np.linalg.solve(now.Jv_V_WE_W, twist))
+        except np.linalg.LinAlgError:
+            break
+        trial = _pose_error(desc, q_new, R_WE, p_WE)
+        if max(trial[2], trial[3]) >= error:
+            break
+        q, (now, twist, position_error, angle) = q_new, trial
+        error = max(position_error, angle)
+    return q, now, position_error, angle
 
 
 def _flags(arm: _Arm, i) -> tuple[str, ...]:
