@@ -11,8 +11,8 @@ vectors):
 * ``Drake, k seeds``: the census over ``--seeds`` seeds per pose that finds as many solutions
   as the search (checked on ``--census-poses`` poses): ms per pose.
 
-Each timing is a loop over the poses divided by their number; the closed form and the search
-are timed interleaved (A B A B ...) for ``--rounds`` rounds and the median reported.
+``ArmInverse.solve`` is timed pose by pose, the two arms interleaved (A B A B ...) for
+``--rounds`` rounds: median, mean and 90th percentile over all; the Drake timings are one pass.
 Benchmarks never assert speed.
 
     python bench/inverse_kinematics_cost.py     # prints a table, writes bench/results/inverse_kinematics_cost.json
@@ -46,12 +46,14 @@ def poses(desc, count: int, seed: int = 1988):
     return [zr.forward_kinematics(desc, rng.uniform(-np.pi, np.pi, 6))[:2] for _ in range(count)]
 
 
-def solve_all(ik: ArmInverse, sample) -> float:
-    """ms per pose of ArmInverse.solve over the sample."""
-    start = time.perf_counter()
+def solve_all(ik: ArmInverse, sample) -> list[float]:
+    """ms of ArmInverse.solve for each pose of the sample."""
+    times = []
     for R, p in sample:
+        start = time.perf_counter()
         ik.solve(R, p)
-    return 1e3 * (time.perf_counter() - start) / len(sample)
+        times.append(1e3 * (time.perf_counter() - start))
+    return times
 
 
 def drake_solves(census: Census, sample, seed: int = 7) -> tuple[float, float]:
@@ -91,20 +93,23 @@ def main(argv=None) -> int:
         solve_all(ik, sample[:10])
     for _ in range(args.rounds):
         for arm, (ik, sample) in arms.items():
-            times[arm].append(solve_all(ik, sample))
+            times[arm] += solve_all(ik, sample)
     rows = []
     for arm, (ik, sample) in arms.items():
         ms, converged = drake_solves(Census(arm), sample[:args.drake_poses])
         row = {"arm": arm, "wrist": ik.wrist, "all_solutions_ms_per_pose": statistics.median(times[arm]),
+               "all_solutions_ms_mean": statistics.fmean(times[arm]),
+               "all_solutions_ms_p90": float(np.percentile(times[arm], 90)),
                "drake_ms_per_solve": ms, "drake_converged_fraction": converged,
                **census_cost(arm, ik, sample[:args.census_poses], args.seeds)}
         rows.append(row)
-        print(f"{arm:<14} {ik.wrist:<9} all solutions {row['all_solutions_ms_per_pose']:7.2f} ms/pose | "
+        print(f"{arm:<14} {ik.wrist:<9} all solutions {row['all_solutions_ms_per_pose']:6.2f} ms/pose median "
+              f"({row['all_solutions_ms_mean']:.2f} mean, {row['all_solutions_ms_p90']:.2f} p90) | "
               f"one Drake solve {ms:6.2f} ms ({100 * converged:.0f} % converge) | Drake census "
               f"{row['census_ms_per_pose']:8.0f} ms/pose ({args.seeds} seeds; complete on "
               f"{row['census_complete']}/{row['census_poses']})")
     result = {
-        "what": "ms per pose (median of interleaved rounds for ArmInverse.solve; one pass for Drake)",
+        "what": "ms per pose (ArmInverse.solve: pose by pose, interleaved rounds; Drake: one pass)",
         "poses": args.poses, "rounds": args.rounds,
         "drake": importlib.metadata.version("drake"), "numpy": np.__version__,
         "python": platform.python_version(), "machine": platform.machine(),

@@ -1,4 +1,4 @@
-"""The second paper to its end: every inverse solution of the offset wrist, and tracking it in joint space against Yuan's task-space law.
+"""The offset wrist's inverse kinematics (second paper): every solution, and joint-space tracking of it against Yuan's law.
 
 :mod:`qfb_drake.robot.inverse_kinematics` solves the arm from its zero-reference description:
 the spherical T3-776 in closed form, the offset (nonspherical continuous-roll) wrist by one
@@ -250,16 +250,15 @@ def follow(arm: Arm, task: PlacedTask, times, q_start) -> Branch:
         if chosen is None:  # no solution at all: recorded once per stretch
             if not lost:
                 branch.switches.append((t, math.inf, 0, False))
-            lost = True
+            lost, t_last = True, t
             continue
-        lost = False
         q_new, step, count, inside, sigma = chosen
         if step > MAX_STEP and t - t_last > MIN_DT:
             pending += [t, 0.5 * (t + t_last)]
             continue
         if step > MAX_STEP:
             branch.switches.append((t, step, count, inside))
-        q, t_last = q_new, t
+        q, t_last, lost = q_new, t, False
         for field, value in (("t", t), ("q", q), ("count", count), ("in_limits", inside), ("sigma_ratio", sigma)):
             getattr(branch, field).append(value)
     return branch

@@ -18,7 +18,11 @@ Tolerances
 
 from __future__ import annotations
 
+import csv
+import importlib.util
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -266,3 +270,42 @@ def test_within_limits_takes_any_turn():
     assert within_limits([0.5, 10.0], lower, upper)
     assert within_limits([0.5 + 2 * np.pi, 0.0], lower, upper)
     assert not within_limits([1.5, 0.0], lower, upper)
+
+
+# ----------------------------------------------------------------------------- the experiment
+
+
+def _rows(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.slow  # the experiment's --short mode (~1–2 min)
+def test_offset_wrist_ik_experiment_short_mode(tmp_path):
+    path = Path(__file__).resolve().parents[1] / "experiments" / "offset_wrist_ik.py"
+    spec = importlib.util.spec_from_file_location("offset_wrist_ik", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up
+    spec.loader.exec_module(module)
+    out = tmp_path / "owik"
+    assert module.main(["--short", "--out", str(out), "--no-replay", "--quiet"]) == 0
+    for row in _rows(out / "census.csv"):
+        assert float(row["max_fk_residual"]) < RESIDUAL and row["generating_q_missing"] == "0"
+        assert row["drake_agree"] == row["drake_poses"] == "1"
+    rows = {(r["arm"], r["task"], r["method"]): r for r in _rows(out / "tracking.csv")}
+    for arm in ARMS_SOLVED:  # the spin: both methods on the same branch, the same turns
+        yuan, joint = rows[(arm, "spin", "Yuan eq. 20, exact inverse")], rows[(arm, "spin", "joint space, IK branch")]
+        assert yuan["completed"] == "yes" and joint["switches"] == "none"
+        assert float(yuan["e_p_max_mm"]) < 0.05 and float(joint["e_p_max_mm"]) < 0.05
+        for name in ("joint4", "joint5", "joint6"):
+            assert abs(float(yuan[f"net_turns_{name}"]) - float(joint[f"net_turns_{name}"])) < 1e-3
+    # Through the offset wrist's singular set: the exact law stops where the IK branch ends.
+    through = {m: r for (a, t, m), r in rows.items() if t == "tumble_through"}
+    assert through["Yuan eq. 20, exact inverse"]["completed"].startswith("stopped at t = 1.0")
+    assert through["Yuan eq. 20, damped inverse"]["completed"] == "yes"
+    first_switch = float(through["joint space, IK branch"]["switches"].split("t = ")[1].split(" s")[0])
+    assert 1.0 < first_switch < 1.03
+    assert float(through["joint space, IK branch"]["sigma_ratio_min"]) < 1e-3
+    for row in _rows(out / "singular.csv"):
+        assert float(row["max_fk_residual"]) < RESIDUAL
+    assert (out / "tracking_t3_776_offset_tumble_through.png").stat().st_size > 0

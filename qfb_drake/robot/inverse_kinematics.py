@@ -64,18 +64,24 @@ a solution when forward kinematics then reproduces the pose to :data:`ACCEPT` (a
 across a jump is no root; this drops it). Solutions closer than :data:`SAME` (every joint,
 modulo 2π) are one.
 
-**Singular sets, said per solution** (``Solution.singular``) and measured by σ_min/σ_max of J:
+**Singular sets, said per solution** (``Solution.singular`` names a degenerate subproblem;
+``Solution.sigma_ratio`` = σ_min/σ_max of J says how near a singular configuration it is):
 
-* ``shoulder``: W' on axis 1 — q_1 is arbitrary (a one-parameter family; one member returned,
-  the pair's other q_1 too);
-* ``elbow``: W' at the edge of reach — the two elbow branches meet (one solution for two);
-* ``wrist``: spherical wrist with axis 6 along axis 4 — only q_4 + q_6 (signs as the axes
-  point) is determined; the member with q_4 as the two-axis subproblem's atan2 gives it is
-  returned. The offset wrist has no such family: with axis 6 parallel to axis 4 it keeps
-  isolated solutions, but two of them merge (a double root of g; ``double root``).
+* ``wrist`` (spherical): axis 6 in line with axis 4 (q5 = 0 on the T3) — J is singular and only
+  q_4 + q_6 is determined (u_4 = u_6 at zero); one member of the family is returned per branch.
+* the offset wrist's own singular set is **not** where axes 4 and 6 are parallel (J is regular
+  there: q_4 and q_6 move the hand differently, the offset s apart) but where det J = 0, which
+  lies near q5 = 0 at a q5* that depends on the whole arm (experiments/offset_wrist_ik.py
+  measures it). There two solutions merge: a double root of g (``double root`` when it is found
+  touching zero rather than as two sign changes; closer than :data:`SAME` they are one).
+* ``elbow``: W' at the edge of reach — the two elbow branches meet. For the spherical wrist J is
+  singular there; for the offset wrist it need not be (the other joints move W' along the circle).
+* ``shoulder``: W' on axis 1 — q_1 is arbitrary for the spherical wrist (a family; one member
+  returned). For the offset wrist it is again no singularity of J, but g swings there; the
+  search samples the swing densely, down to a swing 1e-14 rad wide: a pose whose circle passes
+  through axis 1 itself (to ~1e-14 m) may lose the solutions inside the swing.
 
-The first two hold for both wrists. Runs are cheap enough to call per pose
-(bench/inverse_kinematics_cost.py measures them).
+Runs are cheap enough to call per pose (bench/inverse_kinematics_cost.py measures them).
 """
 
 from __future__ import annotations
