@@ -41,7 +41,7 @@ import json
 import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -198,8 +198,7 @@ def tumble_axis(arm: Arm, turn: float) -> np.ndarray:
 
 def task_config(arm: Arm, task: str, duration: float, inverse: str = "exact") -> SimulationConfig:
     if task == "spin":
-        config = spin_config(duration * RATE / (2 * np.pi), RATE)
-        return SimulationConfig(**{**config.__dict__, "arm": arm.name, "inverse": inverse})
+        return replace(spin_config(duration * RATE / (2 * np.pi), RATE), arm=arm.name, inverse=inverse)
     axis = tumble_axis(arm, TUMBLE_TURN if task == "tumble_through" else 0.0)
     return SimulationConfig(arm=arm.name, kinematics="zero_reference", offset_angle_deg=0.0,
                             desired_angular_velocity=list(RATE * axis), duration=duration,

@@ -58,7 +58,7 @@ zooming in (pairs of close roots; double roots, where two solutions merge and J 
 
 **Checked.** A root gives a candidate; the acos and atan2 of the subproblems lose digits where
 they degenerate (at an arc's end, W' near axis 1) although J itself may be regular there, so a
-candidate within :data:`POLISH_FROM` of the pose gets up to :data:`POLISH_STEPS` Newton steps
+candidate between :data:`EXACT` and :data:`POLISH_FROM` from the pose gets up to :data:`POLISH_STEPS` Newton steps
 ``q ← q + J⁻¹ [ω; v]`` (zero-reference J, each step kept only if it lowers the error), and is
 a solution when forward kinematics then reproduces the pose to :data:`ACCEPT` (a sign change
 across a jump is no root; this drops it). Solutions closer than :data:`SAME` (every joint,
@@ -99,8 +99,8 @@ from qfb_drake.robot.zero_reference import ZeroReferenceDescription, evaluate
 GRID = 256
 #: A candidate is a solution when FK reproduces the pose to this (m and rad).
 ACCEPT = 1e-10
-#: Candidates this close to the pose (m, rad) are polished by up to POLISH_STEPS Newton steps.
-POLISH_FROM, POLISH_STEPS = 1e-6, 3
+#: Candidates between EXACT and POLISH_FROM from the pose (m, rad) get up to POLISH_STEPS Newton steps.
+EXACT, POLISH_FROM, POLISH_STEPS = 1e-13, 1e-6, 3
 #: Two solutions are one when every joint differs by less than this (rad, modulo 2π).
 SAME = 1e-7
 #: Axes meet when they pass closer than this (m); a vector is on an axis closer than this.
@@ -361,7 +361,7 @@ def _polish(desc, q, R_WE, p_WE):
     steps ``q ← q + J⁻¹ [ω; v]`` (module docstring), each kept only if it lowers the error."""
     now, twist, position_error, angle = _pose_error(desc, q, R_WE, p_WE)
     error = max(position_error, angle)
-    for _ in range(POLISH_STEPS if 1e-15 < error < POLISH_FROM else 0):
+    for _ in range(POLISH_STEPS if EXACT < error < POLISH_FROM else 0):
         try:
             q_new = wrap(q + np.linalg.solve(now.Jv_V_WE_W, twist))
         except np.linalg.LinAlgError:

@@ -1,7 +1,7 @@
 """Every inverse kinematics solution Drake's ``InverseKinematics`` finds from many seeds.
 
 The independent count against which :mod:`qfb_drake.robot.inverse_kinematics` is checked: the
-arm's MultibodyPlant (joint limits removed, so every branch counts, unless ``limits=True``),
+arm's MultibodyPlant with its joint limits removed (every branch counts),
 :meth:`~qfb_drake.task.start_pose.ArmKinematics.solve` from each seed (SNOPT; the pose imposed
 exactly by three points of E, a solution kept only if its residual is ≤ 1e-9 m and rad), joints
 wrapped into (−π, π], and solutions closer than ``same`` (every joint, modulo 2π) merged.
@@ -35,16 +35,15 @@ class CensusResult:
 class Census:
     """Drake's InverseKinematics on one arm, solved from many seeds per pose."""
 
-    def __init__(self, arm: str, limits: bool = False):
+    def __init__(self, arm: str):
         spec = resolve_arm(arm)
         plant = MultibodyPlant(0.0)
         model = load_arm(plant, spec.url).model
-        if not limits:
-            for index in plant.GetJointIndices():
-                joint = plant.get_joint(index)
-                if joint.num_positions() > 0:
-                    joint.set_position_limits(np.full(joint.num_positions(), -math.inf),
-                                              np.full(joint.num_positions(), math.inf))
+        for index in plant.GetJointIndices():
+            joint = plant.get_joint(index)
+            if joint.num_positions() > 0:
+                joint.set_position_limits(np.full(joint.num_positions(), -math.inf),
+                                          np.full(joint.num_positions(), math.inf))
         plant.Finalize()
         self.kinematics = ArmKinematics(plant, plant.GetFrameByName(spec.ee_frame, model))
 
