@@ -90,14 +90,15 @@ class _Curves:
     low: np.ndarray
     high: np.ndarray
 
+    def at(self, x, c):
+        """(θ, branch) of curves c at parameters x."""
+        theta = self.base[c] + self.side[c] * np.where(self.fold[c], x * x, x)
+        return theta, np.where(x < 0.0, self.low[c], self.high[c])
+
     def g(self, f, x, c):
         """g on curves c at parameters x (NaN where the branch does not exist)."""
-        theta = self.base[c] + self.side[c] * np.where(self.fold[c], x * x, x)
-        g, margin = f(theta, np.where(x < 0.0, self.low[c], self.high[c]))[:2]
+        g, margin = f(*self.at(x, c))[:2]
         return np.where(margin >= -SLACK, g, np.nan)
-
-    def theta(self, x, c):
-        return self.base[c] + self.side[c] * np.where(self.fold[c], x * x, x), np.where(x < 0.0, self.low[c], self.high[c])
 
 
 def roots_along(F, x, G, touch):
@@ -211,8 +212,13 @@ def every_root(f, branches: int, grid: int, touch: float):
     for grp in groups:
         x[row:row + grp[0].shape[0], :grp[0].shape[1]] = grp[0]
         row += grp[0].shape[0]
-    G, finite = np.full(x.shape, np.nan), np.isfinite(x)
-    G[finite] = curves.g(f, x[finite], np.broadcast_to(np.arange(x.shape[0])[:, None], x.shape)[finite])
+    G = np.full(x.shape, np.nan)
+    values = np.where(margin >= -SLACK, g, np.nan)  # the grid's rows: sampled already
+    G[:branches, :grid + 2] = np.concatenate((values, values[:, :2]), axis=1)
+    finite = np.isfinite(x)
+    finite[:branches] = False
+    rows = np.broadcast_to(np.arange(x.shape[0])[:, None], x.shape)
+    G[finite] = curves.g(f, x[finite], rows[finite])
     roots, curve, double = roots_along(lambda t, c: curves.g(f, t, c), x, G, touch)
-    theta_root, branch_root = curves.theta(roots, curve)
+    theta_root, branch_root = curves.at(roots, curve)
     return theta_root, branch_root, double
