@@ -78,7 +78,8 @@ sys.path.insert(0, str(HERE.parent))
 from tools import generate  # noqa: E402
 from qfb_drake.robot.arms import load_arm, resolve_arm  # noqa: E402
 from qfb_drake.run.config import SimulationConfig  # noqa: E402
-from qfb_drake.run.diagram import _hand_pose, build_diagram  # noqa: E402
+from qfb_drake.run.diagram import build_diagram  # noqa: E402
+from qfb_drake.run.hand_side import hand_pose as _hand_pose  # noqa: E402
 from qfb_drake.task.placement import place_task  # noqa: E402
 from qfb_drake.run.simulate import initialize  # noqa: E402
 from qfb_drake.systems import DesiredTrajectory  # noqa: E402

@@ -43,7 +43,8 @@ sys.path.insert(0, str(ROOT))
 from qfb_drake.core import formulas as f  # noqa: E402
 from qfb_drake.core import laws  # noqa: E402
 from qfb_drake.run.config import SimulationConfig  # noqa: E402
-from qfb_drake.run.diagram import build_diagram, inverse_settings, law_gains  # noqa: E402
+from qfb_drake.run.controller import inverse_settings, law_gains  # noqa: E402
+from qfb_drake.run.diagram import build_diagram  # noqa: E402
 from qfb_drake.core.inverse import ResolvedInverse  # noqa: E402
 from qfb_drake.core.quaternion import from_rotation_matrix_floats  # noqa: E402
 from qfb_drake.run.simulate import simulate  # noqa: E402

@@ -17,7 +17,8 @@ from qfb_drake.core.choices import JointLevel, Law
 from qfb_drake.run.config import SimulationConfig
 from qfb_drake.core.errors import ControlFailure
 from qfb_drake.core.errors import is_simulation_failure
-from qfb_drake.run.diagram import BuiltDiagram, build_diagram, inverse_settings
+from qfb_drake.run.controller import inverse_settings
+from qfb_drake.run.diagram import BuiltDiagram, build_diagram
 from qfb_drake.run.health import RunHealth, integrator_statistics
 from qfb_drake.run.health_signals import HealthPeaks, fold_health, health_record
 from qfb_drake.core.inverse import solve_resolved
@@ -168,6 +169,34 @@ def make_simulator(diagram, config: SimulationConfig) -> Simulator:
     return simulator
 
 
+def _advance(simulator, built: BuiltDiagram, config: SimulationConfig, inputs, record: bool,
+             progress: bool):
+    """Initialise and run to the duration chunk by chunk (:func:`chunk_ends`), folding the
+    health signals after each; a run that goes wrong (:func:`is_simulation_failure`) stops
+    with its message. Returns ``(completed, message, health peaks)``."""
+    context = simulator.get_mutable_context()
+    peaks = HealthPeaks.start(1, len(inputs.limits.names) if inputs.limits else 0, inputs.reference)
+    report = Progress(config.duration, progress)
+    completed, message = True, "completed"
+    try:
+        initialize(built, context)
+        if record and built.visualizer is not None:
+            built.visualizer.StartRecording()
+        simulator.Initialize(InitializeParams(suppress_initialization_events=True))
+        report.report(0.0)
+        for end in chunk_ends(config):
+            simulator.AdvanceTo(end)
+            peaks = fold_health(peaks, built.health_log.read(context), inputs)
+            report.report(end, last=end == config.duration)
+    except RuntimeError as e:  # ControlFailure is a RuntimeError too
+        if not is_simulation_failure(e):
+            raise
+        detail = str(e) if isinstance(e, ControlFailure) else f"{type(e).__name__}: {e}"
+        completed, message = False, f"stopped at t = {context.get_time():.6g} s: {detail}"
+    peaks = fold_health(peaks, built.health_log.read(context), inputs)  # ticks before a stop
+    return completed, message, peaks
+
+
 def simulate(
     config: SimulationConfig,
     meshcat=None,
@@ -196,31 +225,12 @@ def simulate(
     if built.config is not config:
         built.reconfigure(context, config)
     inputs = built.health_inputs(config)
-    peaks = HealthPeaks.start(1, len(inputs.limits.names) if inputs.limits else 0, inputs.reference)
-    report = Progress(config.duration, progress)
-    visualizer = built.visualizer
-    completed, message = True, "completed"
     start = time.perf_counter()
-    try:
-        initialize(built, context)
-        if record and visualizer is not None:
-            visualizer.StartRecording()
-        simulator.Initialize(InitializeParams(suppress_initialization_events=True))
-        report.report(0.0)
-        for end in chunk_ends(config):
-            simulator.AdvanceTo(end)
-            peaks = fold_health(peaks, built.health_log.read(context), inputs)
-            report.report(end, last=end == config.duration)
-    except RuntimeError as e:  # ControlFailure is a RuntimeError too
-        if not is_simulation_failure(e):
-            raise
-        detail = str(e) if isinstance(e, ControlFailure) else f"{type(e).__name__}: {e}"
-        completed, message = False, f"stopped at t = {context.get_time():.6g} s: {detail}"
+    completed, message, peaks = _advance(simulator, built, config, inputs, record, progress)
     wall_time = time.perf_counter() - start
-    if record and visualizer is not None:
-        visualizer.StopRecording()
-        visualizer.PublishRecording()
-    peaks = fold_health(peaks, built.health_log.read(context), inputs)  # ticks before a stop
+    if record and built.visualizer is not None:
+        built.visualizer.StopRecording()
+        built.visualizer.PublishRecording()
     health = health_record(peaks, 0, inputs, completed, message, config.health, context.get_time(),
                            integrator_statistics(simulator), _loading_warnings(built))
     log = built.logger.FindLog(context)

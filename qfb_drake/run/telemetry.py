@@ -14,6 +14,7 @@ from pydrake.systems.primitives import Multiplexer, VectorLogSink
 
 from qfb_drake.core import quaternion as quat
 from qfb_drake.core.choices import Law
+from qfb_drake.core.inverse import TELEMETRY
 
 XYZ = ("x", "y", "z")
 WXYZ = ("w", "x", "y", "z")
@@ -54,6 +55,33 @@ def add_logger(builder, signals: list[Signal], period: float):
     builder.Connect(mux.get_output_port(), logger.get_input_port())
     columns = tuple(c for s in signals for c in s.columns)
     return logger, columns
+
+
+#: The columns of the error's ``error_telemetry`` port, in the order of
+#: :data:`qfb_drake.systems.quaternion_error.ERROR_TELEMETRY`.
+ERROR_COLUMNS = ("deta", *named("dq_D", XYZ), *named("dq_W", XYZ), *named("e0_W", XYZ), "phi", "V", "h",
+                 "switch_count", *named("q_WE", WXYZ))
+
+
+def run_signals(error, law, kinematics, trajectory, q_WD_source, state_port, state_columns,
+                needs_velocity: bool) -> list[Signal]:
+    """The signals a run logs (column names in :data:`ERROR_COLUMNS` and below): the error's
+    ``error_telemetry``, q_WD, e_p, the K0 applied, the inverse's telemetry, p_WE, the desired
+    twist, the joint (or free-hand) state, and the measured twist when the law reads it."""
+    twist = lambda frame: named(f"w_W{frame}_W", XYZ) + named(f"v_W{frame}_W", XYZ)  # noqa: E731
+    signals = [
+        signal(error.GetOutputPort("error_telemetry"), ERROR_COLUMNS),
+        signal(q_WD_source, named("q_WD", WXYZ)),
+        signal(law.GetOutputPort("e_p_W"), named("e_p", XYZ)),
+        signal(law.GetOutputPort("K0_used"), named("K0", range(9))),
+        signal(law.GetOutputPort("inverse_telemetry"), TELEMETRY),
+        signal(kinematics.GetOutputPort("p_WE_W"), named("p_WE", XYZ)),
+        signal(trajectory.GetOutputPort("V_WE_desired"), twist("D")),
+        signal(state_port, state_columns),
+    ]
+    if needs_velocity:
+        signals.append(signal(kinematics.GetOutputPort("V_WE_W"), twist("E")))
+    return signals
 
 
 def derived_columns(columns: dict[str, np.ndarray], config) -> dict[str, np.ndarray]:
