@@ -1,6 +1,8 @@
-"""The rule that tells a run that went wrong from a bug (qfb_drake.core.errors.is_simulation_failure):
-the project's own control failures and Drake's simulation failures stop the run with
-"stopped at t = …" and keep the log; a programming or wiring error propagates as itself."""
+"""The rule that tells a run that went wrong from a bug (qfb_drake.core.errors.is_simulation_failure),
+by type: the project's own control failures and Drake's RuntimeErrors during a run stop it with
+"stopped at t = …" and keep the log; a Python error in a system propagates as itself, and the
+wiring mistake Drake reports only at run time (an unconnected port) is refused when the diagram
+is built."""
 
 from __future__ import annotations
 
@@ -18,8 +20,22 @@ def test_the_rule_on_messages():
     assert is_simulation_failure(RuntimeError(
         "IntegratorBase::StepOnceErrorControlledAtMost() failed: Error control wants to select "
         "step smaller than minimum allowed (1e-14)"))
-    assert not is_simulation_failure(RuntimeError("InputPort::Eval(): required InputPort[2] is not connected"))
     assert not is_simulation_failure(TypeError("unsupported operand"))
+    assert not is_simulation_failure(ValueError("a bad argument inside a system"))
+
+
+def test_an_unconnected_port_is_refused_when_built_not_called_a_stopped_run():
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import Adder
+
+    from qfb_drake.core.errors import WiringError
+    from qfb_drake.run.diagram import check_wiring
+
+    builder = DiagramBuilder()
+    adder = builder.AddSystem(Adder(2, 3))
+    adder.set_name("adder")
+    with pytest.raises(WiringError, match="input port 'u0' of system 'adder' is not connected"):
+        check_wiring(builder)
 
 
 def test_a_control_failure_mid_run_stops_the_run_and_keeps_the_log(monkeypatch):

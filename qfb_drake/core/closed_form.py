@@ -22,6 +22,8 @@ For φ0 = 90°, k = 0.2 (section V): ‖δq‖(10 s) = 0.2978 and 0.1341, respec
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from qfb_drake.core.choices import FeedbackForm
@@ -62,22 +64,28 @@ def dq_norm(t, phi0: float, k: float, form: FeedbackForm) -> np.ndarray:
     return np.sin(0.5 * error_angle(t, phi0, k, form))
 
 
-def sampled_step(phi, k, form: FeedbackForm, period: float):
-    """One held period of eq. 22 about the fixed axis: the command ω = −k e0(φ_j) of the tick
-    t_j is held over [t_j, t_j + h), so ``φ_(j+1) = φ_j − h k sin(φ_j/2)`` (δq) or
-    ``φ_j − h k sin φ_j`` (Euler). Floats or arrays over runs."""
-    g = np.sin(0.5 * phi) if FeedbackForm(form) == FeedbackForm.QUATERNION else np.sin(phi)
-    return phi - period * k * g
+def sampled_steps(phi0, k, form: FeedbackForm, period: float, steps: int) -> np.ndarray:
+    """φ_0 … φ_steps of eq. 22 about the fixed axis under a zero-order hold (rows): the command
+    ω = −k e0(φ_j) of the tick t_j is held over [t_j, t_j + h), so
+    ``φ_(j+1) = φ_j − h k sin(φ_j/2)`` (δq) or ``φ_j − h k sin φ_j`` (Euler). ``phi0`` and ``k``
+    floats, or arrays over runs (one column each); floats step with ``math`` (the health
+    record reads this every tick of a run)."""
+    half = FeedbackForm(form) == FeedbackForm.QUATERNION
+    if np.ndim(phi0) == 0 and np.ndim(k) == 0:
+        phi, hk, sin, rows = float(phi0), period * float(k), math.sin, [float(phi0)]
+    else:
+        phi, hk, sin = np.asarray(phi0, dtype=float), period * np.asarray(k, dtype=float), np.sin
+        rows = [phi]
+    for _ in range(steps):
+        phi = phi - hk * sin(0.5 * phi if half else phi)
+        rows.append(phi)
+    return np.array(rows)
 
 
 def sampled_error_angle(t, phi0: float, k: float, form: FeedbackForm, period: float) -> np.ndarray:
-    """φ(t) of eq. 22 under a zero-order hold of ``period`` (:func:`sampled_step` per tick,
+    """φ(t) of eq. 22 under a zero-order hold of ``period`` (:func:`sampled_steps`,
     linear in between). Exact for a hand whose twist is the held command (J = I, the free hand);
     on an arm J changes within the period, an O(h²) difference per tick."""
     t = np.asarray(t, dtype=float)
     steps = int(np.ceil(np.max(t, initial=0.0) / period)) + 1
-    phi = np.empty(steps + 1)
-    phi[0] = phi0
-    for j in range(steps):
-        phi[j + 1] = sampled_step(phi[j], k, form, period)
-    return np.interp(t, np.arange(steps + 1) * period, phi)
+    return np.interp(t, np.arange(steps + 1) * period, sampled_steps(phi0, k, form, period, steps))

@@ -1,10 +1,10 @@
 """The failures a run can meet, told apart by type.
 
 A :class:`ControlFailure` stops a run and keeps what was logged (a law cannot produce a
-command); everything else that goes wrong before a run is a ``ValueError`` naming the input.
+command), and so does a RuntimeError Drake raises while the run advances; everything that goes
+wrong before a run is a ``ValueError`` naming the input (or, for a bug of the builder, a
+:class:`WiringError`).
 """
-
-import re
 
 
 class ControlFailure(RuntimeError):
@@ -19,20 +19,18 @@ class NonFiniteSignalError(ControlFailure):
     """A NaN or infinity reached a law's inputs (the simulation diverged)."""
 
 
-#: Drake's own run-time failures of a simulation (pydrake raises RuntimeError for them and for
-#: wiring or programming errors alike): the integrator giving up, a non-finite state or
-#: derivative. These stop a run with "stopped at t = …"; any other RuntimeError is a bug and
-#: propagates.
-_SIMULATION_FAILURE = re.compile(
-    r"integrat|step size|minimum step|error control|NaN|non-?finite|infinit|did not converge",
-    re.IGNORECASE)
+class WiringError(RuntimeError):
+    """A closed loop was built with an input port left unconnected: a bug of the builder, found
+    before any simulation step (:func:`qfb_drake.run.diagram.build_diagram` checks every port)."""
 
 
 def is_simulation_failure(error: BaseException) -> bool:
-    """The rule that tells a run that went wrong from a bug: our :class:`ControlFailure` (a law
-    cannot produce a command), or a RuntimeError whose message is one of Drake's simulation
-    failures (:data:`_SIMULATION_FAILURE`). Anything else (a wrong port, a Python error in a
-    system) is not caught."""
+    """The rule that tells a run that went wrong from a bug, by type: our
+    :class:`ControlFailure` (a law cannot produce a command) or a RuntimeError raised by Drake
+    while the run advances (the integrator giving up, a non-finite derivative, ...). A Python
+    error in a system (TypeError, ValueError, ...) is a bug and is not caught; an unconnected
+    port, the one wiring mistake Drake reports only at run time, cannot reach a run (the
+    diagram is checked when built, :class:`WiringError`)."""
     if isinstance(error, ControlFailure):
         return True
-    return type(error) is RuntimeError and bool(_SIMULATION_FAILURE.search(str(error)))
+    return type(error) is RuntimeError

@@ -110,7 +110,8 @@ def _add_modular(builder, config, hand: Hand, needs_velocity: bool):
     gains = law_gains(config, hand.nv)
     common = dict(inverse=inverse_settings(config), update_period=period)
     if config.law == Law.RATE:
-        law = ResolvedRateController(hand.nv, gains, joint_ranges=joint_ranges(config, hand), **common)
+        law = ResolvedRateController(hand.nv, gains, joint_ranges=joint_ranges(config, hand),
+                                     feedforward=needs_velocity, **common)
         law.set_name("resolved_rate")
     else:
         law = ResolvedAccelerationController(hand.nv, gains, num_positions=hand.model.num_positions,

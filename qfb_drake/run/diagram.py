@@ -61,6 +61,7 @@ from qfb_drake.robot.arms import FREE_HAND, ArmSpec, resolve_arm
 from qfb_drake.robot.loading import LoadedArm
 from qfb_drake.task.placement import place_task
 from qfb_drake.core.choices import JointLevel, Law
+from qfb_drake.core.errors import WiringError
 from qfb_drake.run.config import SimulationConfig, validate
 from qfb_drake.run.controller import add_controller, law_gains
 from qfb_drake.run.hand_side import add_arm, add_free_hand
@@ -186,6 +187,22 @@ def _same(a, b) -> bool:
     return a == b
 
 
+def check_wiring(builder) -> None:
+    """Every input port of the loop's systems in ``builder`` is connected (or exported); else a
+    :class:`~qfb_drake.core.errors.WiringError` naming it, before any run (so that a RuntimeError
+    during a run is Drake's simulation failure, :func:`~qfb_drake.core.errors.is_simulation_failure`).
+    The plant's and the scene graph's inputs are optional by design (applied forces, deformable
+    configurations) and are not checked."""
+    for system in builder.GetSystems():
+        if isinstance(system, (MultibodyPlant, SceneGraph)):
+            continue
+        for i in range(system.num_input_ports()):
+            port = system.get_input_port(i)
+            if not builder.IsConnectedOrExported(port):
+                raise WiringError(f"input port '{port.get_name()}' of system '{system.get_name()}' "
+                                  "is not connected")
+
+
 def _add_view(builder, meshcat, config: SimulationConfig, hand, trajectory, error, q_WD_source,
               replay_duration):
     """Meshcat: the arm (MeshcatVisualizer) and the task overlays
@@ -255,6 +272,7 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         visualizer = _add_view(builder, meshcat, config, hand, trajectory, error, q_WD_source,
                                replay_duration=None if desired_orientation is not None else config.duration)
 
+    check_wiring(builder)
     diagram = builder.Build()
     diagram.set_name("qfb_closed_loop")
     return BuiltDiagram(

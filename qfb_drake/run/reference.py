@@ -10,7 +10,7 @@ import numpy as np
 
 from qfb_drake.core.choices import FeedbackForm, JointLevel, Law, SignPolicy
 from qfb_drake.core.closed_form import error_angle as closed_form_error_angle
-from qfb_drake.core.closed_form import sampled_error_angle, sampled_step
+from qfb_drake.core.closed_form import sampled_error_angle, sampled_steps
 
 
 def initial_error_angle(config) -> float:
@@ -74,7 +74,7 @@ class ClosedFormReference:
     continuous) and is interpolated linearly in between (with step ≤ 1 ms and |φ̈| ≤ k² φ0 the
     interpolation error is below 1e-7 rad, far under any gap threshold). With ideal servos
     under a hold (``sampled``) the grid values are the sampled solution
-    (:func:`qfb_drake.core.closed_form.sampled_step`: the held command turns the hand about the
+    (:func:`qfb_drake.core.closed_form.sampled_steps`: the held command turns the hand about the
     fixed axis), which a correct run follows to the O(h²)-per-tick effect of J changing within
     a period (measured: 3.9e-6 rad on section V at 1 ms, 1e-15 on the free hand), where the
     continuous closed form is off by O(K0 h); otherwise the continuous-time solution. ``phi0``
@@ -99,12 +99,10 @@ class ClosedFormReference:
         j, phi = carry
         if j0 < j:
             raise ValueError(f"reference read back in time (tick {j0} after tick {j})")
-        for _ in range(j, j0):
-            phi = sampled_step(phi, self.k, self.form, self.step)
-        rows = [phi]
-        for _ in range(j0, j1):
-            rows.append(sampled_step(rows[-1], self.k, self.form, self.step))
-        return np.stack(rows), (j1 - 1, rows[-2])
+        if j0 > j:
+            phi = sampled_steps(phi, self.k, self.form, self.step, j0 - j)[-1]
+        rows = sampled_steps(phi, self.k, self.form, self.step, j1 - j0)
+        return rows, (j1 - 1, rows[-2])
 
     def angles(self, t: np.ndarray, carry):
         """``(angles, carry)``: the reference's physical angle at the non-decreasing times ``t``

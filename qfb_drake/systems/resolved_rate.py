@@ -5,13 +5,14 @@
     name: ResolvedRateController
     input_ports:
     - X_WE, Jv_V_WE_W, X_WE_desired, V_WE_desired, e0_W, deta, dq_W  (see ResolvedMotionLaw)
-    - V_WE_W        (6, measured hand twist; only for acceleration_feedforward)
-    - AsBias_WE_W   (6, J̇θ̇; only for acceleration_feedforward)
-    - A_WE_desired  (6, [ω̇_d; p̈_d]; only for acceleration_feedforward)
+    - V_WE_W        (6, measured hand twist; only with ``feedforward``)
+    - AsBias_WE_W   (6, J̇θ̇; only with ``feedforward``)
+    - A_WE_desired  (6, [ω̇_d; p̈_d]; only with ``feedforward``)
     - position      (nq; only with a null-space gain and joint ranges, for ∇H)
     output_ports:
     - velocity_command          (nv: θ̇_C)
-    - acceleration_feedforward  (nv: d θ̇_C / dt along the measured motion)
+    - acceleration_feedforward  (nv: d θ̇_C / dt along the measured motion; only with
+                                 ``feedforward``, for the servo under computed torque)
     - e_p_W                     (3)
     - K0_used                   (9)
     - inverse_telemetry         (6: σ_min, σ_max, λ², sign det J, ‖J θ̇_C‖, row-space ‖θ̇_C‖)
@@ -47,12 +48,9 @@ class ResolvedRateController(ResolvedMotionLaw):
 
     def __init__(self, num_velocities: int, gains: LawGains = LawGains(),
                  inverse: InverseSettings = InverseSettings(), update_period: float = 0.0,
-                 joint_ranges: JointRanges | None = None):
+                 joint_ranges: JointRanges | None = None, feedforward: bool = True):
         ResolvedMotionLaw.__init__(self, num_velocities, gains, inverse, update_period, scalar_K0=False)
         self._ranges = joint_ranges
-        self._V_WE = self.DeclareVectorInputPort("V_WE_W", 6)
-        self._AsBias = self.DeclareVectorInputPort("AsBias_WE_W", 6)
-        self._A_desired = self.DeclareVectorInputPort("A_WE_desired", 6)
         base = {
             p.ticket() for p in (self._X_WE, self._J, self._X_WE_desired, self._V_desired, self._e0)
         } | {self.all_parameters_ticket(), self.all_state_ticket()}
@@ -67,13 +65,17 @@ class ResolvedRateController(ResolvedMotionLaw):
         )
         # Telemetry of the command's joint rates: V = J θ̇_C (the cached command port).
         self._declare_inverse_telemetry(command.Eval, base)  # θ̇ = the command (cached port)
-        self.DeclareVectorOutputPort(
-            "acceleration_feedforward", num_velocities,
-            lambda c, out: out.SetFromVector(self.acceleration_feedforward(c)),
-            prerequisites_of_calc=base | {
-                p.ticket() for p in (self._V_WE, self._AsBias, self._A_desired, self._deta, self._dq_W)
-            },
-        )
+        if feedforward:  # computed torque: the servo's θ̈_ff needs the measured motion
+            self._V_WE = self.DeclareVectorInputPort("V_WE_W", 6)
+            self._AsBias = self.DeclareVectorInputPort("AsBias_WE_W", 6)
+            self._A_desired = self.DeclareVectorInputPort("A_WE_desired", 6)
+            self.DeclareVectorOutputPort(
+                "acceleration_feedforward", num_velocities,
+                lambda c, out: out.SetFromVector(self.acceleration_feedforward(c)),
+                prerequisites_of_calc=base | {
+                    p.ticket() for p in (self._V_WE, self._AsBias, self._A_desired, self._deta, self._dq_W)
+                },
+            )
         self.DeclareVectorOutputPort(
             "K0_used", 9, lambda c, out: out.SetFromVector(self.gains(c).K0),
             prerequisites_of_calc={self.all_parameters_ticket()},
