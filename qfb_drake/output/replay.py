@@ -1,7 +1,7 @@
 """Meshcat: a server for the live view, one for recording a replay, and the replay as one HTML file.
 
 Meshcat is started only when a run draws something: the run has geometry (an arm model, not
-the free hand) and either a live view or a replay is asked for (:func:`needs_meshcat`). Drake's
+the free hand) and either a live view or a replay is asked for. Drake's
 Meshcat always serves HTTP, so a replay-only run records in a server on the loopback interface
 at an ephemeral port (``MeshcatParams.port = 0``; None would mean the first free port from
 7000): runs at once, in threads or processes, never collide (:func:`replay_meshcat`).
@@ -73,11 +73,6 @@ def has_geometry(config) -> bool:
     from qfb_drake.robot.arms import FREE_HAND, resolve_arm
 
     return resolve_arm(config.arm) is not FREE_HAND
-
-
-def needs_meshcat(config, live: bool, replay: bool) -> bool:
-    """Meshcat is started only for a run with geometry and a live view or a replay."""
-    return (live or replay) and has_geometry(config)
 
 
 _thread_pool = threading.local()  # .idle: this thread's idle recorders

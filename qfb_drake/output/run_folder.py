@@ -65,8 +65,9 @@ def run_to_folder(
 def _simulate(config, meshcat, replay, progress, realtime_rate, stack):
     """The run, and the Meshcat that recorded its replay (None for none) with its address when
     it is this run's own recorder."""
-    record = replay and has_geometry(config)
-    if not has_geometry(config):
+    geometry = has_geometry(config)
+    record = replay and geometry
+    if not geometry:
         meshcat = None
     replay_url = None
     if meshcat is not None:

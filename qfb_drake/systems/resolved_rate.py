@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from qfb_drake.core import formulas as f
 from qfb_drake.core import laws
 from qfb_drake.core.gains import LawGains
 from qfb_drake.core.inverse import InverseSettings, JointRanges
@@ -84,12 +83,6 @@ class ResolvedRateController(ResolvedMotionLaw):
     def nullspace_inputs(self) -> list:
         """``position`` (q for ∇H of Liégeois's term), when the law has joint ranges."""
         return [self._position] if self._position is not None else []
-
-    def commanded_twist(self, context) -> np.ndarray:
-        """The bracket of eq. 20, ``[ω_d − K0 e0; ṗ_d − Kp e_p]`` (the hand twist commanded)."""
-        g = self.gains(context)
-        return np.array(f.rate_twist(self._V_desired.Eval(context), self._e0.Eval(context),
-                                     self.position_error(context), g.K0, g.Kp))
 
     def velocity_command(self, context) -> np.ndarray:
         """θ̇_C of eq. 20."""
