@@ -76,7 +76,18 @@ def section_v():
 
 
 def test_section_v_run_is_healthy(section_v):
-    h = section_v.health
+    # 3 s of the 40 s run: not converged yet, and said so with eq. 22's value beside it,
+    # tan(φ/4) = tan(φ0/4) e^(−k t/2) (φ0 = 90°, k = 0.2; the 1 ms hold changes it by O(h)).
+    expected = 4.0 * math.degrees(math.atan(math.tan(math.radians(90.0) / 4.0) * math.exp(-0.2 * 3.0 / 2.0)))
+    full = section_v.health
+    assert full.final_time == pytest.approx(3.0) and not full.converged
+    assert math.degrees(full.final_angle) == pytest.approx(expected, abs=0.05)
+    assert math.degrees(full.closed_form_final_angle) == pytest.approx(expected, abs=0.05)
+    assert full.warnings() == [f"not converged, φ {expected:.3g}° at 3 s (allowed 5°), closed form "
+                               f"expects {expected:.3g}°"]
+    assert full.exit_code(strict=True) == EXIT_WARNINGS
+    # Not asked to converge (a tolerance of 180°): healthy.
+    h = replace(full, rules=HealthRules(final_angle_tolerance_deg=180.0))
     assert h.completed and h.warnings() == [] and h.status == "completed"
     assert h.exit_code(strict=True) == 0
     assert h.closed_form  # rate law, constant orientation, isotropic K0
@@ -155,11 +166,12 @@ def test_orientation_rules_and_their_thresholds(section_v):
     # The 1 ms hold departs from eq. 22's continuous closed form by O(h): measured, not zero.
     assert 0.0 < h.orientation_gap < 1e-3
     assert "off the closed form" in kinds(replace(h, rules=HealthRules(max_orientation_gap=h.orientation_gap / 2)))
-    # Without a closed form (acceleration law) the final angle is judged instead: 3 s is too short.
+    # Without a closed form (acceleration law) the final angle is judged the same: 1 s is too
+    # short, and no closed-form value is offered.
     acc = simulate(SimulationConfig(law="acceleration", duration=1.0, implementation="fused")).health
     assert not acc.closed_form and math.isnan(acc.orientation_gap)
-    assert "final orientation error" in kinds(acc)
-    assert "final orientation error" not in kinds(replace(acc, rules=HealthRules(final_angle_tolerance_deg=180.0)))
+    assert "not converged" in kinds(acc) and "closed form expects" not in kinds(acc)
+    assert "not converged" not in kinds(replace(acc, rules=HealthRules(final_angle_tolerance_deg=180.0)))
 
 
 def test_singular_start_stops_at_zero_with_its_message():
@@ -342,7 +354,8 @@ def test_integrator_rule_and_loading_warnings_on_a_record(section_v):
     assert h.integrator_steps >= h.ticks - 1 and h.integrator_substep_failures == 0
     assert "integrator trouble: 2 failed substeps" in kinds(replace(h, integrator_substep_failures=2))
     assert "integrator trouble" in kinds(replace(h, integrator_smallest_step=1e-12))
-    noted = replace(h, loading_warnings=("locked joint finger_joint at 0",))
+    noted = replace(h, loading_warnings=("locked joint finger_joint at 0",),
+                    rules=HealthRules(final_angle_tolerance_deg=180.0))  # 3 s: not converged
     assert noted.warnings() == [] and "1 model-loading warning(s)" in noted.summary_line()
 
 
@@ -376,7 +389,8 @@ def test_a_hand_that_ends_off_its_path_is_flagged():
     assert h.final_position_error == pytest.approx(0.2 * math.exp(-0.2), rel=1e-3)
     assert any("ends 0.164 m off its path" in w for w in h.warnings())
     assert not any("peak ‖e_p‖" in w for w in h.warnings())
-    healthy = simulate(SimulationConfig(position_offset=[0.2, 0.0, 0.0], Kp=1.0, duration=8.0)).health
+    healthy = simulate(SimulationConfig(position_offset=[0.2, 0.0, 0.0], Kp=1.0, duration=8.0,
+                                        offset_angle_deg=0.0)).health
     assert healthy.final_position_error < 0.01 and healthy.status == "completed"
 
 

@@ -66,7 +66,7 @@ def test_run_page_has_every_part_and_no_network_resource(run_folder):
     # The run's own health record (qfb_drake.run.health), its summary line as the status.
     import html
 
-    assert f"<p class=\"ok\"><b>{html.escape(result.health.summary_line())}</b></p>" in text
+    assert f"<p class=\"warn\"><b>{html.escape(result.health.summary_line())}</b></p>" in text  # 3 s: not converged
     # The table's final ‖δq‖ is the log's last sample.
     assert f"{result['dq_norm'][-1]:.4g}" in text
     # The replay page loads nothing from outside either (its scripts are inline).
@@ -160,6 +160,20 @@ def test_run_page_shows_a_health_record(run_folder):
     ok = write_run_report(folder, result, "run", "t", health=_Health("completed", []),
                           page="ok.html").read_text()
     assert "<p class=\"ok\">" in ok and "<li" not in ok.split("Health")[1].split("Replay")[0]
+
+
+def test_the_page_top_status_is_the_health_verdict(run_folder):
+    """The 3 s run completed but has not converged (φ 68° of 90°): its page says so at the top
+    in the warning colour, not a green 'completed'; a stopped run is red."""
+    from qfb_drake.output.report import write_run_report
+
+    folder, result = run_folder
+    top = (folder / "index.html").read_text().split("<h2>")[0]
+    assert result.health.status.startswith("completed with warnings: not converged")
+    assert f"<p class=\"warn\"><b>{result.health.status}</b>" in top and "class=\"ok\"" not in top
+    stopped = write_run_report(folder, result, "run", "t", page="stopped.html", health=_Health(
+        "stopped at t = 0.2 s: hand Jacobian is singular", [])).read_text().split("<h2>")[0]
+    assert "<p class=\"fail\"><b>stopped at t = 0.2 s" in stopped
 
 
 def test_run_page_shows_the_configuration_as_a_user_writes_it(tmp_path):

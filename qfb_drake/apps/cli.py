@@ -247,15 +247,14 @@ def _run(args) -> int:
             print(f"meshcat: open {meshcat.web_url()}", file=sys.stderr)
         result = run_to_folder(config, out, "run", title, meshcat=meshcat,
                                replay=not args.no_replay, progress=not args.quiet)
-    if len(result.t):
-        final = (f"final ‖δq‖ = {result['dq_norm'][-1]:.3g}, "
-                 f"‖e_p‖ = {np.linalg.norm(result.vectors('e_p')[-1]):.3g} m")
-    else:
-        final = "nothing was logged"
-    status = result.health.status if result.health is not None else result.message
+    health = result.health  # the final values are the last control tick's, not the log's
+    status, final = (health.status, health.final_values()) if health is not None else (
+        result.message, "no health record")
     print(f"{status}; simulated {result.simulated_time:g} s in {result.wall_time:.1f} s "
           f"wall; {final}")
-    if result.health is not None:
+    if "q0_found" in result.extras:
+        print(f"  start pose found for {config.arm} (no q0 given): {result.extras['q0_found']}")
+    if health is not None:
         print(f"health: {result.health.summary_line()}")
         for warning in result.health.warnings():
             print(f"  warning: {warning}")

@@ -114,16 +114,22 @@ def run_summary(result) -> list[dict]:
     return out
 
 
+def status_class(health, completed: bool) -> str:
+    """The colour of a run's status: the health verdict (``ok`` only for a completed run that
+    broke no rule, ``warn`` for one that did, ``fail`` for a stopped run)."""
+    if health is None:
+        return "ok" if completed else "fail"
+    status = str(health.status)
+    return "ok" if status == "completed" else "warn" if status.startswith("completed") else "fail"
+
+
 def _health_section(health) -> list[str]:
     """The health record: its summary line (coloured by status), its warnings, its columns."""
     if health is None:
         return ["<h2>Health</h2>\n<p>No health record for this run.</p>"]
     record = dict(health.to_dict())
-    status = str(record.get("status", ""))
-    kind = ("ok" if status == "completed" else "warn" if status.startswith("completed")
-            else "fail" if status else "")
-    body = ["<h2>Health</h2>",
-            f"<p class=\"{kind}\"><b>{html.escape(health.summary_line())}</b></p>"]
+    body = ["<h2>Health</h2>", f"<p class=\"{status_class(health, True)}\"><b>"
+            f"{html.escape(health.summary_line())}</b></p>"]
     warnings = record.get("warnings", "[]")
     try:
         warnings = json.loads(warnings) if isinstance(warnings, str) else list(warnings)
@@ -169,10 +175,9 @@ def write_run_report(folder, result, stem: str, title: str, files: dict | None =
             files["html"] = replay
     if health is None:
         health = getattr(result, "health", None)
-    status = "ok" if result.completed else "fail"
-    body = [f"<p class=\"{status}\"><b>{'completed' if result.completed else 'did not complete'}"
-            f"</b>: {html.escape(result.message)}; simulated {result.simulated_time:.6g} s "
-            f"in {result.wall_time:.3g} s wall.</p>"]
+    verdict = health.status if health is not None else result.message
+    body = [f"<p class=\"{status_class(health, result.completed)}\"><b>{html.escape(verdict)}</b>; "
+            f"simulated {result.simulated_time:.6g} s in {result.wall_time:.3g} s wall.</p>"]
     body += _health_section(health)
     if files.get("html") is not None:
         body += ["<h2>Replay</h2>", _replay(folder, files["html"])]

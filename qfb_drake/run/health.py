@@ -21,13 +21,16 @@ Rules (thresholds from :class:`qfb_drake.run.config.HealthRules`, the ``health``
    its fixed-axis closed form (rate law, constant desired orientation, isotropic K0:
    :func:`qfb_drake.run.reference.fixed_axis_closed_form`), the largest gap over the ticks between
    the physical error angle min(φ, 2π − φ) and the closed form's ``2 asin ‖δq‖``.
-3. **Orientation convergence** (``final_angle_tolerance_deg``): where there is no closed form,
-   the final physical error angle φ(T) must be below this (the laws are asymptotically stable,
-   so a run long enough to be judged should end near zero; a deliberately short or
-   non-converging study will carry this warning, truthfully).
+3. **Convergence** (``final_angle_tolerance_deg``): every completed run, with or without a
+   closed form, must end with the physical error angle φ at its last control tick below this
+   (the laws are asymptotically stable, so a run long enough to be judged ends near zero). A
+   run that does not says ``not converged, φ 68.2° at 3 s`` and, where eq. 22's closed form
+   applies, what the closed form expects then (a slow gain, not a broken run, when the two
+   agree). A deliberately short study switches the rule off with a tolerance of 180°.
 4. **Joint speed** (``velocity_limit_fraction``): for every joint, the peak over the ticks of
    θ̇_i / (URDF velocity limit in that direction) must not exceed this fraction. Joints without
-   a limit (infinite) are never flagged.
+   a limit (infinite) are never flagged. Speeds and distances are in the joint's units: rad/s
+   and rad for a revolute joint, m/s and m for a prismatic one (:data:`UNITS`).
 5. **Conditioning** (``min_sigma_ratio``): the worst σ_min/σ_max of the hand Jacobian J over
    the ticks must not fall below this.
 6. **Joint limits** (``joint_limit_margin``, rad): no joint may go further than this past its
@@ -71,6 +74,8 @@ from qfb_drake.core.inverse import crossed_singularity
 RATE_JUMP_FACTOR = 10.0
 #: Rule 9: an adapted step below this (s) means the integrator fought the dynamics.
 MIN_ADAPTED_STEP = 1e-9
+#: Units of a joint's (position, speed) by its Drake ``type_name()``.
+UNITS = {"revolute": ("rad", "rad/s"), "prismatic": ("m", "m/s")}
 #: Exit code of a completed run with warnings under ``--strict``.
 EXIT_WARNINGS = 3
 EXIT_STOPPED = 1
@@ -168,6 +173,7 @@ class JointLimits:
     velocity_lower: np.ndarray
     velocity_upper: np.ndarray
     effort: np.ndarray
+    kinds: tuple[str, ...] = ()  # Drake's type_name() per joint: "revolute", "prismatic"
 
     @property
     def continuous(self) -> np.ndarray:
@@ -196,6 +202,7 @@ class JointLimits:
             velocity_lower=column(lambda j: j.velocity_lower_limits()),
             velocity_upper=column(lambda j: j.velocity_upper_limits()),
             effort=np.array([float(effort.get(j.index(), math.inf)) for j in joints]),
+            kinds=tuple(j.type_name() for j in joints),
         )
 
 
@@ -228,7 +235,7 @@ def integrator_statistics(simulator) -> dict:
 # ----------------------------------------------------------------------------- the record
 
 
-_JOINT_TUPLES = ("joint_names", "peak_speeds", "speed_limits", "peak_speed_ratios", "limit_excess",
+_JOINT_TUPLES = ("joint_names", "joint_kinds", "peak_speeds", "speed_limits", "peak_speed_ratios", "limit_excess",
                  "limit_excess_times", "first_breach_times", "peak_torques", "effort_limits")
 
 
@@ -253,6 +260,8 @@ class RunHealth:
     orientation_gap: float = math.nan  # max |φ − φ_closed form|
     orientation_gap_time: float = math.nan
     final_angle: float = math.nan  # physical φ at the last tick
+    final_time: float = math.nan  # t of the last control tick (the final values' time)
+    closed_form_final_angle: float = math.nan  # eq. 22's φ at that tick (where it applies)
     worst_sigma_ratio: float = math.nan
     worst_sigma_time: float = math.nan
     det_sign_changes: int = 0
@@ -260,10 +269,11 @@ class RunHealth:
     rate_jumps: int = 0
     first_rate_jump_time: float = math.nan
     joint_names: tuple = ()
-    peak_speeds: tuple = ()  # max |θ̇_i|, rad/s
-    speed_limits: tuple = ()  # URDF velocity limit (upper), rad/s
+    joint_kinds: tuple = ()  # "revolute" or "prismatic" (the units below: UNITS)
+    peak_speeds: tuple = ()  # max |θ̇_i|, rad/s or m/s
+    speed_limits: tuple = ()  # URDF velocity limit (upper), rad/s or m/s
     peak_speed_ratios: tuple = ()  # max θ̇_i / limit in that direction
-    limit_excess: tuple = ()  # max distance past the position limits
+    limit_excess: tuple = ()  # max distance past the position limits, rad or m
     limit_excess_times: tuple = ()  # when that maximum was reached
     first_breach_times: tuple = ()  # first tick past a limit (NaN: never)
     peak_torques: tuple = ()  # max |τ_i| commanded (NaN: not computed torque)
@@ -284,6 +294,24 @@ class RunHealth:
             return math.nan, ""
         i = int(np.nanargmax(v))
         return float(v[i]), self.joint_names[i]
+
+    def units(self, joint: int) -> tuple[str, str]:
+        """(position, speed) units of joint ``joint`` (rad, rad/s unless it is prismatic)."""
+        kind = self.joint_kinds[joint] if joint < len(self.joint_kinds) else "revolute"
+        return UNITS.get(kind, UNITS["revolute"])
+
+    @property
+    def converged(self) -> bool:
+        """Rule 3: φ at the last control tick within ``final_angle_tolerance_deg`` (False when
+        nothing was measured)."""
+        return math.degrees(self.final_angle) <= self.rules.final_angle_tolerance_deg
+
+    def final_values(self) -> str:
+        """The final values of the record, at the last control tick, in one phrase."""
+        if not self.ticks:
+            return "no control tick was reached"
+        return (f"final φ {math.degrees(self.final_angle):.3g}°, ‖e_p‖ "
+                f"{self.final_position_error:.3g} m (last control tick, t = {self.final_time:.4g} s)")
 
     @property
     def peak_speed_ratio(self) -> float:
@@ -320,23 +348,21 @@ class RunHealth:
         if self.completed and self.final_position_error > r.max_position_error:
             out.append(f"the hand ends {self.final_position_error:.3g} m off its path "
                        f"(allowed {r.max_position_error:g} m)")
-        if self.closed_form:
-            if self.orientation_gap > r.max_orientation_gap:
-                out.append(f"orientation {self.orientation_gap:.3g} rad off the closed form at "
-                           f"t = {self.orientation_gap_time:.4g} s (allowed {r.max_orientation_gap:g} rad)")
-        elif math.degrees(self.final_angle) > r.final_angle_tolerance_deg:
-            out.append(f"final orientation error {math.degrees(self.final_angle):.3g}° "
-                       f"(allowed {r.final_angle_tolerance_deg:g}°)")
+        if self.completed and not self.converged:
+            out.append(self._not_converged())
+        if self.closed_form and self.orientation_gap > r.max_orientation_gap:
+            out.append(f"orientation {self.orientation_gap:.3g} rad off the closed form at "
+                       f"t = {self.orientation_gap_time:.4g} s (allowed {r.max_orientation_gap:g} rad)")
         for i, name in enumerate(self.joint_names):
             if self.peak_speed_ratios[i] > r.velocity_limit_fraction:
-                out.append(f"joint {name} at {self.peak_speeds[i]:.3g} rad/s, "
+                out.append(f"joint {name} at {self.peak_speeds[i]:.3g} {self.units(i)[1]}, "
                            f"{self.peak_speed_ratios[i]:.3g} × its velocity limit")
         if self.worst_sigma_ratio < r.min_sigma_ratio:
             out.append(f"σ_min/σ_max of J fell to {self.worst_sigma_ratio:.3g} at t = "
                        f"{self.worst_sigma_time:.4g} s (allowed {r.min_sigma_ratio:g})")
         for i, name in enumerate(self.joint_names):
             if self.limit_excess[i] > r.joint_limit_margin:
-                out.append(f"joint {name} {self.limit_excess[i]:.3g} rad past its limit at t = "
+                out.append(f"joint {name} {self.limit_excess[i]:.3g} {self.units(i)[0]} past its limit at t = "
                            f"{self.limit_excess_times[i]:.4g} s (first past at "
                            f"{self.first_breach_times[i]:.4g} s)")
         saturated = [f"{n} {tau:.3g}/{lim:.3g} N·m" for n, tau, lim in
@@ -355,6 +381,14 @@ class RunHealth:
                        f"smallest adapted step {self.integrator_smallest_step:.3g} s")
         return out
 
+    def _not_converged(self) -> str:
+        """Rule 3's sentence: φ at the last tick, and eq. 22's value there where it applies."""
+        text = (f"not converged, φ {math.degrees(self.final_angle):.3g}° at {self.final_time:.4g} s "
+                f"(allowed {self.rules.final_angle_tolerance_deg:g}°)")
+        if self.closed_form and math.isfinite(self.closed_form_final_angle):
+            text += f", closed form expects {math.degrees(self.closed_form_final_angle):.3g}°"
+        return text
+
     def summary_line(self) -> str:
         """One line: the status, then the measured numbers."""
         parts = [f"peak ‖e_p‖ {self.peak_position_error:.3g} m"]
@@ -368,7 +402,8 @@ class RunHealth:
             parts.append(f"σ ratio ≥ {self.worst_sigma_ratio:.3g}")
         excess, joint = self._worst(self.limit_excess)
         if joint:
-            parts.append(f"limits {'ok' if excess == 0.0 else f'{excess:.3g} rad past ({joint})'}")
+            unit = self.units(self.joint_names.index(joint))[0]
+            parts.append(f"limits {'ok' if excess == 0.0 else f'{excess:.3g} {unit} past ({joint})'}")
         if not math.isnan(self.peak_torque_ratio):
             parts.append(f"torque {self.peak_torque_ratio:.3g} × effort limit")
         if self.loading_warnings:

@@ -14,7 +14,8 @@ needs O(chunk) memory, so a 10-minute run is folded in bounded memory.
 
 What the peaks keep is what the rules of :mod:`qfb_drake.run.health` read: ‖e_p‖ at the first
 and last tick and its peak with time; the largest gap |φ − φ_closed form| (rule 2, against
-:class:`qfb_drake.run.reference.ClosedFormReference`) and the last physical angle; the worst
+:class:`qfb_drake.run.reference.ClosedFormReference`), the last physical angle with the last
+tick's time and the closed form's angle there; the worst
 σ_min/σ_max; sign changes of det J and joint-rate jumps between consecutive ticks
 (:func:`qfb_drake.run.health.singularity_between_ticks`, the previous tick carried from chunk to
 chunk); per joint the peak speed, the peak ratio to its velocity limit, the largest excess past
@@ -82,6 +83,8 @@ class HealthPeaks:
     gap_peak: np.ndarray
     gap_peak_t: np.ndarray
     final_angle: np.ndarray
+    final_t: np.ndarray  # the last tick's time
+    reference_final: np.ndarray  # the closed form's angle at that tick (NaN: none)
     sigma_worst: np.ndarray
     sigma_worst_t: np.ndarray
     previous: tuple  # JacobianTick fields of each run's last tick (NaN before the first)
@@ -105,7 +108,7 @@ class HealthPeaks:
         return HealthPeaks(
             ticks=np.zeros(runs, dtype=int), ep0=nan, ep_peak=np.full(runs, -math.inf),
             ep_peak_t=nan, ep_final=nan, gap_peak=np.full(runs, -math.inf), gap_peak_t=nan,
-            final_angle=nan, sigma_worst=np.full(runs, math.inf), sigma_worst_t=nan,
+            final_angle=nan, final_t=nan, reference_final=nan, sigma_worst=np.full(runs, math.inf), sigma_worst_t=nan,
             previous=(nan, nan, nan, nan), det_flips=zeros.astype(int), det_flip_t=nan,
             rate_jumps=zeros.astype(int), rate_jump_t=nan, sat_t=nan,
             speed_peak=per_joint(0.0), ratio_peak=per_joint(0.0), excess_peak=per_joint(0.0),
@@ -151,12 +154,15 @@ def fold_health(peaks: HealthPeaks, signals: TickSignals, inputs: HealthInputs) 
     new["ep_final"] = _last(ep, alive, peaks.ep_final)
     angle = physical_angle(s.phi)
     new["final_angle"] = _last(angle, alive, peaks.final_angle)
+    new["final_t"] = _last(np.broadcast_to(s.t[:, None], alive.shape), alive, peaks.final_t)
     if inputs.reference is not None:
         reference, new["carry"] = inputs.reference.angles(s.t, peaks.carry)
         reference = np.reshape(reference, (len(s.t), -1))  # one run: a column
         judged = alive & np.asarray(inputs.closed, dtype=bool)
         new["gap_peak"], new["gap_peak_t"] = _peak(peaks.gap_peak, peaks.gap_peak_t,
                                                    np.abs(angle - reference), s.t, judged)
+        new["reference_final"] = _last(np.broadcast_to(reference, angle.shape), judged,
+                                       peaks.reference_final)
     if inputs.limits is not None and s.q is not None:
         new.update(_fold_joints(peaks, s, alive, inputs))
     return dataclasses.replace(peaks, **new)
@@ -239,7 +245,7 @@ def health_record(peaks: HealthPeaks, run: int, inputs: HealthInputs, completed:
     if limits is not None:
         row = lambda name: tuple(float(x) if ticks else _NAN for x in getattr(peaks, name)[run])  # noqa: E731
         joints = dict(
-            joint_names=limits.names, peak_speeds=row("speed_peak"),
+            joint_names=limits.names, joint_kinds=limits.kinds, peak_speeds=row("speed_peak"),
             speed_limits=tuple(float(x) for x in limits.velocity_upper),
             peak_speed_ratios=row("ratio_peak"), limit_excess=row("excess_peak"),
             limit_excess_times=row("excess_t"), first_breach_times=row("breach_t"),
@@ -251,7 +257,8 @@ def health_record(peaks: HealthPeaks, run: int, inputs: HealthInputs, completed:
         peak_position_error=get("ep_peak"), peak_position_error_time=get("ep_peak_t"),
         closed_form=closed, orientation_gap=get("gap_peak") if closed else _NAN,
         orientation_gap_time=get("gap_peak_t") if closed else _NAN,
-        final_angle=get("final_angle"),
+        final_angle=get("final_angle"), final_time=get("final_t"),
+        closed_form_final_angle=get("reference_final") if closed else _NAN,
         worst_sigma_ratio=worst_sigma if math.isfinite(worst_sigma) else _NAN,
         worst_sigma_time=get("sigma_worst_t"), det_sign_changes=int(peaks.det_flips[run]),
         first_det_sign_change_time=get("det_flip_t"), rate_jumps=int(peaks.rate_jumps[run]),

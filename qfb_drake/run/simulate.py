@@ -6,6 +6,7 @@ A run that goes wrong (a singular Jacobian, a NaN in the state) stops with a mes
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from dataclasses import dataclass, field
@@ -153,6 +154,16 @@ def _loading_warnings(built: BuiltDiagram) -> tuple[str, ...]:
     return tuple(built.loaded_arm.summary.warnings) if built.loaded_arm is not None else ()
 
 
+def found_start(config: SimulationConfig, built: BuiltDiagram) -> dict | None:
+    """``{joint: angle}`` of the start a run found (a model with neither a configured nor a
+    registered q0: :func:`qfb_drake.task.start_pose.start_pose_for`), else None."""
+    if built.plant is None or len(config.q0) or built.arm.q0:
+        return None
+    plant = built.plant
+    return {name: float(built.q0[plant.GetJointByName(name).position_start()])
+            for name in built.joint_names}
+
+
 def make_simulator(diagram, config: SimulationConfig) -> Simulator:
     """A Simulator of ``diagram`` with ``config.simulator`` applied (ApplySimulatorConfig).
 
@@ -227,9 +238,14 @@ def simulate(
     raw = dict(zip(built.columns, log.data()))
     raw["t"] = log.sample_times().copy()
     columns = {**raw, **derived_columns(raw, config)} if len(raw["t"]) else raw
+    extras = {"arm_url": built.arm.url}
+    start = found_start(config, built)
+    if start is not None:  # written to run.yaml and printed: a rerun needs no search
+        config = dataclasses.replace(config, q0=start)
+        extras["q0_found"] = ", ".join(f"{k}={v:.6g}" for k, v in start.items())
     return SimulationResult(
         config=config, columns=columns, joint_names=built.joint_names, completed=completed,
         message=message, wall_time=wall_time, simulated_time=context.get_time(),
         q_WD0=built.trajectory.task(built.trajectory.GetMyContextFromRoot(context))[0].copy(),
-        extras={"arm_url": built.arm.url}, health=health,
+        extras=extras, health=health,
     )
