@@ -30,7 +30,7 @@ EVERY_FIELD = {
     "orientation_noise_deg": 0.5, "noise_seed": 7, "joint_level": "computed_torque",
     "kinematics": "zero_reference", "implementation": "modular", "Kp": [1.0, 2.0, 3.0], "K0": 0.7,
     "Kv": [[2.0, 0.5, 0.0], [0.5, 2.0, 0.0], [0.0, 0.0, 1.0]], "Kw": [2, 0, 0, 0, 3, 0, 0, 0, 4],
-    "Kv_joint": 50.0, "deta_min": 0.01, "control_period": 0.002, "offset_axis": [1.0, 1.0, 0.0],
+    "allow_unstable_gains": True, "Kv_joint": 50.0, "deta_min": 0.01, "control_period": 0.002, "offset_axis": [1.0, 1.0, 0.0],
     "offset_angle_deg": 170.0, "position_offset": [0.01, 0.0, -0.02],
     "desired_angular_velocity": [0.0, 0.1, 0.0], "circle.radius": 0.25, "circle.speed": 0.05,
     "circle.normal": [0.0, 0.0, 1.0], "circle.first_direction": [0.0, 1.0, 0.0],

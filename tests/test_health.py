@@ -106,12 +106,16 @@ def test_section_v_run_is_healthy(section_v):
 
 
 def test_exploding_gain_with_a_10ms_hold_is_flagged():
-    # Kp h = 2.5 > 2: the sampled position loop e_{k+1} = (1 − Kp h) e_k diverges. On the 7-DOF
-    # arm (no det J, so the exact law's between-ticks check cannot stop it) the run completes.
-    h = simulate(SimulationConfig(arm="srs7", Kp=250.0, control_period=0.01, duration=1.0,
-                                  implementation="fused")).health
+    # Kp h = 2.5 > 2: the sampled position loop e_{k+1} = (1 − Kp h) e_k diverges (refused
+    # before a run unless allowed). On the 7-DOF arm (no det J, so the exact law's between-ticks
+    # check cannot stop it) the run completes, with the gain named first.
+    config = SimulationConfig(arm="srs7", Kp=250.0, control_period=0.01, duration=1.0,
+                              implementation="fused")
+    with pytest.raises(ValueError, match="unstable discrete gain Kp"):
+        simulate(config)
+    h = simulate(replace(config, allow_unstable_gains=True)).health
     text = kinds(h)
-    assert h.completed and h.status.startswith("completed with warnings: ")
+    assert h.completed and h.status.startswith("completed with warnings: unstable discrete gain Kp")
     assert "peak ‖e_p‖" in text and "× its velocity limit" in text
     assert h.peak_speed_ratio > 1.0
     assert h.exit_code(strict=False) == 0 and h.exit_code(strict=True) == EXIT_WARNINGS

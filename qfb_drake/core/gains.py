@@ -46,6 +46,36 @@ def gain_matrix(value, name: str) -> np.ndarray:
     return K
 
 
+def held_first_order_radius(K, h: float) -> float:
+    """Spectral radius of ``I − h K``: the map of an error whose rate ``−K e`` is held over a
+    control period h, ``e_(k+1) = (I − h K) e_k``.
+
+    The rate law's position error under ideal servos (eq. 21 sampled: the hand's twist is the
+    held command, exactly so for a free hand on a straight or resting path), and its
+    orientation error for small angles with K = K0/2 (δq ≈ φ r/2, eq. 28) or K = K0 (the Euler
+    form, 2 δη δq ≈ φ r, eq. 30). It diverges at a radius ≥ 1; for a scalar gain k that is
+    ``h k ≥ 2``.
+    """
+    K = gain_matrix(K, "K")
+    return float(np.abs(np.linalg.eigvals(np.eye(3) - h * K)).max())
+
+
+def held_second_order_radius(Kp, Kv, h: float) -> float:
+    """Spectral radius of the map of ``[e; ė]`` under eq. 34's error dynamics ë = −Kv ė − Kp e
+    with the acceleration held over h (ideal acceleration servos, eqs. 35–36)::
+
+        e_(k+1) = (I − h²/2 Kp) e_k + (h I − h²/2 Kv) ė_k,   ė_(k+1) = −h Kp e_k + (I − h Kv) ė_k
+
+    For scalar (or commuting) gains each axis has ``z² − (2 − h kv − h² kp/2) z + 1 − h kv +
+    h² kp/2``; Jury's test gives the stability region ``h kv < 2`` and ``h kp < 2 kv``. The
+    orientation part is the same with kp = k0/2 (small angles, eqs. 40 and 44 alike) and kv = Kw.
+    """
+    Kp, Kv = gain_matrix(Kp, "Kp"), gain_matrix(Kv, "Kv")
+    eye = np.eye(3)
+    A = np.block([[eye - 0.5 * h * h * Kp, h * eye - 0.5 * h * h * Kv], [-h * Kp, eye - h * Kv]])
+    return float(np.abs(np.linalg.eigvals(A)).max())
+
+
 def check_law_arguments(num_velocities: int, singular_tolerance: float) -> None:
     """The checks every resolved-motion law makes: n ≥ 6 joints, 0 ≤ tolerance < 1."""
     if num_velocities < 6:

@@ -87,7 +87,8 @@ class HealthRules:
 
     max_position_error: float = setting(0.01, "m, peak ‖e_p‖ after the start")
     max_orientation_gap: float = setting(0.01, "rad, |φ − φ_closed form| (where a closed form exists)")
-    final_angle_tolerance_deg: float = setting(5.0, "φ(T) without a closed form, if converging is asked")
+    final_angle_tolerance_deg: float = setting(5.0, "largest φ at the last control tick of a "
+                                               "converged run (180: convergence not asked)")
     velocity_limit_fraction: float = setting(1.0, "peak |θ̇_i| ≤ this × the URDF velocity limit")
     min_sigma_ratio: float = setting(1e-3, "worst σ_min/σ_max of J before a warning")
     joint_limit_margin: float = setting(0.0, "rad, allowed past a position limit")
@@ -157,6 +158,9 @@ class SimulationConfig:
     Kv: np.ndarray = setting(help="velocity gain, acceleration law, eq. 34", factory=lambda: np.array(2.0))
     Kw: np.ndarray = setting(help="angular velocity gain, acceleration law, eq. 34",
                              factory=lambda: np.array(2.0))
+    allow_unstable_gains: bool = setting(
+        False, "run even when a gain's held error dynamics diverge at the control period "
+               "(spectral radius of I − h K ≥ 1; refused otherwise)")
     Kv_joint: float = setting(100.0, "1/s, joint velocity servo (rate law under computed torque)",
                               above=0.0)
     deta_min: float = setting(1e-3, "bound on |δη| in eq. 44", above=0.0, below=1.0)

@@ -1,5 +1,9 @@
 """The checks of a configuration that need no arm model: :func:`validate`.
 
+Gains that diverge at the control period (the held error dynamics' spectral radius ≥ 1,
+:func:`discrete_gain_problems`) are refused unless ``allow_unstable_gains`` is set; a run
+that is allowed them carries the same sentences as health warnings and in a stop's message.
+
 Each check reads the schema's field metadata where the rule is a property of one field
 (``choices``, the bounds ``above``/``at_least``/``below``, ``vector`` size and ``nonzero``) and
 is written out where it ties fields together (the acceleration law's scalar k0, the size
@@ -21,8 +25,8 @@ from typing import Union
 import numpy as np
 from pydrake.systems.analysis import GetIntegrationSchemes
 
-from qfb_drake.core.choices import Law
-from qfb_drake.core.gains import gain_matrix
+from qfb_drake.core.choices import FeedbackForm, JointLevel, Law
+from qfb_drake.core.gains import gain_matrix, held_first_order_radius, held_second_order_radius
 from qfb_drake.robot.arms import resolve_arm
 
 #: Most control ticks (or least integration steps) of one run: 1e7 ticks (a 10^4 s run at the
@@ -196,6 +200,55 @@ def check_budget(config) -> None:
             f"{MAX_LOG_SAMPLES:.0e} samples (qfb_drake.run.config_checks.MAX_LOG_SAMPLES)")
 
 
+def _largest(K) -> float:
+    return float(np.linalg.eigvalsh(gain_matrix(K, "K")).max())
+
+
+def discrete_gain_problems(config) -> list[str]:
+    """The gains of ``config`` whose held error dynamics diverge at its ``control_period`` h
+    (spectral radius ≥ 1; :func:`qfb_drake.core.gains.held_first_order_radius` and
+    :func:`~qfb_drake.core.gains.held_second_order_radius`), one sentence each with the bound;
+    [] under continuous control. Rate law: Kp (I − h Kp), K0 (I − h K0/2 for δq, I − h K0
+    for the Euler form) and, under computed torque, the joint velocity servo (1 − h Kv_joint);
+    acceleration law: (Kp, Kv) and (k0/2, Kw).
+    """
+    h = config.control_period
+    if h == 0.0:
+        return []
+    K0, out = config.resolved_K0(), []
+    if config.law == Law.RATE:
+        half = 0.5 if config.feedback == FeedbackForm.QUATERNION else 1.0
+        form = "K0/2" if half == 0.5 else "K0"
+        checks = [("Kp", held_first_order_radius(config.Kp, h), "(I − h Kp)",
+                   f"h·λ_max(Kp) < 2, here {h * _largest(config.Kp):.4g}"),
+                  ("K0", held_first_order_radius(half * np.asarray(K0), h), f"(I − h {form})",
+                   f"h·λ_max({form}) < 2, here {half * h * _largest(K0):.4g}")]
+        if config.joint_level == JointLevel.COMPUTED_TORQUE:
+            checks.append(("Kv_joint", abs(1.0 - h * config.Kv_joint), "(1 − h Kv_joint)",
+                           f"h·Kv_joint < 2, here {h * config.Kv_joint:.4g}"))
+    else:
+        k0 = float(np.ravel(K0)[0])
+        checks = [(name, held_second_order_radius(kp, kv, h), f"of the held [e; ė] map ({what})",
+                   f"h·{v} < 2 and h·{p} < 2·{v} for scalar gains; here h·{v} = "
+                   f"{h * _largest(kv):.4g}, h·{p} = {h * _largest(kp):.4g}, 2·{v} = {2 * _largest(kv):.4g}")
+                  for name, kp, kv, what, p, v in (
+                      ("Kp, Kv", config.Kp, config.Kv, "eq. 34, position", "Kp", "Kv"),
+                      ("K0, Kw", 0.5 * k0, config.Kw, "eq. 34, orientation", "k0/2", "Kw"))]
+    for name, radius, what, need in checks:
+        if radius >= 1.0:
+            out.append(f"unstable discrete gain {name}: spectral radius {what} = {radius:.4g} "
+                       f"≥ 1 at control_period h = {h:g} s (stable only if {need})")
+    return out
+
+
+def _check_discrete_gains(config) -> None:
+    """Refuse gains that diverge at the control period, unless ``allow_unstable_gains``."""
+    problems = discrete_gain_problems(config)
+    if problems and not config.allow_unstable_gains:
+        raise ValueError("; ".join(problems) + "; lower the gain or the control_period, or set "
+                         "allow_unstable_gains (--allow-unstable-gains) to run it anyway")
+
+
 def validate(config) -> None:
     """Check every field that can be checked without the arm model; raise ValueError naming
     the field. Reads only."""
@@ -205,3 +258,4 @@ def validate(config) -> None:
     _check_simulator(config.simulator)
     _check_names(config)
     check_budget(config)
+    _check_discrete_gains(config)

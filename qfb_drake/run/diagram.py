@@ -170,7 +170,8 @@ class BuiltDiagram:
 #: only :func:`qfb_drake.run.simulate.simulate` reads; every other field fixes the diagram's structure.
 CONTEXT_FIELDS = frozenset({
     "Kp", "K0", "Kv", "Kw", "feedback", "deta_min", "offset_axis", "offset_angle_deg",
-    "flip_desired_quaternion", "position_offset", "duration", "simulator", "health"})
+    "flip_desired_quaternion", "position_offset", "duration", "simulator", "health",
+    "allow_unstable_gains"})
 
 
 def structure_of(config: SimulationConfig) -> SimulationConfig:

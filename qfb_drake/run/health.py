@@ -12,6 +12,10 @@ rules below turn it into warnings, and :meth:`RunHealth.status` into one of
 
 Rules (thresholds from :class:`qfb_drake.run.config.HealthRules`, the ``health`` config field):
 
+0. **Unstable discrete gain**: a gain whose held error dynamics diverge at the control period
+   (:func:`qfb_drake.run.config_checks.discrete_gain_problems`; refused before a run unless
+   ``allow_unstable_gains``). A run that was allowed one carries it as a warning, and a stop
+   names it as the cause before what the law or Drake met (a det J sign change, a NaN).
 1. **Position** (``max_position_error``, m): the peak over the ticks after the start of
    ‖e_p‖ may exceed its start value ‖e_p(0)‖ (a deliberate ``position_offset``) by at most
    this. Eq. 21 makes ‖e_p‖ decay from ‖e_p(0)‖, so anything above it is a tracking failure.
@@ -284,6 +288,7 @@ class RunHealth:
     integrator_error_shrinkages: int = 0
     integrator_smallest_step: float = math.nan
     loading_warnings: tuple = ()
+    gain_warnings: tuple = ()  # gains allowed to diverge at the control period (rule 0)
     rules: HealthRules = field(default_factory=HealthRules)
 
     # ----------------------------------------------------------------- derived
@@ -341,7 +346,7 @@ class RunHealth:
 
     def warnings(self) -> list[str]:
         """The rules of the module docstring that this run breaks, one sentence each."""
-        r, out = self.rules, []
+        r, out = self.rules, list(self.gain_warnings)
         if self.peak_position_error - self.initial_position_error > r.max_position_error:
             out.append(f"peak ‖e_p‖ {self.peak_position_error:.3g} m at t = {self.peak_position_error_time:.4g} s "
                        f"(start {self.initial_position_error:.3g} m; allowed + {r.max_position_error:g} m)")
@@ -451,7 +456,7 @@ class RunHealth:
                 kwargs[key] = value
             elif key not in derived:
                 raise ValueError(f"RunHealth.from_dict: unknown column '{key}'")
-        for key in _JOINT_TUPLES + ("loading_warnings",):
+        for key in _JOINT_TUPLES + ("loading_warnings", "gain_warnings"):
             if isinstance(kwargs.get(key), str):
                 kwargs[key] = tuple(json.loads(kwargs[key]))
         for key in ("completed", "closed_form"):

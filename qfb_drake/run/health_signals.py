@@ -235,8 +235,10 @@ def _fold_joints(peaks: HealthPeaks, s: TickSignals, alive, inputs: HealthInputs
 
 def health_record(peaks: HealthPeaks, run: int, inputs: HealthInputs, completed: bool,
                   message: str, rules, simulated_time: float, integrator: dict | None = None,
-                  loading_warnings=()) -> RunHealth:
-    """Run ``run``'s :class:`RunHealth` from the peaks (NaN where nothing was measured)."""
+                  loading_warnings=(), gain_warnings=()) -> RunHealth:
+    """Run ``run``'s :class:`RunHealth` from the peaks (NaN where nothing was measured);
+    ``gain_warnings``: the run's allowed unstable gains
+    (:func:`qfb_drake.run.config_checks.discrete_gain_problems`)."""
     ticks = int(peaks.ticks[run])
     get = lambda name: float(getattr(peaks, name)[run]) if ticks else _NAN  # noqa: E731
     closed = inputs.reference is not None and bool(np.broadcast_to(inputs.closed, peaks.ticks.shape)[run])
@@ -263,5 +265,6 @@ def health_record(peaks: HealthPeaks, run: int, inputs: HealthInputs, completed:
         worst_sigma_time=get("sigma_worst_t"), det_sign_changes=int(peaks.det_flips[run]),
         first_det_sign_change_time=get("det_flip_t"), rate_jumps=int(peaks.rate_jumps[run]),
         first_rate_jump_time=get("rate_jump_t"), first_saturation_time=get("sat_t"),
-        loading_warnings=tuple(str(w) for w in loading_warnings), rules=rules,
+        loading_warnings=tuple(str(w) for w in loading_warnings),
+        gain_warnings=tuple(str(w) for w in gain_warnings), rules=rules,
         **joints, **(integrator or {}))

@@ -16,6 +16,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, InitializeParams, Sim
 
 from qfb_drake.core.choices import JointLevel, Law
 from qfb_drake.run.config import SimulationConfig
+from qfb_drake.run.config_checks import discrete_gain_problems
 from qfb_drake.core.errors import ControlFailure
 from qfb_drake.core.errors import is_simulation_failure
 from qfb_drake.run.diagram import BuiltDiagram, build_diagram, inverse_settings
@@ -211,6 +212,7 @@ def simulate(
     report = Progress(config.duration, progress)
     visualizer = built.visualizer
     completed, message = True, "completed"
+    unstable = discrete_gain_problems(config)  # allowed by allow_unstable_gains
     start = time.perf_counter()
     try:
         initialize(built, context)
@@ -226,6 +228,8 @@ def simulate(
         if not is_simulation_failure(e):
             raise
         detail = str(e) if isinstance(e, ControlFailure) else f"{type(e).__name__}: {e}"
+        if unstable:  # the cause, before what the law or Drake met
+            detail = f"{'; '.join(unstable)}; what stopped it: {detail}"
         completed, message = False, f"stopped at t = {context.get_time():.6g} s: {detail}"
     wall_time = time.perf_counter() - start
     if record and visualizer is not None:
@@ -233,7 +237,8 @@ def simulate(
         visualizer.PublishRecording()
     peaks = fold_health(peaks, built.health_log.read(context), inputs)  # ticks before a stop
     health = health_record(peaks, 0, inputs, completed, message, config.health, context.get_time(),
-                           integrator_statistics(simulator), _loading_warnings(built))
+                           integrator_statistics(simulator), _loading_warnings(built),
+                           gain_warnings=unstable)
     log = built.logger.FindLog(context)
     raw = dict(zip(built.columns, log.data()))
     raw["t"] = log.sample_times().copy()
