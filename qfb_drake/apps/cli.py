@@ -179,15 +179,21 @@ def _flag_values(args) -> dict:
     return values
 
 
-def config_from_args(args) -> cfg.SimulationConfig:
-    """Defaults < ``--config`` file < flags < ``--set``, read in that order by Drake's loader and
-    validated once (ValueError names the field)."""
+def config_layers(args) -> list[tuple[str, dict]]:
+    """``(source, data)`` of the ``--config`` file, the flags and ``--set``, in that order:
+    what the user gave (``qfb pose`` never changes a field named here)."""
     layers = []
     if getattr(args, "config", None):
         layers.append((f"configuration file {args.config}", cfg.read_config_file(args.config)))
     layers.append(("flags", _flag_values(args)))
     layers.append(("flag --set", _dotted(getattr(args, "cfg_set", []), "--set")))
-    return cfg.from_layers(layers)
+    return layers
+
+
+def config_from_args(args) -> cfg.SimulationConfig:
+    """Defaults < ``--config`` file < flags < ``--set``, read in that order by Drake's loader and
+    validated once (ValueError names the field)."""
+    return cfg.from_layers(config_layers(args))
 
 
 def print_config(config: cfg.SimulationConfig) -> None:

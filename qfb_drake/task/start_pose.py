@@ -234,9 +234,10 @@ class TaskCheck:
 
 
 def follow_task(kin: ArmKinematics, q0: np.ndarray, samples: TaskSamples, cond_bound: float,
-                max_joint_step: float = DEFAULT_MAX_JOINT_STEP) -> TaskCheck:
+                max_joint_step: float = DEFAULT_MAX_JOINT_STEP, joint_margin: float = 0.0) -> TaskCheck:
     """IK at every sample from q0 (closing path, then each fraction's path from the closing
-    path's pose with that fraction left), warm-started from the previous sample."""
+    path's pose with that fraction left), warm-started from the previous sample; every sample
+    at least ``joint_margin`` (rad or m) inside the joint limits."""
     q0 = np.asarray(q0, float)
     qs, targets = [q0], [samples.task.X_WE0]
     conds = [kin.cond(q0)]
@@ -249,8 +250,21 @@ def follow_task(kin: ArmKinematics, q0: np.ndarray, samples: TaskSamples, cond_b
         check.max_cond, check.min_cond = max(conds), min(conds)
         return check
 
+    # the margin asked, at most a tenth of a joint's range (a short prismatic joint)
+    asked = np.minimum(joint_margin, 0.1 * (kin.upper - kin.lower))
+
+    def too_close(q, where):
+        short = kin.margins(q) - asked
+        j = int(np.argmin(short))
+        if short[j] >= 0.0:
+            return ""
+        return (f"{where}: joint {kin.names[j]} {max(kin.margins(q)[j], 0.0):.3g} from its limit "
+                f"(margin asked {asked[j]:.3g})")
+
     if kin.margins(q0).min() < 0.0:
         return fail("q0 is outside the joint limits")
+    if too_close(q0, "q0"):
+        return fail(too_close(q0, "q0"))
     if conds[0] > cond_bound:
         return fail(f"cond(J) = {conds[0]:.3g} at q0 > {cond_bound:g}")
 
@@ -272,6 +286,8 @@ def follow_task(kin: ArmKinematics, q0: np.ndarray, samples: TaskSamples, cond_b
             conds.append(c)
             if c > cond_bound:
                 return None, f"{label}, sample {k}: cond(J) = {c:.3g} > {cond_bound:g}"
+            if too_close(q_next, f"{label}, sample {k}"):
+                return None, too_close(q_next, f"{label}, sample {k}")
             out.append(q_next)
             q = q_next
         return out, ""
@@ -309,10 +325,16 @@ def _unit3(v, name: str) -> np.ndarray:
 
 def default_start_position(kin: ArmKinematics, reach_fraction: float = DEFAULT_REACH_FRACTION
                            ) -> np.ndarray:
-    """The workspace point W of the module docstring: ``p_S + f · reach · x_B``, from the
-    joint origins at the default positions (their distances do not depend on q)."""
+    """The workspace point W of the module docstring: ``p_S + f · reach · x_B``."""
     if not 0.0 < reach_fraction <= 1.0:
         raise ValueError(f"reach fraction must be in (0, 1]; got {reach_fraction}")
+    shoulder, reach, forward = shoulder_reach(kin)
+    return shoulder + reach_fraction * reach * forward
+
+
+def shoulder_reach(kin: ArmKinematics) -> tuple[np.ndarray, float, np.ndarray]:
+    """``(p_S, reach, x_B)`` of the module docstring, from the joint origins at the default
+    positions (their distances do not depend on q)."""
     context = kin.plant.CreateDefaultContext()
     origins = [j.frame_on_child().CalcPoseInWorld(context).translation() for j in kin.chain]
     origins.append(kin.frame_E.CalcPoseInWorld(context).translation())
@@ -321,16 +343,19 @@ def default_start_position(kin: ArmKinematics, reach_fraction: float = DEFAULT_R
     x_B = kin.chain[0].parent_body().body_frame().CalcPoseInWorld(context).rotation().matrix()[:, 0]
     forward = np.array([x_B[0], x_B[1], 0.0])
     forward = forward / np.linalg.norm(forward) if np.linalg.norm(forward) > 1e-6 else np.array([1.0, 0.0, 0.0])
-    return origins[shoulder] + reach_fraction * reach * forward
+    return origins[shoulder], float(reach), forward
 
 
 def start_position(config, kin: ArmKinematics, given=None,
-                   reach_fraction: float = DEFAULT_REACH_FRACTION) -> tuple[np.ndarray, str]:
-    """The hand's start position p_WE(0) and how it was chosen (module docstring, 1–3)."""
+                   reach_fraction: float = DEFAULT_REACH_FRACTION, point=None,
+                   here: str = "") -> tuple[np.ndarray, str]:
+    """The hand's start position p_WE(0) and how it was chosen (module docstring, 1–3);
+    ``point`` (described by ``here``) replaces the workspace point W."""
     if given is not None:
         return _finite3(given, "start position"), "given"
-    point = default_start_position(kin, reach_fraction)
-    here = f"{reach_fraction:g} of the reach in front of the base"
+    if point is None:
+        point = default_start_position(kin, reach_fraction)
+        here = f"{reach_fraction:g} of the reach in front of the base"
     if TaskFrame(config.task_frame) is TaskFrame.HAND:  # the path hangs on the hand: start there
         return point, here
     if config.circle.centre is not None:
@@ -384,12 +409,12 @@ class StartPose:
         lines.append(f"  hand at q0: p_WE = {np.round(p, 4).tolist()} m, tool axis z_E in W = "
                      f"{np.round(R[:, 2], 4).tolist()}")
         if self.candidates:
-            lines.append(f"  {len(self.candidates)} distinct start solutions screened:")
-            lines.append("    #  max cond(J)  min margin (deg)  result")
-            for k, s in enumerate(self.candidates):
-                margin = "" if s.min_margin is None else f"{np.degrees(_finite_min(s.min_margin)):16.1f}"
-                lines.append(f"   {k:2d}  {s.max_cond:11.3f}  {margin:>16}  "
-                             f"{'feasible' if s.feasible else s.reason}")
+            rows = _outcomes(self.candidates)
+            lines.append(f"  {len(self.candidates)} start solutions (distinct q0) screened, "
+                         f"{len(rows)} distinct outcome(s):")
+            lines.append("    #  count  max cond(J)  min margin (deg)  result")
+            for k, (text, count) in enumerate(rows.items()):
+                lines.append(f"   {k:2d}  {count:5d}  {text}")
         status = "FEASIBLE" if c.feasible else f"NOT FEASIBLE: {c.reason}"
         lines.append(f"  along the task ({c.samples} poses, task_frame {self.config.task_frame}, "
                      f"{self.config.duration:g} s): {status}")
@@ -405,6 +430,17 @@ class StartPose:
                 f"{np.degrees(c.q_min[k]):7.1f} .. {np.degrees(c.q_max[k]):.1f}")
             lines.append(f"    {name:<16} {np.degrees(self.q0[k]):9.3f} {lo} {hi} {margin:>18}  {visited}")
         return "\n".join(lines)
+
+
+def _outcomes(candidates) -> dict[str, int]:
+    """Screened starts that read the same (the same conditioning, margin and result, e.g.
+    joints 2π apart), counted: row text → count, in first-seen order."""
+    rows: dict[str, int] = {}
+    for s in candidates:
+        margin = "" if s.min_margin is None else f"{np.degrees(_finite_min(s.min_margin)):16.1f}"
+        text = f"{s.max_cond:11.3f}  {margin:>16}  {'feasible' if s.feasible else s.reason}"
+        rows[text] = rows.get(text, 0) + 1
+    return rows
 
 
 def _finite_min(x: np.ndarray) -> float:
@@ -484,15 +520,20 @@ def find_start_pose(config, plant=None, frame_E=None, *,
                     start_position_W=None, reach_fraction: float = DEFAULT_REACH_FRACTION,
                     cond_bound: float = DEFAULT_COND_BOUND, seeds: int = DEFAULT_SEEDS,
                     rng_seed: int = DEFAULT_RNG_SEED, fractions=DEFAULT_FRACTIONS,
-                    max_joint_step: float = DEFAULT_MAX_JOINT_STEP) -> StartPose:
+                    max_joint_step: float = DEFAULT_MAX_JOINT_STEP, joint_margin: float = 0.0,
+                    kin: ArmKinematics | None = None, start=None) -> StartPose:
     """Search q0 (module docstring). Returns the best start found; ``.feasible`` says whether
-    it passes; raises ValueError when no seed reaches the start at all."""
+    it passes; raises ValueError when no seed reaches the start at all. ``kin``: the arm's
+    :class:`ArmKinematics` (made from ``plant`` if None); ``start``: ``(p_WE0, how)`` in place
+    of :func:`start_position`'s."""
     validate_search(cond_bound, seeds)
     axis_E, direction_W = _unit3(tool_axis, "tool axis"), _unit3(tool_direction, "tool direction")
-    if plant is None:
-        plant, frame_E, _ = plant_for(config)
-    kin = ArmKinematics(plant, frame_E, config.locked_joints)
-    p_WE0, how = start_position(config, kin, start_position_W, reach_fraction)
+    if kin is None:
+        if plant is None:
+            plant, frame_E, _ = plant_for(config)
+        kin = ArmKinematics(plant, frame_E, config.locked_joints)
+    p_WE0, how = start if start is not None else start_position(config, kin, start_position_W,
+                                                                 reach_fraction)
 
     rng = np.random.default_rng(rng_seed)
     lo = np.where(np.isfinite(kin.lower), kin.lower, -math.pi)
@@ -512,20 +553,21 @@ def find_start_pose(config, plant=None, frame_E=None, *,
             f"no start pose: none of {seeds} seeds reaches p_WE = {np.round(p_WE0, 4).tolist()} m "
             f"({how}) with the tool axis {axis_E.tolist()} (in E) along {direction_W.tolist()} (in W) "
             "within the joint limits; give another start position, circle.centre or tool direction")
-    screened = [follow_task(kin, q, _samples(config, kin.pose(q), SCREEN_STEPS, fractions),
-                            cond_bound, max_joint_step) for q in starts]
-    ranked = sorted(screened, key=lambda c: (not c.feasible, round(c.max_cond / _TIE) if
-                                              math.isfinite(c.max_cond) else math.inf,
-                                              float(np.linalg.norm(c.q0))))
+    limits = (cond_bound, max_joint_step, joint_margin)
+    screened = [follow_task(kin, q, _samples(config, kin.pose(q), SCREEN_STEPS, fractions), *limits)
+                for q in starts]
+    ranked = sorted(screened, key=lambda c: (not c.feasible, -c.samples if not c.feasible else 0,
+                                              round(c.max_cond / _TIE) if math.isfinite(c.max_cond)
+                                              else math.inf, float(np.linalg.norm(c.q0))))
     best = ranked[0]
     check = follow_task(kin, best.q0, _samples(config, kin.pose(best.q0), FINE_STEPS, fractions),
-                        cond_bound, max_joint_step)
+                        *limits)
     if not check.feasible:  # the fine samples can fail where the coarse ones passed
         for other in ranked[1:]:
             if not other.feasible:
                 break
             retry = follow_task(kin, other.q0, _samples(config, kin.pose(other.q0), FINE_STEPS,
-                                                          fractions), cond_bound, max_joint_step)
+                                                          fractions), *limits)
             if retry.feasible:
                 check = retry
                 break
@@ -535,13 +577,16 @@ def find_start_pose(config, plant=None, frame_E=None, *,
 def start_pose_for(config, plant: MultibodyPlant, frame_E, **options) -> np.ndarray:
     """q0 (the plant's whole position vector) for a run whose model has no registered q0.
 
-    :func:`find_start_pose` with the defaults (or ``options``); raises ValueError, with the
-    reason and what to try, if no feasible start is found.
+    :func:`qfb_drake.task.fit.fit_task` with the defaults (or ``options``): the task as asked,
+    else another start position or tool direction (not another plane: that would change the
+    run's task); raises ValueError, with what was tried, if nothing fits.
     """
-    found = find_start_pose(config, plant, frame_E, **options)
-    if not found.feasible:
+    from qfb_drake.task.fit import fit_task
+
+    fit = fit_task(config, plant, frame_E, fixed={"circle.normal"}, **options)
+    if fit.found is None:
         raise ValueError(
-            f"config field 'q0' not given and no feasible start pose found for {config.arm}: "
-            f"{found.check.reason}; run 'qfb pose' to see the candidates, then give q0, "
-            "circle.centre or a smaller task")
-    return found.q0_plant
+            f"config field 'q0' not given and no start pose fits the task on {config.arm}: "
+            f"{fit.summary()}\n  run 'qfb pose' (it may also turn the circle's plane), then give "
+            "q0, circle.centre or a smaller task")
+    return fit.found.q0_plant
