@@ -72,8 +72,9 @@ def test_the_package_is_deterministic_and_loads_with_its_traits(tmp_path, dof):
 def test_pose_then_run_from_the_saved_yaml_is_healthy(tmp_path, capsys):
     top = _tool().write_description(tmp_path / "desc")
     pose_out, run_out = tmp_path / "pose", tmp_path / "run"
+    # 3 s converge with K0 = 3: tan(φ/4) = tan(22.5°) e^(−4.5), φ ≈ 1° (a run must converge)
     code = main(["pose", "--arm", str(top), "--ee-frame", "tool0", "--set", "circle.normal=[0, 0, 1]",
-                 "--duration", "3", "--seeds", "4", "--out", str(pose_out)])
+                 "--duration", "3", "--K0", "3", "--seeds", "4", "--out", str(pose_out)])
     printed = capsys.readouterr().out
     assert code == 0, printed
     assert "): FEASIBLE" in printed

@@ -174,7 +174,7 @@ def test_start_pose_for_returns_the_plant_vector_or_says_why_not(user_arm):
     path, config, found = user_arm
     plant, frame_E = user_plant(path)
     np.testing.assert_array_equal(start_pose_for(config, plant, frame_E, seeds=8), found.q0_plant)
-    with pytest.raises(ValueError, match="no feasible start pose"):
+    with pytest.raises(ValueError, match=r"no start pose fits the task .* no placement fits \(45 tried\)"):
         start_pose_for(config, plant, frame_E, seeds=2, cond_bound=1.5)
     with pytest.raises(ValueError, match="no start pose: none of 2 seeds reaches"):
         start_pose_for(config, plant, frame_E, seeds=2, start_position_W=[3.0, 0.0, 0.4])
@@ -190,6 +190,11 @@ def test_qfb_pose_prints_saves_a_config_and_rejects_bad_input(user_arm, tmp_path
     configure_parser(parser)
     argv = ["--arm", str(path), "--ee-frame", "tool0", "--config", str(task), "--seeds", "8",
             "--out", str(tmp_path / "out")]
+    # K0 = 0.2 leaves φ = 33.5° after 6 s (eq. 22): no placement can make that run healthy
+    assert run(parser.parse_args(argv)) == 2
+    assert "the task does not converge in its duration: eq. 22 gives φ 33.5° at 6 s" in capsys.readouterr().err
+    assert not (tmp_path / "out" / "start_pose.yaml").exists()
+    argv += ["--K0", "2"]  # φ(6 s) = 0.1°
     assert run(parser.parse_args(argv)) == 0
     printed = capsys.readouterr().out
     assert "): FEASIBLE" in printed and "j6" in printed

@@ -61,13 +61,34 @@ def save_start_pose(found: StartPose, path, fit: Fit | None = None) -> Path:
     return path
 
 
+WONT_CONVERGE = ("whatever the placement; give a longer duration or a larger gain, or "
+                 "--set health.final_angle_tolerance_deg=180 for a study that is not to converge")
+
+
+def check_convergence(config) -> None:
+    """Refuse a task that cannot converge in its duration whatever its placement, where eq.
+    22's closed form tells (rate law, constant desired orientation, isotropic K0)."""
+    from qfb_drake.run.reference import fixed_axis_angle
+
+    T, tolerance = config.duration, config.health.final_angle_tolerance_deg
+    phi = fixed_axis_angle(config, np.array([0.0, T]), sampled=True)
+    if phi is not None and np.degrees(min(phi[-1], 2 * np.pi - phi[-1])) > tolerance:
+        raise ValueError(f"the task does not converge in its duration: eq. 22 gives φ "
+                         f"{np.degrees(phi[-1]):.3g}° at {T:g} s (allowed {tolerance:g}°) "
+                         + WONT_CONVERGE)
+
+
 def verify_run(config, found: StartPose) -> tuple[bool, str]:
     """Run the candidate (``config`` from ``found.q0``) as ``qfb --config start_pose.yaml``
-    would: ``(healthy, its health status)``; healthy is completed with no warning."""
+    would: ``(healthy, its health status)``; healthy is completed with no warning. A run whose
+    only fault is not converging is the task's, not the placement's: ValueError."""
     from qfb_drake.run.simulate import simulate
 
     health = simulate(replace(config, q0=found.q0_by_name())).health
-    return health.completed and not health.warnings(), health.status
+    warnings = health.warnings()
+    if health.completed and warnings and all(w.startswith("not converged") for w in warnings):
+        raise ValueError(f"the task does not converge in its duration ({warnings[0]}) " + WONT_CONVERGE)
+    return health.completed and not warnings, health.status
 
 
 def fixed_by_user(args) -> set[str]:
@@ -144,6 +165,7 @@ def run(args) -> int:
         if has_q0 and not args.search:
             found = check_start_pose(config, cond_bound=args.cond_bound)
         else:
+            check_convergence(config)
             fit = _search(config, args)
             found = fit.found
     except ValueError as e:

@@ -32,8 +32,9 @@ import numpy as np
 
 from qfb_drake.core.choices import TaskFrame
 from qfb_drake.task.start_pose import (
-    DEFAULT_REACH_FRACTION, DEFAULT_TOOL_DIRECTION, ArmKinematics, StartPose, find_start_pose,
-    plant_for, shoulder_reach, start_position,
+    DEFAULT_COND_BOUND, DEFAULT_REACH_FRACTION, DEFAULT_SEEDS, DEFAULT_TOOL_DIRECTION, NO_START,
+    ArmKinematics, StartPose, find_start_pose, plant_for, shoulder_reach, start_position,
+    validate_search,
 )
 
 REACH_FRACTIONS = (0.5, 0.4, 0.6, 0.3, 0.7)
@@ -86,15 +87,17 @@ class Fit:
     def changes(self) -> list[str]:
         return self.placement.changes() if self.placement is not None else []
 
-    def summary(self) -> str:
-        """What was changed, or what was tried, in a few lines."""
+    def summary(self, listed: int = 12) -> str:
+        """What was changed, or what was tried (the first ``listed`` tries), in a few lines."""
         if self.found is not None:
             head = ("the task as asked fits" if not self.changes else
                     f"the task as asked does not fit ({self.tried[0][1]}); {len(self.tried)} "
                     f"placement(s) failed before this one; changed: " + "; ".join(self.changes))
             return head + (f" (run checked: {self.verified})" if self.verified else "")
         lines = [f"no placement fits ({len(self.tried)} tried); no start_pose.yaml written:"]
-        lines += [f"    {label}: {why}" for label, why in self.tried]
+        lines += [f"    {label}: {why}" for label, why in self.tried[:listed]]
+        if len(self.tried) > listed:
+            lines.append(f"    ... and {len(self.tried) - listed} more")
         return "\n".join(lines)
 
 
@@ -166,6 +169,7 @@ def fit_task(config, plant=None, frame_E=None, *, fixed=(), verify=None,
     ``start_position_W`` or ``tool_direction`` counts as fixed only when ``fixed`` names it.
     ``verify(config, found) -> (ok, text)``: a check of a feasible candidate (its run), None
     for none."""
+    validate_search(options.get("cond_bound", DEFAULT_COND_BOUND), options.get("seeds", DEFAULT_SEEDS))
     if plant is None:
         plant, frame_E, _ = plant_for(config)
     kin = ArmKinematics(plant, frame_E, config.locked_joints)
@@ -179,6 +183,8 @@ def fit_task(config, plant=None, frame_E=None, *, fixed=(), verify=None,
             found = find_start_pose(placed, kin=kin, start=start, joint_margin=joint_margin,
                                     **{**options, "tool_direction": direction})
         except ValueError as e:
+            if not str(e).startswith(NO_START):
+                raise  # bad input, not this placement
             fit.tried.append((p.label(), str(e).split(";")[0]))
             continue
         if not found.feasible:
