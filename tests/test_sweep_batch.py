@@ -89,7 +89,9 @@ def test_batch_health_equals_the_diagrams(law, policy):
     assert "the hand ends" in statuses[3] and "off its path" in statuses[3]
     if law == "rate":  # the closed form: rule 2 for the isotropic runs, rule 3 for the other
         assert [h.closed_form for h in batch.health] == [True, True, True, True, False]
-        assert statuses[0] == "completed"
+        # 4 s is short of converging: the one warning is rule 3's, with eq. 22's value
+        assert statuses[0].startswith("completed with warnings: not converged, φ ")
+        assert "closed form expects" in statuses[0] and ";" not in statuses[0]
 
 
 def test_batch_records_equal_the_diagrams_and_unsupported_specs_go_to_the_diagram(tmp_path):
@@ -106,7 +108,8 @@ def test_batch_records_equal_the_diagrams_and_unsupported_specs_go_to_the_diagra
         assert b["health_status"] == json.loads(b["health"])["status"]
         assert_same_health(a, b, f"run {a['idx']}")
         if a["law"] == "rate":  # the reused diagram's closed form is the run's, not the one it was built for
-            assert b["health_status"] == "completed", b["health_status"]
+            status = b["health_status"]  # (random K0 over 6 s: some runs have not converged)
+            assert status.startswith("completed") and "off the closed form" not in status, status
         for key in ("idx", "converged", "switches", "completed", "message", "sign_policy", "law"):
             assert a[key] == b[key], key
         for key in ("total_rotation_deg", "final_angle_deg", "deta0", "angle_deg"):
