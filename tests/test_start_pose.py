@@ -28,7 +28,8 @@ from qfb_drake.core.closed_form import dq_norm as closed_form_dq_norm
 from qfb_drake.run.config import CircleConfig, SimulationConfig
 from qfb_drake.core.choices import TaskFrame
 from qfb_drake.run.simulate import simulate
-from qfb_drake.task.start_pose import check_start_pose, find_start_pose, start_pose_for
+from qfb_drake.task.fit import start_pose_for
+from qfb_drake.task.start_pose import check_start_pose, find_start_pose
 from qfb_drake.apps.pose import configure_parser, run
 from qfb_drake.systems import DesiredTrajectory, constant_angular_velocity
 from qfb_drake.task.placement import place_task, sample_task

@@ -194,11 +194,11 @@ def _resolve_q0(plant: MultibodyPlant, config: SimulationConfig, arm: ArmSpec,
                 loaded: LoadedArm) -> np.ndarray:
     """q(0) of the controlled joints: :func:`qfb_drake.robot.joint_positions.configured_q0`, or,
     for a model with neither a configured nor a registered start, one found along the whole
-    task by :func:`qfb_drake.task.start_pose.start_pose_for` (Drake's InverseKinematics)."""
+    task by :func:`qfb_drake.task.fit.start_pose_for` (Drake's InverseKinematics)."""
     q0 = configured_q0(plant, config.q0, arm, loaded)
     if q0 is not None:
         return q0
-    from qfb_drake.task.start_pose import start_pose_for
+    from qfb_drake.task.fit import start_pose_for
 
     frame_E = plant.GetFrameByName(loaded.ee_frame, loaded.model)
     return np.asarray(start_pose_for(config, plant, frame_E), dtype=float)

@@ -30,6 +30,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from pydrake.multibody.plant import MultibodyPlant
+
 from qfb_drake.core.choices import TaskFrame
 from qfb_drake.task.start_pose import (
     DEFAULT_COND_BOUND, DEFAULT_REACH_FRACTION, DEFAULT_SEEDS, DEFAULT_TOOL_DIRECTION, NO_START,
@@ -197,3 +199,19 @@ def fit_task(config, plant=None, frame_E=None, *, fixed=(), verify=None,
         fit.found, fit.placement, fit.verified = found, p, text
         return fit
     return fit
+
+
+def start_pose_for(config, plant: MultibodyPlant, frame_E, **options) -> np.ndarray:
+    """q0 (the plant's whole position vector) for a run whose model has no registered q0.
+
+    :func:`fit_task` with the defaults (or ``options``): the task as asked,
+    else another start position or tool direction (not another plane: that would change the
+    run's task); raises ValueError, with what was tried, if nothing fits.
+    """
+    fit = fit_task(config, plant, frame_E, fixed={"circle.normal"}, **options)
+    if fit.found is None:
+        raise ValueError(
+            f"config field 'q0' not given and no start pose fits the task on {config.arm}: "
+            f"{fit.summary()}\n  run 'qfb pose' (it may also turn the circle's plane), then give "
+            "q0, circle.centre or a smaller task")
+    return fit.found.q0_plant

@@ -3,7 +3,8 @@
 :func:`find_start_pose` searches with Drake's ``InverseKinematics``
 (:mod:`pydrake.multibody.inverse_kinematics`, solved by SNOPT); :func:`check_start_pose` checks
 a given q0 (a registered arm's, or ``q0:`` of the configuration) the same way, and
-:func:`start_pose_for` is what a run calls for a model without a registered q0.
+:func:`qfb_drake.task.fit.start_pose_for` is what a run calls for a model without a registered q0
+(it also searches the placement: :mod:`qfb_drake.task.fit`).
 
 The start
     The hand's tool axis (``tool_axis``, in the hand frame E; default ``+z``, the approach
@@ -573,21 +574,3 @@ def find_start_pose(config, plant=None, frame_E=None, *,
                 check = retry
                 break
     return _result(config, kin, check.q0, check, cond_bound, "search", how, screened)
-
-
-def start_pose_for(config, plant: MultibodyPlant, frame_E, **options) -> np.ndarray:
-    """q0 (the plant's whole position vector) for a run whose model has no registered q0.
-
-    :func:`qfb_drake.task.fit.fit_task` with the defaults (or ``options``): the task as asked,
-    else another start position or tool direction (not another plane: that would change the
-    run's task); raises ValueError, with what was tried, if nothing fits.
-    """
-    from qfb_drake.task.fit import fit_task
-
-    fit = fit_task(config, plant, frame_E, fixed={"circle.normal"}, **options)
-    if fit.found is None:
-        raise ValueError(
-            f"config field 'q0' not given and no start pose fits the task on {config.arm}: "
-            f"{fit.summary()}\n  run 'qfb pose' (it may also turn the circle's plane), then give "
-            "q0, circle.centre or a smaller task")
-    return fit.found.q0_plant
