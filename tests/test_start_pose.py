@@ -323,3 +323,14 @@ def test_a_run_without_q0_on_a_model_without_a_registered_start_finds_one(user_a
     np.testing.assert_allclose(result.joint_positions()[0], default_search.q0_plant, rtol=0, atol=1e-12)
     assert np.max(np.linalg.norm(result.vectors("e_p") - result.vectors("e_p")[0] *
                                  np.exp(-result.t)[:, None], axis=1)) < 1e-7
+
+
+def test_screened_starts_that_read_the_same_are_one_row_with_a_count(user_arm):
+    """Starts 2π apart on a joint (or otherwise alike) screen identically: one row, counted."""
+    from dataclasses import replace as with_fields
+
+    _, _, found = user_arm
+    same = with_fields(found, candidates=[found.check] * 3)
+    table = same.table()
+    assert "3 start solutions (distinct q0) screened, 1 distinct outcome(s):" in table
+    assert sum(1 for line in table.splitlines() if line.strip().startswith("0      3")) == 1

@@ -194,6 +194,9 @@ def test_a_run_without_q0_prints_and_stores_the_start_it_found(tmp_path, capsys)
     assert main([*flags, "--out", str(tmp_path / "a")]) == 0
     printed = capsys.readouterr().out
     assert "start pose found for" in printed and "torso_lift_joint=" in printed
+    page = (tmp_path / "a" / "index.html").read_text()  # the torso's speed in its own units
+    row = page.split("max |θ̇_i| (prismatic)")[1].split("</tr>")[0]
+    assert row.rstrip().endswith("<td class=\"name\">m/s</td>"), row
     record = load_yaml(tmp_path / "a" / "run.yaml").q0
     assert set(record) == {"torso_lift_joint", "arm_1", "arm_2", "arm_3", "arm_4", "arm_5", "arm_6"}
     assert main(["--config", str(tmp_path / "a" / "run.yaml"), "--out", str(tmp_path / "b"),

@@ -103,9 +103,14 @@ def run_summary(result) -> list[dict]:
     ]
     for name in ("roll_err", "pitch_err", "yaw_err"):
         rows.append((name.replace("_err", " error"), np.degrees(result[name]), "deg"))
-    if result.joint_names:
-        rows.append(("max |θ̇_i|", np.max(np.abs(np.stack(
-            [result[f"v_{n}"] for n in result.joint_names], axis=1)), axis=1), "rad/s"))
+    health = getattr(result, "health", None)
+    kinds = dict(zip(health.joint_names, health.joint_kinds)) if health is not None else {}
+    for kind, unit in (("revolute", "rad/s"), ("prismatic", "m/s")):  # units by joint type
+        names = [n for n in result.joint_names if kinds.get(n, "revolute") == kind]
+        if names:
+            label = "max |θ̇_i|" + (" (prismatic)" if kind == "prismatic" else "")
+            rows.append((label, np.max(np.abs(np.stack([result[f"v_{n}"] for n in names], axis=1)),
+                                       axis=1), unit))
     out = []
     for label, values, unit in rows:
         k = int(np.argmax(np.abs(values)))
