@@ -127,7 +127,7 @@ def test_when_nothing_fits_nothing_is_written_and_the_tries_are_listed(acme, tmp
                  "--start-position", "0.6697", "0.0", "0.29"])
     printed = capsys.readouterr().out
     assert code == 1, printed
-    assert "no placement fits (1 tried); no start_pose.yaml written:" in printed
+    assert "no placement fits (1 tried):" in printed and "no start_pose.yaml written" in printed
     assert "    as asked: " in printed
     assert not (out / "start_pose.yaml").exists()
 

@@ -172,7 +172,7 @@ def run(args) -> int:
         print(f"qfb pose: {e}", file=sys.stderr)
         return 2
     if found is None:
-        print(f"arm {config.arm}: {fit.summary()}")
+        print(f"arm {config.arm}: {fit.summary()}\n  no start_pose.yaml written")
         return 1
     print(found.table())
     if fit is not None:

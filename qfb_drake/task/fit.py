@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import sys
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -96,7 +97,7 @@ class Fit:
                     f"the task as asked does not fit ({self.tried[0][1]}); {len(self.tried)} "
                     f"placement(s) failed before this one; changed: " + "; ".join(self.changes))
             return head + (f" (run checked: {self.verified})" if self.verified else "")
-        lines = [f"no placement fits ({len(self.tried)} tried); no start_pose.yaml written:"]
+        lines = [f"no placement fits ({len(self.tried)} tried):"]
         lines += [f"    {label}: {why}" for label, why in self.tried[:listed]]
         if len(self.tried) > listed:
             lines.append(f"    ... and {len(self.tried) - listed} more")
@@ -206,7 +207,8 @@ def start_pose_for(config, plant: MultibodyPlant, frame_E, **options) -> np.ndar
 
     :func:`fit_task` with the defaults (or ``options``): the task as asked,
     else another start position or tool direction (not another plane: that would change the
-    run's task); raises ValueError, with what was tried, if nothing fits.
+    run's task); a changed placement is said on stderr; raises ValueError, with what was
+    tried, if nothing fits.
     """
     fit = fit_task(config, plant, frame_E, fixed={"circle.normal"}, **options)
     if fit.found is None:
@@ -214,4 +216,6 @@ def start_pose_for(config, plant: MultibodyPlant, frame_E, **options) -> np.ndar
             f"config field 'q0' not given and no start pose fits the task on {config.arm}: "
             f"{fit.summary()}\n  run 'qfb pose' (it may also turn the circle's plane), then give "
             "q0, circle.centre or a smaller task")
+    if fit.changes:  # a notice, as the loader's: the run's start is not where the task asked
+        print(f"qfb: no q0 given for {config.arm}: {fit.summary()}", file=sys.stderr, flush=True)
     return fit.found.q0_plant
