@@ -63,7 +63,9 @@ def changed_line(stdout: str) -> str:
     for line in stdout.splitlines():
         text = line.strip()
         if text.startswith(("the task as asked", "arm ")) and ("fit" in text):
-            return text.split("changed: ")[-1] if "changed: " in text else text.split(": ", 1)[-1]
+            if "changed: " in text:
+                return text.split("changed: ")[-1]
+            return text.split(": ", 1)[-1] if text.startswith("arm ") else text
     return ""
 
 
