@@ -34,13 +34,17 @@ def mesh_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
 
 
-@pytest.fixture(scope="module")
-def acme(tmp_path_factory):
+def write_acme(folder, dof: int = 6) -> Path:
     spec = importlib.util.spec_from_file_location("example_description", TOOL)
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module
     spec.loader.exec_module(module)
-    return module.write_description(tmp_path_factory.mktemp("acme"))
+    return module.write_description(folder, dof)
+
+
+@pytest.fixture(scope="module")
+def acme(tmp_path_factory):
+    return write_acme(tmp_path_factory.mktemp("acme"))
 
 
 def pose_args(argv):
@@ -95,21 +99,27 @@ def test_what_the_user_gave_is_read_from_every_layer(tmp_path):
 
 
 @pytest.mark.slow
-def test_default_command_on_an_arm_it_does_not_fit_then_the_saved_start_is_healthy(acme, tmp_path, capsys):
-    """The vertical circle of the default task meets acme's wrist singularity (README): `qfb pose`
-    says so, changes the placement, says what, and the saved start runs healthy under --strict."""
+@pytest.mark.parametrize("dof", [6, 7])
+def test_the_default_command_then_the_saved_start_is_healthy_under_strict(dof, tmp_path, capsys):
+    """The default task on the example package: on the 6-joint arm its vertical circle meets the
+    wrist singularity (README), so `qfb pose` changes the placement and says what; the 7-joint
+    one takes it as asked. Either way the saved start runs healthy under --strict."""
+    acme = write_acme(tmp_path / "desc", dof)
     pose_out, run_out = tmp_path / "pose", tmp_path / "run"
     code = main(["pose", "--arm", str(acme), "--ee-frame", "tool0", "--out", str(pose_out)])
     printed = capsys.readouterr().out
     assert code == 0, printed
-    assert "the task as asked does not fit (" in printed and "; changed: " in printed
+    if dof == 6:
+        assert "the task as asked does not fit (" in printed and "; changed: " in printed
+    else:
+        assert "the task as asked fits" in printed
     assert "(run checked: completed)" in printed
     rows = [line for line in printed.splitlines() if line.strip()[:2].strip().isdigit()
             and ("feasible" in line or "sample" in line)]
     assert len(rows) == len(set(r.split(None, 1)[1] for r in rows))  # identical outcomes counted once
     saved = pose_out / "start_pose.yaml"
     header = saved.read_text().splitlines()[:4]
-    assert any("changed: " in line for line in header)
+    assert any(("changed: " if dof == 6 else "as asked fits") in line for line in header)
     code = main(["--config", str(saved), "--out", str(run_out), "--no-replay", "--strict", "--quiet"])
     printed = capsys.readouterr().out
     assert code == 0, printed

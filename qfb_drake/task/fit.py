@@ -164,8 +164,7 @@ def _start_and_direction(config, kin, p: Placement, options: dict):
 
 
 def fit_task(config, plant=None, frame_E=None, *, fixed=(), verify=None,
-             joint_margin: float = DEFAULT_JOINT_MARGIN, max_tries: int | None = None,
-             **options) -> Fit:
+             joint_margin: float = DEFAULT_JOINT_MARGIN, **options) -> Fit:
     """A start pose for ``config``'s task, searching the placement when the task as asked does
     not fit (module docstring). ``options`` go to :func:`find_start_pose` (``tool_axis``,
     ``tool_direction``, ``start_position_W``, ``cond_bound``, ``seeds``, ...); a given
@@ -179,7 +178,7 @@ def fit_task(config, plant=None, frame_E=None, *, fixed=(), verify=None,
     if options.get("start_position_W") is not None:
         fixed = {*fixed, "start_position"}
     fit = Fit(None, None)
-    for p in placements(config, fixed)[:max_tries]:
+    for p in placements(config, fixed):
         placed = placed_config(config, p, shoulder_reach(kin)[2])
         start, direction = _start_and_direction(placed, kin, p, options)
         try:
