@@ -28,7 +28,8 @@ from qfb_drake.core.closed_form import dq_norm as closed_form_dq_norm
 from qfb_drake.run.config import CircleConfig, SimulationConfig
 from qfb_drake.core.choices import TaskFrame
 from qfb_drake.run.simulate import simulate
-from qfb_drake.task.start_pose import check_start_pose, find_start_pose, start_pose_for
+from qfb_drake.task.fit import start_pose_for
+from qfb_drake.task.start_pose import check_start_pose, find_start_pose
 from qfb_drake.apps.pose import configure_parser, run
 from qfb_drake.systems import DesiredTrajectory, constant_angular_velocity
 from qfb_drake.task.placement import place_task, sample_task
@@ -174,7 +175,7 @@ def test_start_pose_for_returns_the_plant_vector_or_says_why_not(user_arm):
     path, config, found = user_arm
     plant, frame_E = user_plant(path)
     np.testing.assert_array_equal(start_pose_for(config, plant, frame_E, seeds=8), found.q0_plant)
-    with pytest.raises(ValueError, match="no feasible start pose"):
+    with pytest.raises(ValueError, match=r"no start pose fits the task .* no placement fits \(45 tried\)"):
         start_pose_for(config, plant, frame_E, seeds=2, cond_bound=1.5)
     with pytest.raises(ValueError, match="no start pose: none of 2 seeds reaches"):
         start_pose_for(config, plant, frame_E, seeds=2, start_position_W=[3.0, 0.0, 0.4])
@@ -190,6 +191,11 @@ def test_qfb_pose_prints_saves_a_config_and_rejects_bad_input(user_arm, tmp_path
     configure_parser(parser)
     argv = ["--arm", str(path), "--ee-frame", "tool0", "--config", str(task), "--seeds", "8",
             "--out", str(tmp_path / "out")]
+    # K0 = 0.2 leaves φ = 33.5° after 6 s (eq. 22): no placement can make that run healthy
+    assert run(parser.parse_args(argv)) == 2
+    assert "the task does not converge in its duration: eq. 22 gives φ 33.5° at 6 s" in capsys.readouterr().err
+    assert not (tmp_path / "out" / "start_pose.yaml").exists()
+    argv += ["--K0", "2"]  # φ(6 s) = 0.1°
     assert run(parser.parse_args(argv)) == 0
     printed = capsys.readouterr().out
     assert "): FEASIBLE" in printed and "j6" in printed
@@ -317,3 +323,14 @@ def test_a_run_without_q0_on_a_model_without_a_registered_start_finds_one(user_a
     np.testing.assert_allclose(result.joint_positions()[0], default_search.q0_plant, rtol=0, atol=1e-12)
     assert np.max(np.linalg.norm(result.vectors("e_p") - result.vectors("e_p")[0] *
                                  np.exp(-result.t)[:, None], axis=1)) < 1e-7
+
+
+def test_screened_starts_that_read_the_same_are_one_row_with_a_count(user_arm):
+    """Starts 2π apart on a joint (or otherwise alike) screen identically: one row, counted."""
+    from dataclasses import replace as with_fields
+
+    _, _, found = user_arm
+    same = with_fields(found, candidates=[found.check] * 3)
+    table = same.table()
+    assert "3 start solutions (distinct q0) screened, 1 distinct outcome(s):" in table
+    assert sum(1 for line in table.splitlines() if line.strip().startswith("0      3")) == 1

@@ -6,6 +6,7 @@ A run that goes wrong (a singular Jacobian, a NaN in the state) stops with a mes
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from dataclasses import dataclass, field
@@ -15,6 +16,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, InitializeParams, Sim
 
 from qfb_drake.core.choices import JointLevel, Law
 from qfb_drake.run.config import SimulationConfig
+from qfb_drake.run.config_checks import discrete_gain_problems
 from qfb_drake.core.errors import ControlFailure
 from qfb_drake.core.errors import is_simulation_failure
 from qfb_drake.run.controller import inverse_settings
@@ -154,6 +156,16 @@ def _loading_warnings(built: BuiltDiagram) -> tuple[str, ...]:
     return tuple(built.loaded_arm.summary.warnings) if built.loaded_arm is not None else ()
 
 
+def found_start(config: SimulationConfig, built: BuiltDiagram) -> dict | None:
+    """``{joint: angle}`` of the start a run found (a model with neither a configured nor a
+    registered q0: :func:`qfb_drake.task.start_pose.start_pose_for`), else None."""
+    if built.plant is None or len(config.q0) or built.arm.q0:
+        return None
+    plant = built.plant
+    return {name: float(built.q0[plant.GetJointByName(name).position_start()])
+            for name in built.joint_names}
+
+
 def make_simulator(diagram, config: SimulationConfig) -> Simulator:
     """A Simulator of ``diagram`` with ``config.simulator`` applied (ApplySimulatorConfig).
 
@@ -170,10 +182,11 @@ def make_simulator(diagram, config: SimulationConfig) -> Simulator:
 
 
 def _advance(simulator, built: BuiltDiagram, config: SimulationConfig, inputs, record: bool,
-             progress: bool):
+             progress: bool, unstable=()):
     """Initialise and run to the duration chunk by chunk (:func:`chunk_ends`), folding the
     health signals after each; a run that goes wrong (:func:`is_simulation_failure`) stops
-    with its message. Returns ``(completed, message, health peaks)``."""
+    with its message, led by ``unstable`` (the discrete-gain problems the configuration allowed:
+    the cause, before what the law or Drake met). Returns ``(completed, message, health peaks)``."""
     context = simulator.get_mutable_context()
     peaks = HealthPeaks.start(1, len(inputs.limits.names) if inputs.limits else 0, inputs.reference)
     report = Progress(config.duration, progress)
@@ -192,6 +205,8 @@ def _advance(simulator, built: BuiltDiagram, config: SimulationConfig, inputs, r
         if not is_simulation_failure(e):
             raise
         detail = str(e) if isinstance(e, ControlFailure) else f"{type(e).__name__}: {e}"
+        if unstable:
+            detail = f"{'; '.join(unstable)}; what stopped it: {detail}"
         completed, message = False, f"stopped at t = {context.get_time():.6g} s: {detail}"
     peaks = fold_health(peaks, built.health_log.read(context), inputs)  # ticks before a stop
     return completed, message, peaks
@@ -225,21 +240,28 @@ def simulate(
     if built.config is not config:
         built.reconfigure(context, config)
     inputs = built.health_inputs(config)
+    unstable = discrete_gain_problems(config)  # allowed by allow_unstable_gains
     start = time.perf_counter()
-    completed, message, peaks = _advance(simulator, built, config, inputs, record, progress)
+    completed, message, peaks = _advance(simulator, built, config, inputs, record, progress, unstable)
     wall_time = time.perf_counter() - start
     if record and built.visualizer is not None:
         built.visualizer.StopRecording()
         built.visualizer.PublishRecording()
     health = health_record(peaks, 0, inputs, completed, message, config.health, context.get_time(),
-                           integrator_statistics(simulator), _loading_warnings(built))
+                           integrator_statistics(simulator), _loading_warnings(built),
+                           gain_warnings=unstable)
     log = built.logger.FindLog(context)
     raw = dict(zip(built.columns, log.data()))
     raw["t"] = log.sample_times().copy()
     columns = {**raw, **derived_columns(raw, config)} if len(raw["t"]) else raw
+    extras = {"arm_url": built.arm.url}
+    start = found_start(config, built)
+    if start is not None:  # written to run.yaml and printed: a rerun needs no search
+        config = dataclasses.replace(config, q0=start)
+        extras["q0_found"] = ", ".join(f"{k}={v:.6g}" for k, v in start.items())
     return SimulationResult(
         config=config, columns=columns, joint_names=built.joint_names, completed=completed,
         message=message, wall_time=wall_time, simulated_time=context.get_time(),
         q_WD0=built.trajectory.task(built.trajectory.GetMyContextFromRoot(context))[0].copy(),
-        extras={"arm_url": built.arm.url}, health=health,
+        extras=extras, health=health,
     )
