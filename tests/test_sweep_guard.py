@@ -294,3 +294,17 @@ def test_a_local_dask_sweep_ends_without_killing_its_workers(tmp_path):
     _, err = process.communicate(timeout=300)
     assert process.returncode == 0, err
     assert "still alive" not in err and "killing" not in err, err
+
+
+def test_status_says_when_the_runs_load_xacro(tmp_path, capsys):
+    """Expanding xacro runs code: a sweep whose runs load a xacro file says so in its status."""
+    model = tmp_path / "arm.urdf.xacro"
+    model.write_text('<robot name="a" xmlns:xacro="http://www.ros.org/wiki/xacro"><link name="base"/></robot>\n')
+    xacro_store, plain_store = tmp_path / "x.sqlite", tmp_path / "p.sqlite"
+    open_store(xacro_store, from_dict(_spec(base={**FREE, "arm": str(model)}))).close()
+    open_store(plain_store, from_dict(_spec())).close()
+    assert _cli("status", xacro_store) == 0
+    said = capsys.readouterr().out
+    assert f"note: runs load xacro file {model}" in said and "runs the Python" in said
+    assert _cli("status", plain_store) == 0
+    assert "xacro" not in capsys.readouterr().out

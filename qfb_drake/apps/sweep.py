@@ -100,12 +100,17 @@ def _print_status(state: dict) -> None:
         print(f"  failed ×{count}: {reason}")
     if state["writer"] and state["writer_alive"] is False:
         print(f"  (the last writer, pid {state['writer']['pid']}, is gone: rerun `qfb sweep run` to resume)")
+    for model in state.get("xacro_models", ()):
+        print(f"  note: runs load xacro file {model}: expanding xacro runs the Python in its "
+              "${...} expressions; sweep only files you trust")
 
 
 def _status(args) -> int:
+    from qfb_drake.sweep.identity import xacro_models
     from qfb_drake.sweep.store import read_spec, status
 
     state = status(args.store)
+    state["xacro_models"] = xacro_models(read_spec(args.store))
     if args.json:
         print(json.dumps(state, indent=2, default=str))
     else:

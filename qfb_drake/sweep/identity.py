@@ -23,6 +23,7 @@ from urllib.parse import unquote, urlparse
 
 import qfb_drake
 from qfb_drake.output.files import file_sha256
+from qfb_drake.robot.xacro_files import is_xacro
 from qfb_drake.robot.arms import ARMS, FREE_HAND, models_dir, resolve_arm
 from qfb_drake.run import config as cfg
 
@@ -79,6 +80,11 @@ def _arms(spec) -> set[tuple[str, str]]:
         arms += [v for d in spec.random if d.name == "arm" for v in d.extremes()]
         found |= {(str(a), packages) for a in arms}
     return found
+
+
+def xacro_models(spec) -> list[str]:
+    """The arms of ``spec`` whose loading expands xacro (runs the Python in its expressions)."""
+    return sorted({arm for arm, _ in _arms(spec) if is_xacro(arm)})
 
 
 def identity(spec) -> dict:
