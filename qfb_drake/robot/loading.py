@@ -149,26 +149,27 @@ class LoadedArm:
                 f"{list(self.joint_names)}; qfb_drake supports serial chains")
 
 
-class _CollectDrakeWarnings(logging.Handler):
-    """Keeps Drake's log records (parser warnings) off the terminal while active."""
+class _CollectDrakeWarnings(logging.Filter):
+    """Keeps Drake's log records (parser warnings) off the terminal while active: a filter on
+    the ``drake`` logger that collects each record's message and drops the record there, so no
+    handler sees it, the logger's own or any ancestor's, whatever ``propagate`` says."""
 
     def __init__(self):
-        super().__init__(logging.WARNING)
+        super().__init__()
         self.messages: list[str] = []
 
-    def emit(self, record):
-        self.messages.append(record.getMessage())
+    def filter(self, record) -> bool:
+        if record.levelno >= logging.WARNING:
+            self.messages.append(record.getMessage())
+        return False
 
     def __enter__(self):
         self._logger = logging.getLogger("drake")
-        self._propagate = self._logger.propagate
-        self._logger.addHandler(self)
-        self._logger.propagate = False
+        self._logger.addFilter(self)
         return self
 
     def __exit__(self, *exc):
-        self._logger.removeHandler(self)
-        self._logger.propagate = self._propagate
+        self._logger.removeFilter(self)
 
 
 
