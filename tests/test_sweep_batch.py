@@ -114,6 +114,6 @@ def test_batch_records_equal_the_diagrams_and_unsupported_specs_go_to_the_diagra
         assert a["t_converge"] == b["t_converge"]  # the same log sample
     noisy = from_dict({**spec, "base": {**spec["base"], "orientation_noise_deg": 1.0}})
     assert "orientation_noise_deg" in unsupported(noisy)
-    with pytest.raises(ValueError, match="executor 'batch' cannot run this spec.*arm"):
-        run_sweep(from_dict({**spec, "base": {"arm": "t3_776"}, "random": {}, "executor": "batch"}),
-                  tmp_path / "arm.sqlite", progress=False)
+    with pytest.raises(ValueError, match="executor 'batch' cannot run this spec.*joint_level"):
+        run_sweep(from_dict({**spec, "base": {"arm": "t3_776", "joint_level": "computed_torque"},
+                             "random": {}, "executor": "batch"}), tmp_path / "arm.sqlite", progress=False)

@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from qfb_drake.core.errors import NonFiniteSignalError, SingularJacobianError
+from qfb_drake.core.formulas import select
 
 
 @dataclass(frozen=True)
@@ -62,12 +63,28 @@ class InverseSettings:
                 raise ValueError(f"{name} must be a finite number > 0; got {value}")
 
 
-def damping(sigma_min: float, threshold: float, damping_max: float) -> float:
-    """λ² of Maciejewski & Klein (module docstring): 0 for σ_min ≥ ε, → λ_max² as σ_min → 0."""
-    if sigma_min >= threshold:
-        return 0.0
+def damping(sigma_min, threshold: float, damping_max: float):
+    """λ² of Maciejewski & Klein (module docstring): 0 for σ_min ≥ ε, → λ_max² as σ_min → 0.
+    ``sigma_min`` a float, or an array over runs (:class:`BatchInverse`)."""
     r = sigma_min / threshold
-    return (1.0 - r * r) * damping_max * damping_max
+    return select(sigma_min >= threshold, 0.0 * r, (1.0 - r * r) * damping_max * damping_max)
+
+
+def singular_message(ratio: float, tolerance: float, singular_values) -> str:
+    """Why the exact inverse stops at a singular J (the text of its SingularJacobianError)."""
+    return (f"hand Jacobian is singular: sigma_min/sigma_max = {ratio:.3g} < {tolerance:.3g} "
+            f"(singular values {np.array2string(np.asarray(singular_values), precision=4)}); the "
+            "damped inverse (inverse: damped) passes through singularities")
+
+
+def nonfinite_command_message(twist) -> str:
+    """The text of the NonFiniteSignalError of a non-finite J⁺ V."""
+    return ("non-finite value in the resolved-motion inputs: commanded twist/acceleration = "
+            f"{np.array2string(np.asarray(twist, dtype=float), precision=4)}")
+
+
+#: The text of the NonFiniteSignalError of a non-finite J.
+NONFINITE_JACOBIAN = "non-finite value in the hand Jacobian J"
 
 
 #: The entries of :meth:`ResolvedInverse.telemetry` (the laws' ``inverse_telemetry`` port and
@@ -88,7 +105,7 @@ class ResolvedInverse:
 
     def __init__(self, J: np.ndarray, settings: InverseSettings):
         if not np.isfinite(J).all():
-            raise NonFiniteSignalError("non-finite value in the hand Jacobian J")
+            raise NonFiniteSignalError(NONFINITE_JACOBIAN)
         U, s, Vt = np.linalg.svd(J, full_matrices=False)
         self.J, self._U, self._s = J, U, s
         self.sigma_max, self.sigma_min = float(s[0]), float(s[-1])
@@ -97,10 +114,7 @@ class ResolvedInverse:
             lam2 = damping(self.sigma_min, settings.damping_threshold, settings.damping_max)
         else:
             if not ratio >= settings.singular_tolerance:
-                raise SingularJacobianError(
-                    f"hand Jacobian is singular: sigma_min/sigma_max = {ratio:.3g} < "
-                    f"{settings.singular_tolerance:.3g} (singular values "
-                    f"{np.array2string(s, precision=4)}); the damped inverse (inverse: damped) passes through singularities")
+                raise SingularJacobianError(singular_message(ratio, settings.singular_tolerance, s))
             lam2 = 0.0
         self.damping = lam2
         self.J_plus = (Vt.T * (s / (s * s + lam2))).dot(U.T)
@@ -132,9 +146,7 @@ class ResolvedInverse:
         """``J⁺ V``; raises :class:`NonFiniteSignalError` for a non-finite result."""
         x = self.J_plus.dot(V)
         if not np.isfinite(x.dot(x)):
-            raise NonFiniteSignalError(
-                "non-finite value in the resolved-motion inputs: commanded twist/acceleration = "
-                f"{np.array2string(np.asarray(V, dtype=float), precision=4)}")
+            raise NonFiniteSignalError(nonfinite_command_message(V))
         return x
 
     def project(self, z: np.ndarray) -> np.ndarray:
@@ -143,6 +155,63 @@ class ResolvedInverse:
         for the damped one J⁺_λ J is not a projector (J (I − J⁺_λ J) ≠ 0 when λ > 0), so the
         undamped row space of the same SVD is used."""
         return z - self.row_space.T.dot(self.row_space.dot(z))
+
+
+class BatchInverse:
+    """:class:`ResolvedInverse` of N runs at once, from one SVD of the stack J (N, 6, n): the
+    same formulas on arrays over runs (σ's, λ² by :func:`damping`, ``J⁺ = Σ σᵢ/(σᵢ² + λ²) vᵢ
+    uᵢᵀ``, sign det J, the telemetry, ``N z``), so that :mod:`qfb_drake.core.laws` takes it in
+    place of one run's inverse: :meth:`solve` maps twists (6, N) to joint vectors (N, n),
+    :meth:`project` (N, n) to (N, n).
+
+    Nothing raises: the runs the exact law would stop are flagged instead, with the message of
+    the error one run would raise, in :attr:`failures` (run → message; the first failure of
+    each run: a non-finite J, then a singular J, then a non-finite command).
+    """
+
+    def __init__(self, J: np.ndarray, settings: InverseSettings):
+        finite = np.isfinite(J).all(axis=(1, 2))
+        self.failures: dict[int, str] = {int(j): NONFINITE_JACOBIAN for j in np.flatnonzero(~finite)}
+        J = np.where(finite[:, None, None], J, 0.0) if not finite.all() else J
+        U, s, Vt = np.linalg.svd(J, full_matrices=False)
+        self.J, self._U, self._s = J, U, s
+        self.sigma_max, self.sigma_min = s[:, 0], s[:, -1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(self.sigma_max > 0.0, self.sigma_min / self.sigma_max, 0.0)
+            if settings.damped:
+                lam2 = damping(self.sigma_min, settings.damping_threshold, settings.damping_max)
+            else:
+                lam2 = np.zeros_like(self.sigma_min)
+                for j in np.flatnonzero(~(ratio >= settings.singular_tolerance)):
+                    self.failures.setdefault(int(j), singular_message(ratio[j], settings.singular_tolerance, s[j]))
+            self.damping, self.sigma_ratio = lam2, ratio
+            self.J_plus = (Vt.transpose(0, 2, 1) * (s / (s * s + lam2[:, None]))[:, None, :]) @ U.transpose(0, 2, 1)
+        self.row_space = Vt
+        self.det_sign = np.sign(np.linalg.det(J)) if J.shape[2] == 6 else np.zeros(len(J))
+
+    def telemetry(self, twist: np.ndarray) -> tuple:
+        """:meth:`ResolvedInverse.telemetry` of every run for twists ``twist`` (6, N): six (N,)
+        arrays in the order of :data:`TELEMETRY`."""
+        s = self._s
+        with np.errstate(divide="ignore", invalid="ignore"):
+            row = np.where(s > 0.0, np.einsum("nij,in->nj", self._U, twist) / s, 0.0)
+        return (self.sigma_min, self.sigma_max, self.damping, self.det_sign,
+                np.sqrt(np.einsum("in,in->n", twist, twist)), np.sqrt(np.einsum("nj,nj->n", row, row)))
+
+    def solve(self, V: np.ndarray) -> np.ndarray:
+        """``J⁺ V`` (N, n) for twists ``V`` (6, N); a run with a non-finite result is flagged
+        in :attr:`failures`."""
+        with np.errstate(invalid="ignore", over="ignore"):
+            x = np.einsum("nij,jn->ni", self.J_plus, V)
+        bad = ~np.isfinite(x).all(axis=1)
+        for j in np.flatnonzero(bad):
+            self.failures.setdefault(int(j), nonfinite_command_message(V[:, j]))
+        return x
+
+    def project(self, z: np.ndarray) -> np.ndarray:
+        """``N z = z − V_r V_rᵀ z`` for joint vectors ``z`` (N, n) (:meth:`ResolvedInverse.project`)."""
+        Vr = self.row_space
+        return z - np.einsum("nki,nk->ni", Vr, np.einsum("nkj,nj->nk", Vr, z))
 
 
 def solve_resolved(J: np.ndarray, V, settings: InverseSettings) -> np.ndarray:
@@ -174,11 +243,13 @@ class JointRanges:
 
 def joint_centring_gradient(q: np.ndarray, ranges: JointRanges) -> np.ndarray:
     """``∇H`` of Liégeois's criterion (module docstring): ``−(θᵢ − θ̄ᵢ) / (n Δᵢ²)`` on joints
-    with a finite range Δᵢ = θᵢ,max − θᵢ,min, 0 on the others."""
-    n = len(q)
-    grad = np.zeros(n)
+    with a finite range Δᵢ = θᵢ,max − θᵢ,min, 0 on the others. ``q``: (n,), or (N, n) for N
+    runs (:class:`BatchInverse`)."""
+    q = np.asarray(q, dtype=float)
+    n = q.shape[-1]
+    grad = np.zeros_like(q)
     b = ranges.bounded
     lo, hi = ranges.lower[b], ranges.upper[b]
     span = hi - lo
-    grad[b] = -(q[b] - 0.5 * (lo + hi)) / (n * span * span)
+    grad[..., b] = -(q[..., b] - 0.5 * (lo + hi)) / (n * span * span)
     return grad

@@ -314,3 +314,25 @@ def from_rotation_matrix_floats(rows) -> tuple[float, float, float, float]:
         w, x, y, z = -w, -x, -y, -z
     n = math.sqrt(w * w + x * x + y * y + z * z)
     return w / n, x / n, y / n, z / n
+
+
+def from_rotation_matrix_components(R) -> tuple:
+    """:func:`from_rotation_matrix_floats` on components: ``R`` the 9 entries of R (row-major),
+    each an array over runs (the batch stepper, :mod:`qfb_drake.sweep.stepper`). The four
+    pivots are formed for every run and each run keeps its first largest one's, with the same
+    operations as on floats, so each run's quaternion is the float function's, bit for bit."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
+    trace = r00 + r11 + r22
+    k = np.argmax(np.stack((trace, r00, r11, r22)), axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = 2.0 * np.sqrt(np.choose(k, (1.0 + trace, 1.0 + r00 - r11 - r22, 1.0 - r00 + r11 - r22,
+                                        1.0 - r00 - r11 + r22)))
+        quarter = 0.25 * s
+        w = np.choose(k, (quarter, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s))
+        x = np.choose(k, ((r21 - r12) / s, quarter, (r01 + r10) / s, (r02 + r20) / s))
+        y = np.choose(k, ((r02 - r20) / s, (r01 + r10) / s, quarter, (r12 + r21) / s))
+        z = np.choose(k, ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, quarter))
+    sign = np.where(w < 0.0, -1.0, 1.0)
+    w, x, y, z = sign * w, sign * x, sign * y, sign * z
+    n = np.sqrt(w * w + x * x + y * y + z * z)
+    return w / n, x / n, y / n, z / n

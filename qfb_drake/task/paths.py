@@ -62,23 +62,31 @@ class Circle:
         # the same, as floats for __call__ (per-tick cost: 3 arrays built instead of ~12 numpy ops)
         object.__setattr__(self, "_floats", (*centre.tolist(), *e1.tolist(), *self._e2.tolist()))
 
+    @property
+    def components(self) -> tuple:
+        """(centre, e1, e2) as 9 floats (:func:`circle_components`)."""
+        return self._floats
+
     def point_at_phase(self, phase: float) -> np.ndarray:
         """The circle's point at angle ``phase`` from e1."""
         return self.centre + self.radius * (np.cos(phase) * self._e1 + np.sin(phase) * self._e2)
 
     def __call__(self, t: float):
-        rate = self.speed / self.radius
-        theta = self.start_phase + rate * t
-        c, s = math.cos(theta), math.sin(theta)
-        cx, cy, cz, ax, ay, az, bx, by, bz = self._floats  # centre, e1, e2
-        rx, ry, rz = c * ax + s * bx, c * ay + s * by, c * az + s * bz  # radial
-        tx, ty, tz = -s * ax + c * bx, -s * ay + c * by, -s * az + c * bz  # tangential
-        r, v, a = self.radius, self.radius * rate, -self.radius * rate * rate
-        return (
-            np.array((cx + r * rx, cy + r * ry, cz + r * rz)),
-            np.array((v * tx, v * ty, v * tz)),
-            np.array((a * rx, a * ry, a * rz)),
-        )
+        return tuple(np.array(x) for x in circle_components(
+            self._floats, self.radius, self.speed / self.radius, self.start_phase, t))
+
+
+def circle_components(floats, radius: float, rate: float, start_phase: float, t: float):
+    """:class:`Circle`'s ``(p_d, ṗ_d, p̈_d)`` at ``t`` as three 3-tuples, from ``floats`` =
+    (centre, e1, e2) as 9 components: floats for one circle, or arrays over the runs of a batch
+    (:mod:`qfb_drake.sweep.stepper`) with the same operations."""
+    theta = start_phase + rate * t
+    c, s = math.cos(theta), math.sin(theta)
+    cx, cy, cz, ax, ay, az, bx, by, bz = floats  # centre, e1, e2
+    rx, ry, rz = c * ax + s * bx, c * ay + s * by, c * az + s * bz  # radial
+    tx, ty, tz = -s * ax + c * bx, -s * ay + c * by, -s * az + c * bz  # tangential
+    r, v, a = radius, radius * rate, -radius * rate * rate
+    return (cx + r * rx, cy + r * ry, cz + r * rz), (v * tx, v * ty, v * tz), (a * rx, a * ry, a * rz)
 
 
 @dataclass(frozen=True)

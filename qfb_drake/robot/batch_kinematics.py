@@ -1,0 +1,178 @@
+r"""The hand pose, J, V = J v and J̇v of N states of one arm from one vectorised evaluation.
+
+The zero-reference-position description (:mod:`qfb_drake.robot.zero_reference`; Gupta 1986,
+the seed's second paper) is a product of exponentials: with every joint's axis ``u_i`` and a
+point ``r_i`` on it at q = 0, link k's pose is ``T_1(q_1) ⋯ T_k(q_k)``, T_i the rotation by
+q_i about the line (u_i, r_i). That walk is the same for every state, so it is written once on
+*components*, each component a numpy array over the N states (as :mod:`qfb_drake.core.formulas`
+does): a 3 × 3 rotation is 9 arrays, a vector 3. Every entry of ``Rot(u, θ)`` is
+``α + β cos θ + γ sin θ`` with constants α = u_i u_j, β = δ_ij − u_i u_j, γ = −ε_ijk u_k
+fixed by the axis, and terms with a zero constant are never formed: a joint about a coordinate
+axis costs a quarter of a general one. Then, as in :func:`qfb_drake.robot.zero_reference.evaluate`:
+
+* current axes ``u'_i = R_1⋯R_{i−1} u_i``, points ``r'_{i+1} = r'_i + R_1⋯R_i (r_{i+1} − r_i)``;
+* ``R_WE = R_1⋯R_n [n, a × n, a]``, ``p_WE = r'_n + R_1⋯R_n (p − r_n)``;
+* J column i ``[u'_i; u'_i × (p − r'_i)]`` (Yuan's eq. 18, Drake's [rotation; translation]);
+* ``J̇ v`` (eq. 33, Drake's ``AsBias_WE_W``) by the module docstring of
+  :mod:`~qfb_drake.robot.zero_reference`, vectorised over the joints as well.
+
+:func:`from_arm` reads the description off the arm's MultibodyPlant;
+tests/test_batch_kinematics.py checks every output against the plant on random states of
+every shipped arm and of vendor-style arms to 1e-12.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from qfb_drake.robot.zero_reference import ZeroReferenceDescription, from_plant
+
+_ZERO = 0.0
+
+
+def _mul(a, b):
+    """``a b`` where either may be the exact constant 0.0 or 1.0 (then nothing is computed)."""
+    if isinstance(a, float):
+        return _ZERO if a == 0.0 else (b if a == 1.0 else a * b)
+    if isinstance(b, float):
+        return _ZERO if b == 0.0 else (a if b == 1.0 else a * b)
+    return a * b
+
+
+def _sum(*terms):
+    """The sum of ``terms``, skipping exact zeros (0.0 if all are)."""
+    out = _ZERO
+    for x in terms:
+        if isinstance(x, float) and x == 0.0:
+            continue
+        out = x if (isinstance(out, float) and out == 0.0) else out + x
+    return out
+
+
+def _rodrigues_constants(u) -> tuple:
+    """``(α, β, γ)`` of each entry of Rot(u, θ) = α + β cos θ + γ sin θ (row-major)."""
+    x = [float(c) for c in u]
+    eps = np.zeros((3, 3, 3))
+    eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1.0
+    eps[0, 2, 1] = eps[2, 1, 0] = eps[1, 0, 2] = -1.0
+    out = []
+    for i in range(3):
+        for j in range(3):
+            alpha = x[i] * x[j]
+            out.append((alpha, (1.0 if i == j else 0.0) - alpha, -float(eps[i, j] @ x)))
+    return tuple(out)
+
+
+def _entry(constants, c, s):
+    alpha, beta, gamma = constants
+    return _sum(alpha, _mul(beta, c), _mul(gamma, s))
+
+
+def _matmul(A, B):
+    """3 × 3 product of 9-tuples of components."""
+    return tuple(_sum(_mul(A[3 * i], B[k]), _mul(A[3 * i + 1], B[3 + k]), _mul(A[3 * i + 2], B[6 + k]))
+                 for i in range(3) for k in range(3))
+
+
+def _matvec(A, v):
+    return tuple(_sum(_mul(A[3 * i], v[0]), _mul(A[3 * i + 1], v[1]), _mul(A[3 * i + 2], v[2]))
+                 for i in range(3))
+
+
+def _const(v) -> tuple:
+    return tuple(float(x) for x in v)
+
+
+_IDENTITY = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+
+
+@dataclass
+class BatchSample:
+    """N kinematics samples: ``R_WE`` (9 components), ``p_WE_W`` (3), ``J`` (N, 6, n),
+    ``V_WE_W`` and ``AsBias_WE_W`` ((6, N), with velocities); each component an (N,) array."""
+
+    R_WE: tuple
+    p_WE_W: tuple
+    J: np.ndarray
+    V_WE_W: np.ndarray | None = None
+    AsBias_WE_W: np.ndarray | None = None
+
+
+class BatchKinematics:
+    """Vectorised kinematics of a :class:`ZeroReferenceDescription` (module docstring)."""
+
+    def __init__(self, description: ZeroReferenceDescription):
+        self.description = description
+        self.num_joints = n = description.num_joints
+        self._rotations = tuple(_rodrigues_constants(u) for u in description.axes)
+        self._axes = tuple(_const(u) for u in description.axes)
+        steps = np.diff(np.vstack((description.points, description.hand_point)), axis=0)
+        self._steps = tuple(_const(s) for s in steps)
+        self._first_point = _const(description.points[0])
+        self._R_WE0 = _const(description.R_WE0.ravel())
+        self._n = n
+
+    def evaluate(self, q: np.ndarray, v: np.ndarray | None = None) -> BatchSample:
+        """The samples at joint positions ``q`` (N, n) (and velocities ``v`` (N, n))."""
+        N, n = q.shape
+        cos, sin = np.cos(q.T), np.sin(q.T)  # (n, N): row i contiguous
+        R, point = _IDENTITY, self._first_point
+        U, P = np.empty((3, n, N)), np.empty((3, n, N))
+        for i in range(n):
+            for a, x in enumerate(_matvec(R, self._axes[i])):
+                U[a, i] = x
+            for a in range(3):
+                P[a, i] = point[a]
+            R = _matmul(R, tuple(_entry(e, cos[i], sin[i]) for e in self._rotations[i]))
+            point = tuple(_sum(p, d) for p, d in zip(point, _matvec(R, self._steps[i])))
+        R_WE = tuple(np.broadcast_to(x, (N,)) if isinstance(x, float) else x
+                     for x in _matmul(R, self._R_WE0))
+        p = np.array([np.broadcast_to(x, (N,)) for x in point])  # (3, N)
+        arm = p[:, None, :] - P  # p − r'_i, (3, n, N)
+        J = np.empty((N, 6, n))
+        J[:, :3, :] = U.transpose(2, 0, 1)
+        J[:, 3:, :] = _cross(U, arm).transpose(2, 0, 1)
+        sample = BatchSample(R_WE, tuple(p), J)
+        if v is not None:
+            vt = np.ascontiguousarray(v.T)  # (n, N)
+            sample.V_WE_W = np.einsum("nij,jn->in", J, vt)
+            sample.AsBias_WE_W = _bias(U, P, p, arm, vt)
+        return sample
+
+
+def _cross(a, b):
+    """``a × b`` along axis 0 of (3, ...) arrays."""
+    return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]))
+
+
+def _shifted(x):
+    """The running sums before each joint: zeros, then x[:, :-1] (along axis 1)."""
+    out = np.zeros_like(x)
+    out[:, 1:] = x[:, :-1]
+    return out
+
+
+def _bias(U, P, p, arm, v):
+    """``J̇ v`` (6, N) with the formula of :mod:`qfb_drake.robot.zero_reference`, over joints
+    (axis 1) and states (axis 2) at once."""
+    w = U * v  # w_i = u'_i v_i
+    omega = np.cumsum(w, axis=1)  # ω of link i
+    v_origin = -np.cumsum(_cross(w, P), axis=1)  # velocity at W's origin of a point of link i
+    omega_before, v_origin_before = _shifted(omega), _shifted(v_origin)
+    points_dot = v_origin_before + _cross(omega_before, P)
+    p_dot = v_origin[:, -1] + _cross(omega[:, -1], p)
+    axes_dot = _cross(omega_before, U)
+    angular = np.einsum("ajn,jn->an", axes_dot, v)
+    translational = np.einsum("ajn,jn->an", _cross(axes_dot, arm) + _cross(U, p_dot[:, None, :] - points_dot), v)
+    return np.concatenate((angular, translational))
+
+
+def from_arm(plant, frame_E, name: str = "") -> BatchKinematics:
+    """The batch kinematics of ``frame_E`` of a finalized plant (a serial revolute chain;
+    :func:`qfb_drake.robot.zero_reference.from_plant`, whose ValueError names what is not)."""
+    return BatchKinematics(from_plant(plant, frame_E, name))
+
+
+__all__ = ["BatchKinematics", "BatchSample", "from_arm"]

@@ -1,0 +1,213 @@
+r"""N runs of one arm at the kinematic joint level, for the batch stepper (:mod:`qfb_drake.sweep.stepper`).
+
+What the diagram builds for ``joint_level: kinematic`` (:mod:`qfb_drake.run.diagram`), on arrays
+over runs:
+
+* the arm is loaded as the diagram loads it (:func:`qfb_drake.robot.arms.load_arm`, the plant
+  only a kinematic model), its start poses resolved as the diagram resolves them, the task
+  placed at each run's hand pose (:func:`qfb_drake.task.placement.place_task`);
+* the hand pose, J and J̇v of all runs from one vectorised evaluation of the arm's
+  zero-reference description (:class:`qfb_drake.robot.batch_kinematics.BatchKinematics`), the
+  measured quaternion by Shepperd's method on components
+  (:func:`qfb_drake.core.quaternion.from_rotation_matrix_components`);
+* J⁺ from one SVD of the stack of J's (:class:`qfb_drake.core.inverse.BatchInverse`: exact or
+  damped), the law by :func:`qfb_drake.core.laws.rate_command` /
+  :func:`~qfb_drake.core.laws.acceleration_command` themselves, null-space terms included;
+  with the exact inverse on a 6-joint arm a sign change of det J since the last tick stops the
+  run (:func:`qfb_drake.core.inverse.crossed_singularity`);
+* ideal servos, the held command stepped exactly over each control period: the rate law's
+  ``q ← q + h θ̇_C`` (the diagram's Integrator of a piecewise-constant input), the acceleration
+  law's ``q ← q + v h + θ̈_C h²/2``, ``v ← v + θ̈_C h``. The rate law's logged joint rates are
+  the held command (the diagram's ``ideal_servo_state``).
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.plant import MultibodyPlant
+
+from qfb_drake.core import laws
+from qfb_drake.core.choices import InverseKind, Law
+from qfb_drake.core.errors import SingularJacobianError
+from qfb_drake.core.inverse import BatchInverse, InverseSettings, JointRanges, crossed_singularity
+from qfb_drake.core.quaternion import from_rotation_matrix_components
+from qfb_drake.robot.arms import load_arm, resolve_arm
+from qfb_drake.robot.batch_kinematics import BatchKinematics
+from qfb_drake.robot.joint_positions import configured_q0
+from qfb_drake.robot.loading import LoadOptions
+from qfb_drake.robot.zero_reference import from_plant
+from qfb_drake.run.health import JointLimits
+from qfb_drake.sweep.batch_setup import BatchGains, health_inputs, task_components
+from qfb_drake.systems.resolved_motion import check_crossing
+from qfb_drake.task.paths import circle_components
+from qfb_drake.task.placement import place_task
+
+_ARMS: dict = {}  # per process: (url, load options) → LoadedModel
+
+
+class LoadedModel(SimpleNamespace):
+    """An arm loaded for the batch: ``plant``, ``loaded`` (LoadedArm), ``frame_E``,
+    ``kinematics`` (BatchKinematics), ``limits`` (JointLimits)."""
+
+
+def arm_model(config) -> LoadedModel:
+    """The arm of ``config`` loaded as the diagram loads it (cached per process); ValueError
+    when it is not a serial revolute chain (the zero-reference description needs one)."""
+    arm = resolve_arm(config.arm)
+    options = LoadOptions.from_config(config, arm.ee_frame)
+    key = (arm.url, repr(options))
+    if key not in _ARMS:
+        plant = MultibodyPlant(time_step=0.0)
+        loaded = load_arm(plant, arm.url, options)
+        plant.Finalize()
+        loaded.check_finalized(plant)
+        frame_E = plant.GetFrameByName(loaded.ee_frame, loaded.model)
+        description = from_plant(plant, frame_E, arm.name)
+        _ARMS[key] = LoadedModel(arm=arm, plant=plant, loaded=loaded, frame_E=frame_E,
+                                 kinematics=BatchKinematics(description),
+                                 limits=JointLimits.from_plant(plant))
+    return _ARMS[key]
+
+
+def start_poses(model: LoadedModel, configs) -> np.ndarray:
+    """q(0) of every run (N, n), as the diagram resolves it: the configured or registered
+    start (:func:`qfb_drake.robot.joint_positions.configured_q0`), else the start-pose search
+    (one per distinct ``q0``)."""
+    from qfb_drake.task.start_pose import start_pose_for
+
+    found: dict = {}
+    rows = []
+    for c in configs:
+        key = repr(c.q0)
+        if key not in found:
+            q0 = configured_q0(model.plant, c.q0, model.arm, model.loaded)
+            found[key] = q0 if q0 is not None else np.asarray(
+                start_pose_for(c, model.plant, model.frame_E), dtype=float)
+        rows.append(found[key])
+    return np.array(rows, dtype=float)
+
+
+def inverse_settings(config) -> InverseSettings:
+    """As :func:`qfb_drake.run.diagram.inverse_settings`."""
+    return InverseSettings(damped=config.inverse == InverseKind.DAMPED,
+                           singular_tolerance=config.singular_tolerance,
+                           damping_threshold=config.damping_threshold, damping_max=config.damping_max)
+
+
+class ArmRuns:
+    """N runs of one arm: joint positions ``q`` and rates ``v`` (N, n)."""
+
+    def __init__(self, configs: list):
+        first = configs[0]
+        self.model = model = arm_model(first)
+        self.kinematics = model.kinematics
+        self.num_joints = n = model.kinematics.num_joints
+        self.joint_names = tuple(model.loaded.joint_names)
+        self.loading_warnings = tuple(model.loaded.summary.warnings)
+        self.acceleration = first.law == Law.ACCELERATION
+        self.hc = first.control_period
+        self.settings = inverse_settings(first)
+        self.gains = BatchGains.of(configs, n)
+        self.health_inputs = health_inputs(configs, model.limits)
+        self.ranges = None
+        if not self.acceleration and first.nullspace_gain > 0.0 and n > 6:
+            plant = model.plant
+            self.ranges = JointRanges(np.asarray(plant.GetPositionLowerLimits()),
+                                      np.asarray(plant.GetPositionUpperLimits()))
+        self.check_crossing = not self.settings.damped and n == 6
+        self.q = start_poses(model, configs)
+        self.v = np.zeros_like(self.q) if self.acceleration else None  # rate: the held command
+        start = self.kinematics.evaluate(self.q)
+        tasks = [place_task(_pose(start, j), c) for j, c in enumerate(configs)]
+        self.q_WD, self.circle = task_components(tasks)
+        c0 = tasks[0].circle
+        self._circle_args = (c0.radius, c0.speed / c0.radius, c0.start_phase)
+        self.initial_failures = {}
+        if self.acceleration and not first.start_at_rest:  # J⁺ V_d(0), as simulate's initialize
+            inverse = BatchInverse(start.J, self.settings)
+            _, v_d, _ = self.desired(0.0)
+            zeros = np.zeros(len(configs))
+            self.v = inverse.solve(np.array([zeros, zeros, zeros, *(zeros + x for x in v_d)]))
+            self.initial_failures = inverse.failures
+        self._sample = self.telemetry = self.det_sign = None
+
+    def desired(self, t: float):
+        """``(p_d, ṗ_d, p̈_d)`` of every run at ``t`` (3-tuples of components)."""
+        return circle_components(self.circle, *self._circle_args, t)
+
+    def measure(self):
+        """``(q_WE, p_WE, failures)`` of every run: one kinematics evaluation (kept for
+        :meth:`law`), Shepperd's quaternion (w ≥ 0), none failing here."""
+        self._sample = s = self.kinematics.evaluate(self.q, self.v if self.acceleration else None)
+        return from_rotation_matrix_components(s.R_WE), s.p_WE_W, {}
+
+    def law(self, t, V_d, A_d, e0, e_p, deta, det_before, alive):
+        """The joint command (N, n), the scalar K0 applied, the failures (run → message) and
+        the tick's inverse, as the fused law computes them."""
+        s = self._sample
+        inverse = BatchInverse(s.J, self.settings)
+        failures = inverse.failures
+        if self.check_crossing:
+            for j in np.flatnonzero(crossed_singularity(det_before, inverse.det_sign) & alive):
+                failures.setdefault(int(j), _crossing_message(det_before[j], inverse, j, t))
+        V_d = _as_arrays(V_d, len(self.q))
+        if self.acceleration:
+            k0_now = laws.k0_used(self.gains, deta)
+            command = laws.acceleration_command(inverse, _as_arrays(A_d, len(self.q)), s.V_WE_W, V_d,
+                                                e0, e_p, deta, s.AsBias_WE_W, self.gains, self.v)
+            self.telemetry = inverse.telemetry(s.V_WE_W)
+        else:
+            k0_now = self.gains.K0[0]
+            command = laws.rate_command(inverse, V_d, e0, e_p, self.gains, self.q, self.ranges)
+            if self.v is None:
+                self.v = command  # the held command at t = 0 (simulate's hold_current_command)
+            self.telemetry = inverse.telemetry(np.einsum("nij,nj->in", s.J, command))
+        self.det_sign = inverse.det_sign
+        return command, k0_now, failures
+
+    def step(self, command, alive) -> None:
+        """The exact step of every live run over the held period."""
+        h, keep = self.hc, alive[:, None]
+        if self.acceleration:
+            q = self.q + self.v * h + command * (0.5 * h * h)
+            self.v = np.where(keep, self.v + command * h, self.v)
+        else:
+            q = self.q + command * h
+            self.v = np.where(keep, command, self.v)  # the held command the servo state shows
+        self.q = np.where(keep, q, self.q)
+
+    def signals(self) -> dict:
+        """The state's logged columns (``q_<joint>``, ``v_<joint>``), the measured twist."""
+        out = {f"q_{name}": self.q[:, i] for i, name in enumerate(self.joint_names)}
+        out.update({f"v_{name}": self.v[:, i] for i, name in enumerate(self.joint_names)})
+        if self.acceleration:
+            V = self._sample.V_WE_W
+            out.update(w_WE_W=tuple(V[:3]), v_WE_W=tuple(V[3:]))
+        return out
+
+
+def _as_arrays(V, n: int) -> tuple:
+    """A twist's components as arrays over the n runs (the laws stack them into (6, n))."""
+    zeros = np.zeros(n)
+    return tuple(x if isinstance(x, np.ndarray) and x.shape == (n,) else zeros + x for x in V)
+
+
+def _pose(sample, j: int) -> RigidTransform:
+    R = np.array([x[j] for x in sample.R_WE]).reshape(3, 3)
+    return RigidTransform(RotationMatrix(R), np.array([x[j] for x in sample.p_WE_W]))
+
+
+def _crossing_message(det_before: float, inverse: BatchInverse, j: int, t: float) -> str:
+    """The text of the fused law's error for run ``j`` (:func:`qfb_drake.systems.resolved_motion.check_crossing`)."""
+    try:
+        check_crossing(det_before, SimpleNamespace(det_sign=inverse.det_sign[j],
+                                                   sigma_ratio=float(inverse.sigma_ratio[j])), t)
+    except SingularJacobianError as e:
+        return str(e)
+    raise AssertionError("det J did not change sign")
+
+
+__all__ = ["ArmRuns", "LoadedModel", "arm_model", "start_poses"]
