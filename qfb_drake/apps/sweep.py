@@ -98,6 +98,8 @@ def _print_status(state: dict) -> None:
           f"{state['failed']}, running {state['running']}, not done {state['pending']}")
     for reason, count in state["failure_reasons"]:
         print(f"  failed ×{count}: {reason}")
+    for case, why in state.get("diagram_cases", {}).items():
+        print(f"  through the diagram: {case}: {why}")
     if state["writer"] and state["writer_alive"] is False:
         print(f"  (the last writer, pid {state['writer']['pid']}, is gone: rerun `qfb sweep run` to resume)")
 

@@ -168,15 +168,19 @@ class ArmRuns:
         self.det_sign = inverse.det_sign
         return command, k0_now, failures
 
-    def step(self, command, alive) -> None:
-        """The exact step of every live run over the held period."""
+    def update(self, command, alive) -> None:
+        """The discrete update at a tick: the rate law's servos take the new held command."""
+        if not self.acceleration:
+            self.v = np.where(alive[:, None], command, self.v)
+
+    def integrate(self, command, alive) -> None:
+        """The exact motion of every live run over the held period."""
         h, keep = self.hc, alive[:, None]
         if self.acceleration:
             q = self.q + self.v * h + command * (0.5 * h * h)
             self.v = np.where(keep, self.v + command * h, self.v)
         else:
             q = self.q + command * h
-            self.v = np.where(keep, command, self.v)  # the held command the servo state shows
         self.q = np.where(keep, q, self.q)
 
     def signals(self) -> dict:

@@ -71,8 +71,9 @@ class FreeHandRuns:
             command = f.rate_twist(V_d, e0, e_p, g.K0, g.Kp)
         return command, k0_now, {}
 
-    def step(self, command, alive) -> None:
-        """The exact step of every run over the held period (stopped runs keep their state)."""
+    def update(self, command, alive) -> None:
+        """The discrete update at a tick: the exact step of every live run over the held period
+        (the diagram's FreeHand state is discrete)."""
         hold = lambda new, old: tuple(np.where(alive, a, b) for a, b in zip(new, old))  # noqa: E731
         if self.acceleration:
             q, p, w, v = acceleration_step(self.q, self.p, self.w, self.v, command[:3], command[3:], self.hc)
@@ -80,6 +81,9 @@ class FreeHandRuns:
         else:
             q, p = rate_step(self.q, self.p, command[:3], command[3:], self.hc)
         self.q, self.p = hold(q, self.q), hold(p, self.p)
+
+    def integrate(self, command, alive) -> None:
+        """Nothing moves between the ticks (the step was the update)."""
 
     def signals(self) -> dict:
         """The state's logged columns (as the diagram names them)."""

@@ -25,10 +25,13 @@ upper), any other ``BaseException`` but ``KeyboardInterrupt`` — is caught in t
 (:func:`run_task`) and becomes a ``failed`` record with the reason, so it never ends the
 process or kills a Dask worker.
 
-Executors (the spec's ``executor``): ``diagram`` runs :func:`qfb_drake.run.simulate.simulate` per
-run (any arm, law, joint level, kinematics; the diagram is built anew for each run);
-``batch`` advances all the runs of a task together with :mod:`qfb_drake.sweep.batch` (the free
-hand); ``auto`` takes ``batch`` when the batch stepper supports the spec.
+Executors, chosen per case (:func:`plan_executors`; the spec's ``executor``): ``diagram`` runs
+:func:`qfb_drake.run.simulate.simulate` per run (any arm, law, joint level, kinematics; one
+diagram per structure and process, reconfigured per run); ``batch`` advances all the runs of a
+task together with :mod:`qfb_drake.sweep.batch` (the free hand, and serial revolute arms at the
+kinematic joint level); ``auto`` (the default) takes ``batch`` for every case it can take and
+says which cases go through the diagram and why (stderr, and ``diagram_cases`` in the returned
+status); ``diagram`` or ``batch`` force one path.
 """
 
 from __future__ import annotations
@@ -50,19 +53,34 @@ CRASH_INDEX_ENV = "QFB_SWEEP_TEST_CRASH_INDEX"
 _SPECS: dict[str, SweepSpec] = {}  # per worker process: parsed specs by digest
 
 
-def resolve_executor(spec: SweepSpec) -> str:
-    """``diagram`` or ``batch`` for the spec (``auto``: batch where it is supported)."""
-    if spec.executor != "auto":
-        if spec.executor == "batch":
-            from qfb_drake.sweep import batch
+def plan_executors(spec: SweepSpec) -> tuple[list[str], dict[int, str]]:
+    """``(executor of each case, {case: why it goes through the diagram})``. ``auto``: the
+    batch stepper for every case it can take (:func:`qfb_drake.sweep.batch_scope.case_unsupported`),
+    the diagram for the others; ``diagram``: every case through the diagram; ``batch``: every
+    case through the batch stepper, ValueError naming a case it cannot take."""
+    from qfb_drake.sweep.batch_scope import case_unsupported
 
-            reason = batch.unsupported(spec)
-            if reason:
-                raise ValueError(f"sweep spec: executor 'batch' cannot run this spec: {reason}")
-        return spec.executor
-    from qfb_drake.sweep import batch
+    if spec.executor == "diagram":
+        return ["diagram"] * spec.n_cases, {c: "the spec asks for executor: diagram" for c in range(spec.n_cases)}
+    executors, reasons = [], {}
+    for case in range(spec.n_cases):
+        reason = case_unsupported(spec, case)
+        if reason and spec.executor == "batch":
+            raise ValueError(f"sweep spec: executor 'batch' cannot run this spec: case {case} "
+                             f"({spec.case_label(case)}): {reason}")
+        executors.append("diagram" if reason else "batch")
+        if reason:
+            reasons[case] = reason
+    return executors, reasons
 
-    return "diagram" if batch.unsupported(spec) else "batch"
+
+def describe_plan(spec: SweepSpec, executors: list[str], reasons: dict[int, str]) -> list[str]:
+    """One line per case that goes through the diagram, with why (and one for the batched)."""
+    batched = executors.count("batch")
+    lines = [f"sweep: {batched} of {spec.n_cases} case(s) through the batch stepper"]
+    lines += [f"sweep: case {case} ({spec.case_label(case)}): {spec.draws} run(s) through the diagram: {why}"
+              for case, why in reasons.items()]
+    return lines
 
 
 def default_chunk(spec: SweepSpec, executor: str) -> int:
@@ -91,16 +109,16 @@ def run_diagram(spec: SweepSpec, index: int) -> dict:
     from qfb_drake.run.simulate import simulate
     from qfb_drake.sweep.metrics import measure
 
+    start = time.perf_counter()  # wall_s: the run's whole cost (its configuration read and checked too)
     record = base_record(spec, index)
     try:
         config = spec.config(index)
-        start = time.perf_counter()
         result = simulate(config, built=built_diagram_for(config))
-        wall = time.perf_counter() - start
         metrics = measure(result.t, result["deta"], result["h"], result["switch_count"],
                           quaternion_columns(result), result.completed, spec.tolerance_deg)
         record.update(status="done", completed=result.completed, message=result.message,
-                      wall_s=wall, executor="diagram", **health_columns(result.health), **metrics)
+                      executor="diagram", **health_columns(result.health), **metrics)
+        record["wall_s"] = time.perf_counter() - start
     except KeyboardInterrupt:
         raise
     except BaseException as e:  # noqa: BLE001 - anything a run raises (SystemExit included) fails it
@@ -164,19 +182,22 @@ class _Progress:
         sys.stderr.flush()
 
 
-def make_tasks(spec: SweepSpec, indices, executor: str):
-    """The runs ``indices`` (any iterable, read once) cut into tasks of ``default_chunk`` runs,
-    yielded as they fill: for the diagram consecutive indices, for the batch stepper runs of one
-    case (one array over runs per tick; at most one unfilled task per case is held)."""
-    size = default_chunk(spec, executor)
-    filling: dict[int, list[int]] = {}
+def make_tasks(spec: SweepSpec, indices, executors: list[str]):
+    """The runs ``indices`` (any iterable, read once) cut into ``(runs, executor)`` tasks of
+    ``default_chunk`` runs, yielded as they fill: runs of one case for the batch stepper (one
+    array over runs per tick; at most one unfilled task per case is held), consecutive runs of
+    the diagram's cases for the diagram."""
+    filling: dict = {}
     for i in indices:
-        key = spec.locate(i)[0] if executor == "batch" else 0
+        case = spec.locate(i)[0]
+        executor = executors[case]
+        key = case if executor == "batch" else "diagram"
         task = filling.setdefault(key, [])
         task.append(i)
-        if len(task) == size:
-            yield filling.pop(key)
-    yield from filling.values()
+        if len(task) == default_chunk(spec, executor):
+            yield filling.pop(key), executor
+    for key, task in filling.items():
+        yield task, ("diagram" if key == "diagram" else "batch")
 
 
 def window(threads: int) -> int:
@@ -196,29 +217,33 @@ def run_sweep(spec: SweepSpec, store_path, workers: int = 0, scheduler: str | No
 
     if workers < 0:
         raise ValueError(f"--workers must be >= 0; got {workers}")
-    executor = resolve_executor(spec)
+    executors, reasons = plan_executors(spec)
+    if progress:
+        sys.stderr.write("\n".join(describe_plan(spec, executors, reasons)) + "\n")
     with open_store(store_path, spec) as store:
         count = store.pending_count()
         report = _Progress(count, spec.n_runs - count, progress)
         if count:
-            tasks = make_tasks(spec, store.pending(), executor)
+            tasks = make_tasks(spec, store.pending(), executors)
             if client is None and scheduler is None and workers == 0:
-                _run_here(spec, tasks, executor, store, report)
+                _run_here(spec, tasks, store, report)
             else:
-                _run_dask(spec, tasks, executor, store, report, workers, scheduler, client)
+                _run_dask(spec, tasks, store, report, workers, scheduler, client)
         store.finish()
-    return status(store_path)
+    state = status(store_path)
+    state["diagram_cases"] = {spec.case_label(case): why for case, why in reasons.items()}
+    return state
 
 
-def _run_here(spec, tasks, executor, store, report) -> None:
-    for task in tasks:
+def _run_here(spec, tasks, store, report) -> None:
+    for task, executor in tasks:
         records = run_task(spec.source, task, executor)
         for k, record in enumerate(records):
             store.write(record, running=len(records) - k - 1)
             report.update(record)
 
 
-def _run_dask(spec, tasks, executor, store, report, workers, scheduler, client) -> None:
+def _run_dask(spec, tasks, store, report, workers, scheduler, client) -> None:
     from dask.distributed import Client, LocalCluster
 
     cluster = own_client = None
@@ -231,7 +256,7 @@ def _run_dask(spec, tasks, executor, store, report, workers, scheduler, client) 
                                        dashboard_address=None)
                 own_client = Client(cluster)
             client = own_client
-        _stream(client, spec, tasks, executor, store, report)
+        _stream(client, spec, tasks, store, report)
     finally:
         if own_client is not None:
             own_client.close()
@@ -239,12 +264,12 @@ def _run_dask(spec, tasks, executor, store, report, workers, scheduler, client) 
             cluster.close()
 
 
-def _stream(client, spec, tasks, executor, store, report) -> None:
+def _stream(client, spec, tasks, store, report) -> None:
     """Submit ``tasks`` (a generator) keeping at most :func:`window` of them on the cluster,
     write each result as it returns, top up; on the way out (an interrupt) cancel the rest."""
     from dask.distributed import as_completed
 
-    prefix = f"qfb-sweep-{spec.digest()[:10]}-{executor}"
+    prefix = f"qfb-sweep-{spec.digest()[:10]}"
     futures: dict = {}
     finished = as_completed()
     threads, asked = 0, -math.inf
@@ -254,11 +279,12 @@ def _stream(client, spec, tasks, executor, store, report) -> None:
         if time.monotonic() - asked > 5.0:  # worker threads (a cluster may grow or shrink)
             threads, asked = sum(client.nthreads().values()), time.monotonic()
         while len(futures) < window(threads):
-            task = next(tasks, None)
-            if task is None:
+            item = next(tasks, None)
+            if item is None:
                 return
+            task, executor = item
             future = client.submit(run_task, spec.source, task, executor, pure=False,
-                                   key=f"{prefix}-{task[0]}-{len(task)}-{time.time_ns()}")
+                                   key=f"{prefix}-{executor}-{task[0]}-{len(task)}-{time.time_ns()}")
             futures[future] = task
             finished.add(future)
 

@@ -18,8 +18,9 @@ before the updates at t_k, and every update at t_k reads that same state), for a
 4. the health signals of the tick (‖e_p‖, φ, and for an arm q, v and the inverse's telemetry),
    folded in chunks by the diagram's own :func:`qfb_drake.run.health_signals.fold_health`;
 5. the logged sample, if t_k is a log time;
-6. the sign memory update (:func:`~qfb_drake.core.formulas.sign_memory_update`), the sign of
-   det J kept for the next tick, and the exact step of every live run over the held period.
+6. the discrete updates: the sign memory (:func:`~qfb_drake.core.formulas.sign_memory_update`),
+   the sign of det J kept for the next tick, the held command (the free hand's exact step);
+   then the exact motion of every live arm run over the held period.
 
 These are the functions the diagram's systems call, so the batch's logs equal the diagram's to
 rounding (tests/test_sweep_batch.py, tests/test_batch_arm.py) and each run gets the diagram's
@@ -32,6 +33,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -159,12 +161,15 @@ class _Loop:
         self.hc = first.control_period
         self.ticks = int(round(first.duration / self.hc))
         self.stride = int(round(first.log_period / self.hc))
-        self.n_samples = self.ticks // self.stride + 1
+        # Drake's log times i × log_period, up to the duration (the simulation's end)
+        t_log = np.arange(self.ticks // self.stride + 1) * first.log_period
+        self.t_log = t_log[t_log <= first.duration]
+        self.n_samples = len(self.t_log)
         self.memory = needs_sign_memory(self.policy, False)
         self.hysteresis = per_run([c.hysteresis for c in configs])
         self.stops = _Stops(self.n, first.duration, self.hc, self.stride)
         self.health = _Health(runs, self.n)
-        self.logs, self.t_log = {}, np.arange(self.n_samples) * (self.stride * self.hc)
+        self.logs = {}
         self.zeros = np.zeros(self.n)
         q0, _, _ = runs.measure()
         self.memory_q = _canonical(q0)
@@ -179,36 +184,45 @@ class _Loop:
                 self.tick(k)
         self.health.fold()
 
-    def tick(self, k: int) -> None:
-        runs, stops, t = self.runs, self.stops, k * self.hc
+    def evaluate(self, t: float) -> SimpleNamespace:
+        """Steps 1–3 of the module docstring at time ``t`` on the current state and memory."""
+        runs = self.runs
         q_raw, p, failures = runs.measure()
         q = f.nearest_sign(q_raw, self.memory_q) if self.memory else _canonical(q_raw)
         deta, dq_D, dq_W, sign = f.signed_error(self.policy, runs.q_WD, q, self.h)
-        h = self.h if self.memory else sign
         e0 = f.feedback(self.form, deta, dq_W)
         p_d, v_d, a_d = runs.desired(t)
         e_p = f.position_error(p, p_d)
         V_d, A_d = (0.0, 0.0, 0.0, *v_d), (0.0, 0.0, 0.0, *a_d)
-        command, k0_now, law_failures = runs.law(t, V_d, A_d, e0, e_p, deta, self.det_before, stops.alive)
-        stops.stop(failures, k)
-        stops.stop(law_failures, k)
-        phi = f.error_angle(deta, dq_D)
-        self.health.add(t, e_p, phi, stops.alive.copy(), runs)
-        if k % self.stride == 0:
-            self.log(k // self.stride, dict(
-                deta=deta, dq_D=dq_D, dq_W=dq_W, e0_W=e0, phi=phi, V=f.lyapunov_function(deta), h=h,
-                switch_count=self.switches if self.memory else 0.0, q_WE=q, q_WD=runs.q_WD, e_p=e_p,
-                p_WE=p, K0_used=k0_now, K0=self.K0(k0_now), w_WD_W=V_d[:3], v_WD_W=V_d[3:],
-                **(dict(zip(TELEMETRY, runs.telemetry)) if runs.num_joints else {}), **runs.signals()))
+        command, k0_now, law_failures = runs.law(t, V_d, A_d, e0, e_p, deta, self.det_before, self.stops.alive)
+        return SimpleNamespace(q=q, p=p, deta=deta, dq_D=dq_D, dq_W=dq_W, sign=sign, e0=e0, e_p=e_p, V_d=V_d,
+                               command=command, k0_now=k0_now, failures={**law_failures, **failures},
+                               phi=f.error_angle(deta, dq_D), h=self.h if self.memory else sign)
+
+    def tick(self, k: int) -> None:
+        """One control tick (module docstring). A log time that Drake's arithmetic puts just
+        after the tick (i × log_period > k × control_period by an ulp) sees the state after
+        the tick's discrete updates, as the diagram's log does."""
+        runs, stops, t = self.runs, self.stops, k * self.hc
+        now = self.evaluate(t)
+        stops.stop(now.failures, k)
+        self.health.add(t, now.e_p, now.phi, stops.alive.copy(), runs)
+        row = k // self.stride if k % self.stride == 0 and k // self.stride < self.n_samples else None
+        late = row is not None and self.t_log[row] > t
+        if row is not None and not late:
+            self.log(row, now)
         if k == self.ticks:
             return
         if self.memory:
-            self.h, self.switches = f.sign_memory_update(self.policy, self.hysteresis, sign * deta,
+            self.h, self.switches = f.sign_memory_update(self.policy, self.hysteresis, now.sign * now.deta,
                                                          self.h, self.switches)
-            self.memory_q = q
+            self.memory_q = now.q
         if runs.num_joints:
             self.det_before = np.where(stops.alive, runs.det_sign, self.det_before)
-        runs.step(command, stops.alive)
+        runs.update(now.command, stops.alive)
+        if late:
+            self.log(row, self.evaluate(self.t_log[row]))
+        runs.integrate(now.command, stops.alive)
 
     def K0(self, k0_now) -> tuple:
         """The 3×3 gain applied to e0, row-major (the diagram's ``K0_used`` port)."""
@@ -216,9 +230,15 @@ class _Loop:
             return tuple(k0_now if i in (0, 4, 8) else 0.0 for i in range(9))
         return self.runs.gains.K0
 
-    def log(self, row: int, signals: dict) -> None:
+    def log(self, row: int, ev: SimpleNamespace) -> None:
+        runs = self.runs
+        signals = dict(
+            deta=ev.deta, dq_D=ev.dq_D, dq_W=ev.dq_W, e0_W=ev.e0, phi=ev.phi, V=f.lyapunov_function(ev.deta),
+            h=ev.h, switch_count=self.switches if self.memory else 0.0, q_WE=ev.q, q_WD=runs.q_WD,
+            e_p=ev.e_p, p_WE=ev.p, K0_used=ev.k0_now, K0=self.K0(ev.k0_now), w_WD_W=ev.V_d[:3],
+            v_WD_W=ev.V_d[3:], **(dict(zip(TELEMETRY, runs.telemetry)) if runs.num_joints else {}),
+            **runs.signals())
         _write_log(self.logs, self.keep, row, self.n_samples, self.n, signals)
-
 
 def _canonical(q) -> tuple:
     """``q`` with w ≥ 0 (Shepperd's choice; the arm's measurement already is)."""
