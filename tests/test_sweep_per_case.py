@@ -44,7 +44,7 @@ def test_auto_batches_every_case_it_can_and_says_why_not_for_the_rest(tmp_path, 
         for key in ("total_rotation_deg", "final_angle_deg", "deta0"):
             assert a[key] == pytest.approx(b[key], abs=1e-9), (a["idx"], key)
         ha, hb = json.loads(a["health"]), json.loads(b["health"])
-        assert ha["peak_speeds"] == pytest.approx(hb["peak_speeds"], rel=1e-9) if ha["peak_speeds"] != "[]" else True
+        assert json.loads(ha["peak_speeds"]) == pytest.approx(json.loads(hb["peak_speeds"]), rel=1e-9)
 
 
 def test_a_spec_forcing_the_batch_stepper_names_the_case_it_cannot_take(tmp_path):

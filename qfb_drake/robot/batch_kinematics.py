@@ -8,7 +8,8 @@ q_i about the line (u_i, r_i). That walk is the same for every state, so it is w
 does): a 3 × 3 rotation is 9 arrays, a vector 3. Every entry of ``Rot(u, θ)`` is
 ``α + β cos θ + γ sin θ`` with constants α = u_i u_j, β = δ_ij − u_i u_j, γ = −ε_ijk u_k
 fixed by the axis, and terms with a zero constant are never formed: a joint about a coordinate
-axis costs a quarter of a general one. Then, as in :func:`qfb_drake.robot.zero_reference.evaluate`:
+axis costs a quarter of a general one. The walk is written out once per arm as straight-line
+Python (no per-tick bookkeeping of which terms vanish). Then, as in :func:`qfb_drake.robot.zero_reference.evaluate`:
 
 * current axes ``u'_i = R_1⋯R_{i−1} u_i``, points ``r'_{i+1} = r'_i + R_1⋯R_i (r_{i+1} − r_i)``;
 * ``R_WE = R_1⋯R_n [n, a × n, a]``, ``p_WE = r'_n + R_1⋯R_n (p − r_n)``;
@@ -29,26 +30,49 @@ import numpy as np
 
 from qfb_drake.robot.zero_reference import ZeroReferenceDescription, from_plant
 
-_ZERO = 0.0
+class _Program:
+    """Straight-line Python for one arm's product of exponentials, written once (a compiled
+    function per arm): each value is a float constant or the name of a temporary, and a
+    product with the constant 0 or 1, or a sum with 0, emits nothing."""
 
+    def __init__(self):
+        self.lines: list[str] = []
 
-def _mul(a, b):
-    """``a b`` where either may be the exact constant 0.0 or 1.0 (then nothing is computed)."""
-    if isinstance(a, float):
-        return _ZERO if a == 0.0 else (b if a == 1.0 else a * b)
-    if isinstance(b, float):
-        return _ZERO if b == 0.0 else (a if b == 1.0 else a * b)
-    return a * b
+    def _emit(self, expression: str) -> str:
+        name = f"t{len(self.lines)}"
+        self.lines.append(f"    {name} = {expression}")
+        return name
 
+    def mul(self, a, b):
+        if isinstance(a, float) and isinstance(b, float):
+            return a * b
+        if isinstance(b, float):
+            a, b = b, a
+        if isinstance(a, float):
+            if a == 0.0:
+                return 0.0
+            return b if a == 1.0 else self._emit(f"{a!r} * {b}")
+        return self._emit(f"{a} * {b}")
 
-def _sum(*terms):
-    """The sum of ``terms``, skipping exact zeros (0.0 if all are)."""
-    out = _ZERO
-    for x in terms:
-        if isinstance(x, float) and x == 0.0:
-            continue
-        out = x if (isinstance(out, float) and out == 0.0) else out + x
-    return out
+    def add(self, *terms):
+        constant = sum(t for t in terms if isinstance(t, float))
+        names = [t for t in terms if not isinstance(t, float)]
+        if not names:
+            return constant
+        if constant == 0.0 and len(names) == 1:
+            return names[0]
+        return self._emit(" + ".join(names + ([repr(constant)] if constant != 0.0 else [])))
+
+    def matmul(self, A, B):
+        """3 × 3 product of 9-tuples of values."""
+        return tuple(self.add(*(self.mul(A[3 * i + j], B[3 * j + k]) for j in range(3)))
+                     for i in range(3) for k in range(3))
+
+    def matvec(self, A, v):
+        return tuple(self.add(*(self.mul(A[3 * i + j], v[j]) for j in range(3))) for i in range(3))
+
+    def assign(self, target: str, value) -> None:
+        self.lines.append(f"    {target} = {value!r}" if isinstance(value, float) else f"    {target} = {value}")
 
 
 def _rodrigues_constants(u) -> tuple:
@@ -65,27 +89,29 @@ def _rodrigues_constants(u) -> tuple:
     return tuple(out)
 
 
-def _entry(constants, c, s):
-    alpha, beta, gamma = constants
-    return _sum(alpha, _mul(beta, c), _mul(gamma, s))
-
-
-def _matmul(A, B):
-    """3 × 3 product of 9-tuples of components."""
-    return tuple(_sum(_mul(A[3 * i], B[k]), _mul(A[3 * i + 1], B[3 + k]), _mul(A[3 * i + 2], B[6 + k]))
-                 for i in range(3) for k in range(3))
-
-
-def _matvec(A, v):
-    return tuple(_sum(_mul(A[3 * i], v[0]), _mul(A[3 * i + 1], v[1]), _mul(A[3 * i + 2], v[2]))
-                 for i in range(3))
-
-
-def _const(v) -> tuple:
-    return tuple(float(x) for x in v)
-
-
-_IDENTITY = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+def _chain_function(description: ZeroReferenceDescription):
+    """``chain(c, s, U, P) -> (R_WE, p_WE)``: the walk of the module docstring for one arm,
+    written out (``c``, ``s``: cos and sin of q, (n, N); fills the axes U and points P)."""
+    program = _Program()
+    const = lambda v: tuple(float(x) for x in v)  # noqa: E731
+    R, point = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0), const(description.points[0])
+    steps = np.diff(np.vstack((description.points, description.hand_point)), axis=0)
+    for i, u in enumerate(description.axes):
+        for a, x in enumerate(program.matvec(R, const(u))):
+            program.assign(f"U[{a}, {i}]", x)
+        for a in range(3):
+            program.assign(f"P[{a}, {i}]", point[a])
+        rotation = tuple(program.add(alpha, program.mul(beta, f"c[{i}]"), program.mul(gamma, f"s[{i}]"))
+                         for alpha, beta, gamma in _rodrigues_constants(u))
+        R = program.matmul(R, rotation)
+        point = tuple(program.add(p, d) for p, d in zip(point, program.matvec(R, const(steps[i]))))
+    R_WE = program.matmul(R, const(description.R_WE0.ravel()))
+    show = lambda v: repr(v) if isinstance(v, float) else v  # noqa: E731
+    source = "\n".join(["def chain(c, s, U, P):", *program.lines,
+                         f"    return ({', '.join(map(show, R_WE))}), ({', '.join(map(show, point))})"])
+    namespace: dict = {}
+    exec(compile(source, f"<chain of {description.name or 'arm'}>", "exec"), namespace)  # our own text
+    return namespace["chain"], len(program.lines)
 
 
 @dataclass
@@ -105,31 +131,17 @@ class BatchKinematics:
 
     def __init__(self, description: ZeroReferenceDescription):
         self.description = description
-        self.num_joints = n = description.num_joints
-        self._rotations = tuple(_rodrigues_constants(u) for u in description.axes)
-        self._axes = tuple(_const(u) for u in description.axes)
-        steps = np.diff(np.vstack((description.points, description.hand_point)), axis=0)
-        self._steps = tuple(_const(s) for s in steps)
-        self._first_point = _const(description.points[0])
-        self._R_WE0 = _const(description.R_WE0.ravel())
-        self._n = n
+        self.num_joints = description.num_joints
+        self._chain, self.operations = _chain_function(description)
 
     def evaluate(self, q: np.ndarray, v: np.ndarray | None = None) -> BatchSample:
         """The samples at joint positions ``q`` (N, n) (and velocities ``v`` (N, n))."""
         N, n = q.shape
-        cos, sin = np.cos(q.T), np.sin(q.T)  # (n, N): row i contiguous
-        R, point = _IDENTITY, self._first_point
         U, P = np.empty((3, n, N)), np.empty((3, n, N))
-        for i in range(n):
-            for a, x in enumerate(_matvec(R, self._axes[i])):
-                U[a, i] = x
-            for a in range(3):
-                P[a, i] = point[a]
-            R = _matmul(R, tuple(_entry(e, cos[i], sin[i]) for e in self._rotations[i]))
-            point = tuple(_sum(p, d) for p, d in zip(point, _matvec(R, self._steps[i])))
-        R_WE = tuple(np.broadcast_to(x, (N,)) if isinstance(x, float) else x
-                     for x in _matmul(R, self._R_WE0))
-        p = np.array([np.broadcast_to(x, (N,)) for x in point])  # (3, N)
+        R, point = self._chain(np.cos(q.T), np.sin(q.T), U, P)
+        full = lambda x: np.broadcast_to(x, (N,)) if isinstance(x, float) else x  # noqa: E731
+        R_WE = tuple(full(x) for x in R)
+        p = np.array([full(x) for x in point])  # (3, N)
         arm = p[:, None, :] - P  # p − r'_i, (3, n, N)
         J = np.empty((N, 6, n))
         J[:, :3, :] = U.transpose(2, 0, 1)

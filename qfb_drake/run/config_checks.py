@@ -196,6 +196,20 @@ def check_budget(config) -> None:
             f"{MAX_LOG_SAMPLES:.0e} samples (qfb_drake.run.config_checks.MAX_LOG_SAMPLES)")
 
 
+def validate_fields(config, names) -> None:
+    """:func:`validate` of the fields ``names`` alone (their own rules; the gains, ``q0``'s
+    angles among them): for a configuration that equals a validated one in every other field
+    (the runs of a batch, :mod:`qfb_drake.sweep.batch_setup`)."""
+    names = set(names)
+    for f in dataclasses.fields(config):
+        if f.name in names:
+            _check_field(f.name, f, getattr(config, f.name))
+    if names & set(GAINS):
+        _check_gains(config)
+    if "q0" in names:
+        _check_names(config)
+
+
 def validate(config) -> None:
     """Check every field that can be checked without the arm model; raise ValueError naming
     the field. Reads only."""

@@ -17,6 +17,7 @@ import numpy as np
 
 from qfb_drake.core.gains import gain_matrix
 from qfb_drake.run import config as cfg
+from qfb_drake.run.config_checks import validate_fields
 from qfb_drake.run.health_signals import HealthInputs
 from qfb_drake.run.reference import ClosedFormReference, fixed_axis_parameters
 
@@ -27,8 +28,15 @@ PER_RUN = ("offset_axis", "offset_angle_deg", "flip_desired_quaternion", "positi
 
 def gain_rows(configs, name: str):
     """A 3×3 gain of the runs as the 9-tuple of its row-major entries (floats if all equal)."""
-    K = np.array([gain_matrix(getattr(c, name) if name != "K0" else c.resolved_K0(), name).ravel()
-                  for c in configs])
+    matrices: dict = {}
+    rows = []
+    for c in configs:  # each distinct value converted (and checked) once
+        value = getattr(c, name) if name != "K0" else c.resolved_K0()
+        key = value_key(value)
+        if key not in matrices:
+            matrices[key] = gain_matrix(value, name).ravel()
+        rows.append(matrices[key])
+    K = np.array(rows)
     if np.all(K == K[0]):
         return tuple(float(k) for k in K[0])
     return tuple(K[:, i].copy() for i in range(9))
@@ -92,6 +100,17 @@ def health_inputs(configs: list, limits=None) -> HealthInputs:
     return HealthInputs(limits, first.health.min_sigma_ratio, reference if closed.any() else None, closed)
 
 
+def value_key(value):
+    """A hashable key of a field's value (arrays by their bytes: repr of an array is slow)."""
+    if isinstance(value, np.ndarray):
+        return (value.shape, value.tobytes())
+    if isinstance(value, (list, tuple)):
+        return tuple(value_key(v) for v in value)
+    if isinstance(value, dict):
+        return tuple(sorted((k, value_key(v)) for k, v in value.items()))
+    return value
+
+
 def _same(a, b) -> bool:
     if a is b:
         return True
@@ -103,20 +122,24 @@ def _same(a, b) -> bool:
 
 
 def check_shared(configs) -> None:
-    """Validate every configuration and check that they differ only in :data:`PER_RUN`
-    (field by field, no YAML round trip); ValueError names the first field that differs."""
+    """Validate the configurations and check that they differ only in :data:`PER_RUN` (field
+    by field, no YAML round trip); ValueError names the first field that differs. The first is
+    validated in full, then each distinct value of a per-run field once
+    (:func:`qfb_drake.run.config_checks.validate_fields`)."""
     first = configs[0]
     cfg.validate(first)
     names = [f.name for f in dataclasses.fields(first) if f.name not in PER_RUN]
+    seen = {name: {value_key(getattr(first, name))} for name in PER_RUN}
     for c in configs[1:]:
-        cfg.validate(c)
         for name in names:
             if not _same(getattr(c, name), getattr(first, name)):
                 raise ValueError(f"batch stepper: the runs of one batch may differ only in "
                                  f"{', '.join(PER_RUN)}; field '{name}' differs")
-
-
-
+        for name in PER_RUN:
+            key = value_key(getattr(c, name))
+            if key not in seen[name]:
+                validate_fields(c, (name,))
+                seen[name].add(key)
 
 __all__ = ["PER_RUN", "BatchGains", "check_shared", "gain_rows", "health_inputs", "per_run",
            "task_components"]
