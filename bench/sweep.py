@@ -180,7 +180,7 @@ def rate_loop(built, kinematics, ticks: int) -> np.ndarray:
     """Eq. 20 with ideal rate servos, one control tick per iteration, the same formula
     functions as the diagram's laws (qfb_drake.core.formulas, qfb_drake.core.laws). Returns q(T)."""
     config = built.config
-    gains = law_gains(config)
+    gains = law_gains(config, built.plant.num_velocities())
     settings = inverse_settings(config)
     path = built.trajectory._path  # the section-V circle the diagram follows
     q_WD = tuple(built.q_WD0.tolist())
