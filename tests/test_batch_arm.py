@@ -12,6 +12,7 @@ per tick, Drake's Integrator (or LinearSystem) under a ZeroOrderHold-like held c
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -152,3 +153,21 @@ def test_a_diverging_run_stops_alone_and_keeps_its_log():
     assert math.isclose(stop, batch.health[0].simulated_time)
     assert batch.health[0].ticks == round(stop / 1e-3)
     assert_same_run(batch, 1, simulate(configs[1]), "the run beside it")
+
+
+@pytest.mark.parametrize("law", ["rate", "acceleration"])
+def test_a_run_does_not_depend_on_the_batch_it_is_in(law):
+    """Bit for bit: a run alone, in a batch of 3 and in a batch of 7 (how a resumed sweep may cut
+    its tasks differently) logs the same numbers and gets the same health record."""
+    rng = np.random.default_rng(5)
+    configs = [SimulationConfig(arm="srs7", law=law, duration=0.1, offset_angle_deg=float(a),
+                                offset_axis=rng.normal(size=3).tolist(), nullspace_gain=1.0, nullspace_damping=1.0)
+               for a in rng.uniform(0.0, 180.0, 7)]
+    seven, three = simulate_batch(configs), simulate_batch(configs[2:5])
+    for j in range(2, 5):
+        alone = simulate_batch([configs[j]])
+        for name, column in alone.columns.items():
+            np.testing.assert_array_equal(seven.columns[name][:, j], column[:, 0], err_msg=name)
+            np.testing.assert_array_equal(three.columns[name][:, j - 2], column[:, 0], err_msg=name)
+        same = [json.dumps(h.to_dict(), sort_keys=True) for h in (seven.health[j], alone.health[0], three.health[j - 2])]
+        assert same[0] == same[1] == same[2]

@@ -157,6 +157,24 @@ class ResolvedInverse:
         return z - self.row_space.T.dot(self.row_space.dot(z))
 
 
+def stack_matvec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``A[r] @ x[r]`` for every run r: A (N, m, k), x (N, k) → (N, m), summed over k in order
+    0, 1, … element by element, so each run's numbers do not depend on the other runs of the
+    stack nor on N (a reduction of einsum or matmul may group the terms differently)."""
+    out = A[:, :, 0] * x[:, 0:1]
+    for j in range(1, A.shape[2]):
+        out = out + A[:, :, j] * x[:, j:j + 1]
+    return out
+
+
+def row_norms(x: np.ndarray) -> np.ndarray:
+    """‖x[r]‖ of every row of x (N, k), summed in order (as :func:`stack_matvec`)."""
+    total = x[:, 0] * x[:, 0]
+    for j in range(1, x.shape[1]):
+        total = total + x[:, j] * x[:, j]
+    return np.sqrt(total)
+
+
 class BatchInverse:
     """:class:`ResolvedInverse` of N runs at once, from one SVD of the stack J (N, 6, n): the
     same formulas on arrays over runs (σ's, λ² by :func:`damping`, ``J⁺ = Σ σᵢ/(σᵢ² + λ²) vᵢ
@@ -192,17 +210,16 @@ class BatchInverse:
     def telemetry(self, twist: np.ndarray) -> tuple:
         """:meth:`ResolvedInverse.telemetry` of every run for twists ``twist`` (6, N): six (N,)
         arrays in the order of :data:`TELEMETRY`."""
-        s = self._s
+        s, V = self._s, np.ascontiguousarray(np.asarray(twist).T)  # (N, 6)
         with np.errstate(divide="ignore", invalid="ignore"):
-            row = np.where(s > 0.0, np.einsum("nij,in->nj", self._U, twist) / s, 0.0)
-        return (self.sigma_min, self.sigma_max, self.damping, self.det_sign,
-                np.sqrt(np.einsum("in,in->n", twist, twist)), np.sqrt(np.einsum("nj,nj->n", row, row)))
+            row = np.where(s > 0.0, stack_matvec(self._U.transpose(0, 2, 1), V) / s, 0.0)
+        return (self.sigma_min, self.sigma_max, self.damping, self.det_sign, row_norms(V), row_norms(row))
 
     def solve(self, V: np.ndarray) -> np.ndarray:
         """``J⁺ V`` (N, n) for twists ``V`` (6, N); a run with a non-finite result is flagged
         in :attr:`failures`."""
         with np.errstate(invalid="ignore", over="ignore"):
-            x = np.einsum("nij,jn->ni", self.J_plus, V)
+            x = stack_matvec(self.J_plus, np.asarray(V).T)
         bad = ~np.isfinite(x).all(axis=1)
         for j in np.flatnonzero(bad):
             self.failures.setdefault(int(j), nonfinite_command_message(V[:, j]))
@@ -211,7 +228,7 @@ class BatchInverse:
     def project(self, z: np.ndarray) -> np.ndarray:
         """``N z = z − V_r V_rᵀ z`` for joint vectors ``z`` (N, n) (:meth:`ResolvedInverse.project`)."""
         Vr = self.row_space
-        return z - np.einsum("nki,nk->ni", Vr, np.einsum("nkj,nj->nk", Vr, z))
+        return z - stack_matvec(Vr.transpose(0, 2, 1), stack_matvec(Vr, z))
 
 
 def solve_resolved(J: np.ndarray, V, settings: InverseSettings) -> np.ndarray:

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from qfb_drake.core.inverse import stack_matvec
 from qfb_drake.robot.zero_reference import ZeroReferenceDescription, from_plant
 
 class _Program:
@@ -149,7 +150,7 @@ class BatchKinematics:
         sample = BatchSample(R_WE, tuple(p), J)
         if v is not None:
             vt = np.ascontiguousarray(v.T)  # (n, N)
-            sample.V_WE_W = np.einsum("nij,jn->in", J, vt)
+            sample.V_WE_W = stack_matvec(J, v).T
             sample.AsBias_WE_W = _bias(U, P, p, arm, vt)
         return sample
 
@@ -176,9 +177,17 @@ def _bias(U, P, p, arm, v):
     points_dot = v_origin_before + _cross(omega_before, P)
     p_dot = v_origin[:, -1] + _cross(omega[:, -1], p)
     axes_dot = _cross(omega_before, U)
-    angular = np.einsum("ajn,jn->an", axes_dot, v)
-    translational = np.einsum("ajn,jn->an", _cross(axes_dot, arm) + _cross(U, p_dot[:, None, :] - points_dot), v)
-    return np.concatenate((angular, translational))
+    translational = _cross(axes_dot, arm) + _cross(U, p_dot[:, None, :] - points_dot)
+    return np.concatenate((_joint_sum(axes_dot, v), _joint_sum(translational, v)))
+
+
+def _joint_sum(x, v):
+    """``Σ_i x[:, i] v_i`` (3, N), in joint order (element by element, as
+    :func:`qfb_drake.core.inverse.stack_matvec`)."""
+    out = x[:, 0] * v[0]
+    for i in range(1, x.shape[1]):
+        out = out + x[:, i] * v[i]
+    return out
 
 
 def from_arm(plant, frame_E, name: str = "") -> BatchKinematics:

@@ -5,7 +5,7 @@ sampled: ‖e_p‖ (eq. 2), the error angle φ, and for an arm the joint state [
 ``inverse_telemetry`` (σ_min, σ_max, λ², sign det J, ‖V‖, row-space speed;
 :data:`qfb_drake.core.inverse.TELEMETRY`) and, under computed torque, the commanded torque τ.
 In a diagram they reach one C++ ``VectorLogSink`` (:class:`qfb_drake.run.health_log.HealthLog`),
-so no Python runs per tick for them; the batch stepper (:mod:`qfb_drake.sweep.batch`) has them
+so no Python runs per tick for them; the batch stepper (:mod:`qfb_drake.sweep.stepper`) has them
 as arrays. Either way :func:`fold_health` turns a chunk of ticks (:class:`TickSignals`) and the
 peaks so far (:class:`HealthPeaks`) into the new peaks, vectorised over the ticks and over the
 runs of a batch (axis 1), and :func:`health_record` makes a run's

@@ -3,7 +3,9 @@
 * :mod:`~qfb_drake.sweep.spec` — the YAML spec (grids, cases, random draws) and its hash;
 * :mod:`~qfb_drake.sweep.store` — SQLite store (WAL, one transaction per run), CSV, arrays;
 * :mod:`~qfb_drake.sweep.execute` — in process, local Dask cluster or a running one;
-* :mod:`~qfb_drake.sweep.batch` — many free-hand runs per tick with numpy arrays over runs;
+* :mod:`~qfb_drake.sweep.batch` — runs through the batch stepper (:mod:`~qfb_drake.sweep.stepper`:
+  N runs of the free hand or of one arm at the kinematic level per tick, numpy arrays over runs;
+  what it can take: :mod:`~qfb_drake.sweep.batch_scope`);
 * :mod:`~qfb_drake.sweep.metrics`, :mod:`~qfb_drake.sweep.report` — per-run measurements,
   per-case tables and figures;
 * :mod:`~qfb_drake.apps.sweep` — ``qfb sweep run | status | export | report``.

@@ -32,7 +32,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from qfb_drake.core import laws
 from qfb_drake.core.choices import InverseKind, Law
 from qfb_drake.core.errors import SingularJacobianError
-from qfb_drake.core.inverse import BatchInverse, InverseSettings, JointRanges, crossed_singularity
+from qfb_drake.core.inverse import BatchInverse, InverseSettings, JointRanges, crossed_singularity, stack_matvec
 from qfb_drake.core.quaternion import from_rotation_matrix_components
 from qfb_drake.robot.arms import load_arm, resolve_arm
 from qfb_drake.robot.batch_kinematics import BatchKinematics
@@ -164,7 +164,7 @@ class ArmRuns:
             command = laws.rate_command(inverse, V_d, e0, e_p, self.gains, self.q, self.ranges)
             if self.v is None:
                 self.v = command  # the held command at t = 0 (simulate's hold_current_command)
-            self.telemetry = inverse.telemetry(np.einsum("nij,nj->in", s.J, command))
+            self.telemetry = inverse.telemetry(stack_matvec(s.J, command).T)
         self.det_sign = inverse.det_sign
         return command, k0_now, failures
 

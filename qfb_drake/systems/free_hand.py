@@ -45,7 +45,7 @@ Continuous control (``period = 0``): continuous state with ``ṗ = v``,
 ``q̇ = ½ (0, ω) ⊗ q`` (eq. 24 in W form), integrated by the simulator; q is normalised on output.
 
 The two steps are pure functions of components (each vector a tuple of floats, or of numpy
-arrays over runs, computed component-wise), so :mod:`qfb_drake.sweep.batch` advances many runs
+arrays over runs, computed component-wise), so :mod:`qfb_drake.sweep.stepper` advances many runs
 with the very same code.
 """
 
