@@ -114,22 +114,34 @@ def spec_data(arm: str, draws: int, seconds: float) -> dict:
             "random": {"initial_error": "uniform_so3"}}
 
 
-def overhead(arm: str, draws: int, seconds: float, step_us: float) -> dict:
-    """Per-run cost of run_batch and of run_sweep in process, against the stepping alone."""
+def overhead(arm: str, draws: int, seconds: float) -> dict:
+    """Per-run cost of the batch path of a sweep, phase by phase, timed in one pass: the
+    configurations made and checked, the batch's setup and health records, the stepping, the
+    store records, and the store writes (one transaction each)."""
+    from qfb_drake.sweep.batch import configs_of, groups, records_of
+    from qfb_drake.sweep.store import open_store
+
     spec = from_dict(spec_data(arm, draws, seconds))
-    run_batch(spec, [0, 1])  # warm
-    start = time.perf_counter()
-    records = run_batch(spec, list(range(spec.n_runs)))
-    batch_s = (time.perf_counter() - start) / spec.n_runs
-    with tempfile.TemporaryDirectory() as folder:
-        start = time.perf_counter()
-        run_sweep(spec, Path(folder) / "s.sqlite", progress=False)
-        sweep_s = (time.perf_counter() - start) / spec.n_runs
-    stepping_s = step_us * 1e-6 * round(seconds / TICK)
-    return {"runs": spec.n_runs, "seconds": seconds, "run_batch_s_per_run": batch_s,
-            "stepping_s_per_run": stepping_s, "outside_stepping_s_per_run": batch_s - stepping_s,
-            "run_sweep_s_per_run": sweep_s, "store_and_plan_s_per_run": sweep_s - batch_s,
-            "stored_wall_s_mean": float(np.mean([r["wall_s"] for r in records]))}
+    run_batch(spec, [0, 1])  # the arm loaded, warm
+    (members,) = groups(spec, range(spec.n_runs))
+    t0 = time.perf_counter()
+    batch = configs_of(members)
+    t1 = time.perf_counter()
+    result = simulate_batch(batch, keep=METRIC_COLUMNS)
+    t2 = time.perf_counter()
+    records = records_of(spec, members, result, 0.0)
+    t3 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as folder, open_store(Path(folder) / "s.sqlite", spec) as store:
+        for record in records.values():
+            store.write(record)
+        t4 = time.perf_counter()
+    n = spec.n_runs
+    per = lambda seconds_: seconds_ / n  # noqa: E731
+    return {"runs": n, "seconds": seconds, "configs_s_per_run": per(t1 - t0),
+            "setup_and_health_s_per_run": per(result.wall_time - result.stepping_time),
+            "stepping_s_per_run": per(result.stepping_time), "records_s_per_run": per(t3 - t2),
+            "store_write_s_per_run": per(t4 - t3),
+            "outside_stepping_fraction": 1.0 - result.stepping_time / (t4 - t0)}
 
 
 def dask_rates(arm: str, draws_per_worker: int, seconds: float) -> list:
@@ -186,8 +198,7 @@ def main(argv=None) -> int:
             us = stepping_us(chain, "rate", n, repeats, CHAIN12_Q0)
             out["joints"].append({"arm": "chain12", "N": n, "us_per_run_tick": us})
             print(f"chain12 rate N={n}: {us:.2f} us/run-tick", flush=True)
-    step = next(r["us_per_run_tick"] for r in out["per_run_tick"] if r["arm"] == "t3_776" and r["N"] == 100)
-    out["overhead_t3_776"] = overhead("t3_776", 100 if args.quick else 200, 1.0 if args.quick else 2.0, step)
+    out["overhead_t3_776"] = overhead("t3_776", 100 if args.quick else 200, 1.0 if args.quick else 2.0)
     print("overhead:", json.dumps(out["overhead_t3_776"]), flush=True)
     out["dask_t3_776"] = dask_rates("t3_776", 100 if args.quick else 200, 1.0 if args.quick else 2.0)
     import pydrake

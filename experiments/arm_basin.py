@@ -36,9 +36,10 @@ from qfb_drake.sweep import from_dict, read_columns, run_sweep
 from qfb_drake.sweep.batch_arm import arm_model
 
 ARMS = ("t3_776", "srs7")
-#: Eq. 20: K0 = 4 /s (from 179° to 1° in 2.7 s with e0 = δq, 2.4 s with 2 δη δq, eq. 22);
-#: eq. 34: k0 = 16, Kω = 8 (critically damped at 4 rad/s for small errors); Kp, Kv the defaults.
-GAINS = {"rate": {"K0": 4.0}, "acceleration": {"K0": 16.0, "Kw": 8.0}}
+#: Eq. 20: K0 = 4 /s (from 179° to 1° in 2.7 s with e0 = δq, 2.4 s with 2 δη δq, eq. 22).
+#: Eq. 34: k0 = 32, Kω = 8: K0 e0 = k0 δq under eqs. 40 and 44 alike, so for small errors
+#: φ̈ = −(k0/2) φ − Kω φ̇, critically damped at 4 rad/s (90° to 1° in ~1.7 s); Kp, Kv the defaults.
+GAINS = {"rate": {"K0": 4.0}, "acceleration": {"K0": 32.0, "Kw": 8.0}}
 TOLERANCE_DEG = 1.0
 
 

@@ -48,7 +48,7 @@ def unsupported(spec) -> str | None:
     return None
 
 
-def _configs(members: list) -> list:
+def configs_of(members: list) -> list:
     """SimulationConfigs of ``members`` ((index, config mapping) sharing all but PER_RUN): the
     first read in full, the others the first with their per-run fields."""
     first = cfg.from_dict(members[0][1])
@@ -73,7 +73,8 @@ def groups(spec, indices) -> list[list]:
     return list(out.values())
 
 
-def _records(spec, members, result: BatchResult, wall: float) -> dict:
+def records_of(spec, members, result: BatchResult, wall: float) -> dict:
+    """The records of ``members`` from their batch's ``result`` (``wall_s`` = ``wall``)."""
     records = {}
     for j, (i, _) in enumerate(members):
         m = result.samples[j]
@@ -100,12 +101,12 @@ def run_batch(spec, indices: list[int]) -> list[dict]:
     for members in groups(spec, indices):
         start = time.perf_counter()
         try:
-            result = simulate_batch(_configs(members), keep=METRIC_COLUMNS)
+            result = simulate_batch(configs_of(members), keep=METRIC_COLUMNS)
         except Exception as e:  # the whole batch cannot run: each of its runs failed, with why
             for i, _ in members:
                 records[i] = failed_record(spec, i, f"{type(e).__name__}: {e}")
             continue
-        group = _records(spec, members, result, 0.0)
+        group = records_of(spec, members, result, 0.0)
         wall = (time.perf_counter() - start) / len(members)
         for record in group.values():
             record["wall_s"] = wall
@@ -114,4 +115,4 @@ def run_batch(spec, indices: list[int]) -> list[dict]:
 
 
 __all__ = ["simulate_batch", "run_batch", "unsupported", "case_unsupported", "config_unsupported",
-           "groups", "BatchResult", "PER_RUN", "LOG_COLUMNS", "METRIC_COLUMNS"]
+           "groups", "configs_of", "records_of", "BatchResult", "PER_RUN", "LOG_COLUMNS", "METRIC_COLUMNS"]

@@ -64,6 +64,7 @@ class BatchResult:
     configs: list = field(default_factory=list)
     health: list = field(default_factory=list)  # per run, its RunHealth (qfb_drake.run.health)
     joint_names: tuple = ()
+    stepping_time: float = 0.0  # of wall_time, the tick loop alone (the rest: setup, health records)
 
 
 def make_runs(configs):
@@ -256,7 +257,9 @@ def simulate_batch(configs: list, keep=None) -> BatchResult:
     if reason:
         raise ValueError(f"batch stepper: {reason}")
     loop = _Loop(configs, frozenset(keep) if keep is not None else _ALL)
+    stepping = time.perf_counter()
     loop.run()
+    stepping = time.perf_counter() - stepping
     stops, runs = loop.stops, loop.runs
     completed = stops.alive.copy()
     samples = np.where(stops.samples < 0, loop.n_samples, stops.samples)
@@ -265,7 +268,7 @@ def simulate_batch(configs: list, keep=None) -> BatchResult:
               for j, c in enumerate(configs)]
     return BatchResult(t=loop.t_log, columns=loop.logs, completed=completed, messages=stops.messages,
                        samples=samples, wall_time=time.perf_counter() - start, configs=list(configs),
-                       health=health, joint_names=runs.joint_names)
+                       health=health, joint_names=runs.joint_names, stepping_time=stepping)
 
 
 class _Everything(frozenset):
