@@ -5,6 +5,11 @@ and 34 with their J⁺ (:class:`~qfb_drake.core.inverse.ResolvedInverse`) and op
 terms; the modular laws (``qfb_drake.systems.resolved_rate`` / ``resolved_acceleration``) and
 the fused ones (``qfb_drake.systems.fused_*``) call these and only these. The brackets
 themselves are in :mod:`qfb_drake.core.formulas`.
+
+:func:`limited_rate_command` and :func:`limited_acceleration_command` are the same laws kept
+inside joint limits (:mod:`qfb_drake.core.limits`): the unlimited command, the part J⁺ of the
+hand command, the null-space steering (n > 6) and the scaling α, β; with no limit active they
+return the unlimited command itself.
 """
 
 from __future__ import annotations
@@ -13,16 +18,47 @@ import numpy as np
 
 from qfb_drake.core import formulas as f
 from qfb_drake.core.gains import LawGains
+from qfb_drake.core import limits
 from qfb_drake.core.inverse import JointRanges, ResolvedInverse, joint_centring_gradient
+from qfb_drake.core.limits import JointBounds, LimitedCommand
+
+
+def _rate_parts(inverse: ResolvedInverse, V_d, e0, e_p, gains: LawGains, q, ranges):
+    """``(J⁺ V, θ̇_C)`` of eq. 20: the hand command's part and the whole command."""
+    task = inverse.solve(np.array(f.rate_twist(V_d, e0, e_p, gains.K0, gains.Kp)))
+    command = task
+    if gains.nullspace_gain > 0.0 and ranges is not None:
+        command = command + inverse.project(gains.nullspace_gain * joint_centring_gradient(q, ranges))
+    return task, command
 
 
 def rate_command(inverse: ResolvedInverse, V_d, e0, e_p, gains: LawGains, q=None,
                  ranges: JointRanges | None = None) -> np.ndarray:
     """Eq. 20: ``θ̇_C = J⁺ [ω_d − K0 e0 ; ṗ_d − Kp e_p]`` (+ ``N k ∇H`` with a null-space gain)."""
-    command = inverse.solve(np.array(f.rate_twist(V_d, e0, e_p, gains.K0, gains.Kp)))
-    if gains.nullspace_gain > 0.0 and ranges is not None:
-        command = command + inverse.project(gains.nullspace_gain * joint_centring_gradient(q, ranges))
-    return command
+    return _rate_parts(inverse, V_d, e0, e_p, gains, q, ranges)[1]
+
+
+def _steered(inverse: ResolvedInverse, command, depth, goal, bounds: JointBounds):
+    """``command`` + the null-space steering of :func:`limits.steering_push` and its norm (n > 6,
+    a joint in a steering zone); else the command itself and 0."""
+    if inverse.J.shape[1] <= 6 or not np.any(depth):
+        return command, 0.0
+    R = inverse.row_space
+    N = np.eye(R.shape[1]) - R.T.dot(R)
+    push = limits.steering_push(N, command, goal, limits.steering_weight(depth, bounds))
+    return command + push, float(np.sqrt(push.dot(push)))
+
+
+def limited_rate_command(inverse: ResolvedInverse, V_d, e0, e_p, gains: LawGains, q,
+                         ranges: JointRanges | None, bounds: JointBounds):
+    """Eq. 20 kept inside the velocity and position limits over the held step
+    (:mod:`qfb_drake.core.limits`): ``(LimitedCommand, ‖steering‖)``; the hand's twist is
+    α [ω_d − K0 e0 ; ṗ_d − Kp e_p], and θ̇ = 0 is the stop."""
+    task, command = _rate_parts(inverse, V_d, e0, e_p, gains, q, ranges)
+    depth = limits.steering_depth(q, bounds)
+    command, steering = _steered(inverse, command, depth, limits.rate_goal(depth, bounds), bounds)
+    limited = limits.limit_command(command, task, np.zeros_like(command), limits.rate_bounds(q, bounds))
+    return limited, steering
 
 
 def rate_feedforward(inverse: ResolvedInverse, A_d, V_WE, V_d, deta, dq_W, AsBias,
@@ -40,13 +76,42 @@ def k0_used(gains: LawGains, deta) -> float:
     return f.k0_used(gains.feedback, gains.k0, deta, gains.deta_min)
 
 
-def acceleration_command(inverse: ResolvedInverse, A_d, V_WE, V_d, e0, e_p, deta, AsBias,
-                         gains: LawGains, v=None) -> np.ndarray:
-    """Eq. 34: ``θ̈_C = J⁺ ([ω̇_d − Kw Δω − K0 e0 ; p̈_d − Kv Δṗ − Kp e_p] − J̇θ̇)``
-    (− ``N K_n θ̇`` with a null-space damping)."""
-    A = np.array(f.acceleration_twist(A_d, V_WE, V_d, e0, e_p, k0_used(gains, deta),
-                                      gains.Kw, gains.Kv, gains.Kp))
+def _acceleration_bracket(A_d, V_WE, V_d, e0, e_p, deta, gains: LawGains) -> np.ndarray:
+    return np.array(f.acceleration_twist(A_d, V_WE, V_d, e0, e_p, k0_used(gains, deta),
+                                         gains.Kw, gains.Kv, gains.Kp))
+
+
+def _acceleration_from(inverse: ResolvedInverse, A, AsBias, gains: LawGains, v) -> np.ndarray:
     command = inverse.solve(A - AsBias)
     if gains.nullspace_damping > 0.0 and v is not None:
         command = command - inverse.project(gains.nullspace_damping * np.asarray(v))
     return command
+
+
+def acceleration_command(inverse: ResolvedInverse, A_d, V_WE, V_d, e0, e_p, deta, AsBias,
+                         gains: LawGains, v=None) -> np.ndarray:
+    """Eq. 34: ``θ̈_C = J⁺ ([ω̇_d − Kw Δω − K0 e0 ; p̈_d − Kv Δṗ − Kp e_p] − J̇θ̇)``
+    (− ``N K_n θ̇`` with a null-space damping)."""
+    A = _acceleration_bracket(A_d, V_WE, V_d, e0, e_p, deta, gains)
+    return _acceleration_from(inverse, A, AsBias, gains, v)
+
+
+def limited_acceleration_command(inverse: ResolvedInverse, A_d, V_WE, V_d, e0, e_p, deta, AsBias,
+                                 gains: LawGains, q, v, bounds: JointBounds):
+    """Eq. 34 kept inside the acceleration, velocity and position limits over the held step
+    (:mod:`qfb_drake.core.limits`): ``(LimitedCommand, ‖steering‖)``. With β = 1 the hand's
+    acceleration J θ̈ + J̇θ̇ is α times eq. 34's bracket; the stop is the per-joint brake."""
+    v = np.asarray(v)
+    A = _acceleration_bracket(A_d, V_WE, V_d, e0, e_p, deta, gains)
+    command = _acceleration_from(inverse, A, AsBias, gains, v)
+    depth = limits.steering_depth(q, bounds)
+    command, steering = _steered(inverse, command, depth, limits.acceleration_goal(depth, v, bounds),
+                                 bounds)
+    limited = limits.limit_command(command, inverse.solve(A), limits.acceleration_stop(v, bounds),
+                                   limits.acceleration_bounds(q, v, bounds))
+    return limited, steering
+
+
+def limited_feedforward(feedforward: np.ndarray, limited: LimitedCommand) -> np.ndarray:
+    """The rate law's θ̈_ff under a scaled command: α θ̈_ff (the rate of α itself omitted)."""
+    return feedforward if limited.alpha == 1.0 else limited.alpha * feedforward
