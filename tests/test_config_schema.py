@@ -45,6 +45,9 @@ EVERY_FIELD = {
     "health.velocity_limit_fraction": 0.8, "health.min_sigma_ratio": 1e-2,
     "health.joint_limit_margin": 0.01, "visual.show_path": False, "visual.show_frames": False,
     "visual.show_error_axis": False, "visual.show_trail": False,
+    "limits.enabled": True, "limits.velocity": [1.0], "limits.acceleration": [5.0, 6.0],
+    "limits.position_margin": 0.05, "limits.torque": [100.0], "limits.steering_distance": 0.3,
+    "limits.steering_gain": 2.0,
 }
 NOT_SET = {"simulator.start_time"}  # must stay 0 (runs start at t = 0)
 
@@ -113,7 +116,7 @@ def _squeezed(text: str) -> str:
 def test_every_flag_shows_its_fields_metadata_help():
     help_text = _squeezed(build_parser()._subparsers._group_actions[0].choices["run"].format_help())
     for f in dataclasses.fields(SimulationConfig):
-        if f.name in ("circle", "simulator", "health", "visual"):
+        if f.name in ("circle", "simulator", "health", "visual", "limits"):
             continue
         assert f.metadata["help"] and _squeezed(f.metadata["help"]) in help_text, f.name
     assert _squeezed("δ of the hybrid sign policy; a number > 0 and < 1 (default: 0.2)") in help_text

@@ -48,7 +48,7 @@ from qfb_drake.run.config_checks import GAINS, is_union, validate
 from qfb_drake.run.yaml_input import read_yaml_file
 
 __all__ = [
-    "CircleConfig", "HealthRules", "Law", "RunRecord", "RunStatus", "SimulationConfig", "Versions",
+    "CircleConfig", "HealthRules", "JointLimitsConfig", "Law", "RunRecord", "RunStatus", "SimulationConfig", "Versions",
     "VisualConfig", "current_versions", "default_simulator", "distribution_version", "explicit",
     "from_dict", "from_layers", "load_yaml", "merge", "read_config_file", "save_run_yaml",
     "to_dict", "to_yaml", "typed", "validate",
@@ -57,7 +57,8 @@ __all__ = [
 
 def setting(default=dataclasses.MISSING, help: str = "", *, factory=None, **rules):
     """A schema field with its help text and rules (``choices``, ``above``, ``at_least``,
-    ``below``, ``vector``, ``nonzero``; :mod:`qfb_drake.run.config_checks`) in its metadata."""
+    ``below``, ``vector``, ``nonzero``, ``positive_entries``; :mod:`qfb_drake.run.config_checks`)
+    in its metadata."""
     metadata = {"help": help, **rules}
     if factory is not None:
         return field(default_factory=factory, metadata=metadata)
@@ -91,6 +92,32 @@ class HealthRules:
     velocity_limit_fraction: float = setting(1.0, "peak |θ̇_i| ≤ this × the URDF velocity limit")
     min_sigma_ratio: float = setting(1e-3, "worst σ_min/σ_max of J before a warning")
     joint_limit_margin: float = setting(0.0, "rad, allowed past a position limit")
+
+
+@dataclass
+class JointLimitsConfig:
+    """The joint limits the laws respect (qfb_drake.core.limits), with ``enabled``.
+
+    The limit values are the arm's in every run (the health rules judge the joint speeds and
+    torques against them); ``enabled`` makes the laws keep inside them. A list holds one value
+    for every joint or one per controlled joint (plant order), as magnitudes (±); empty: the
+    model's."""
+
+    enabled: bool = setting(False, "the laws keep the joints inside their limits (needs an arm "
+                                   "and control_period > 0)")
+    velocity: list[float] = setting(help="rad/s; empty: the model's velocity limits",
+                                    factory=list, positive_entries=True)
+    acceleration: list[float] = setting(
+        help="rad/s², acceleration law only; empty: the model's (a URDF has none: unbounded)",
+        factory=list, positive_entries=True)
+    position_margin: float = setting(0.0, "rad kept clear inside each position limit", at_least=0.0)
+    torque: list[float] = setting(help="N·m, computed torque only: the torque is saturated here; "
+                                       "empty: the model's effort limits",
+                                  factory=list, positive_entries=True)
+    steering_distance: float = setting(0.2, "rad: in this zone next to a position limit the null "
+                                            "space steers the joint back (n > 6); 0: no steering",
+                                       at_least=0.0)
+    steering_gain: float = setting(5.0, "1/s, of the null-space steering", at_least=0.0)
 
 
 @dataclass
@@ -188,6 +215,7 @@ class SimulationConfig:
     computed_torque_hold: str = _choice(HeldSignal.TORQUE, "signal a digital computed-torque loop "
                                         "holds over a control period")
     health: HealthRules = setting(help="run-health thresholds", factory=HealthRules)
+    limits: JointLimitsConfig = setting(help="joint limits the laws respect", factory=JointLimitsConfig)
     visual: VisualConfig = setting(help="what the meshcat view draws", factory=VisualConfig)
 
     def __post_init__(self):

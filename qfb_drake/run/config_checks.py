@@ -1,9 +1,9 @@
 """The checks of a configuration that need no arm model: :func:`validate`.
 
 Each check reads the schema's field metadata where the rule is a property of one field
-(``choices``, the bounds ``above``/``at_least``/``below``, ``vector`` size and ``nonzero``) and
-is written out where it ties fields together (the acceleration law's scalar k0, the size
-budget). Every error is a ValueError naming the field. The model-dependent fields (the
+(``choices``, the bounds ``above``/``at_least``/``below``, ``vector`` size and ``nonzero``,
+``positive_entries``) and is written out where it ties fields together (the acceleration law's
+scalar k0, the limits, the size budget). Every error is a ValueError naming the field. The model-dependent fields (the
 end-effector frame, joint names in ``q0``) are checked when the diagram is built.
 
 The size budget: a run is refused before anything is allocated when it would take more than
@@ -21,7 +21,7 @@ from typing import Union
 import numpy as np
 from pydrake.systems.analysis import GetIntegrationSchemes
 
-from qfb_drake.core.choices import Law
+from qfb_drake.core.choices import JointLevel, Law
 from qfb_drake.core.gains import gain_matrix
 from qfb_drake.robot.arms import resolve_arm
 
@@ -116,6 +116,8 @@ def _check_field(name: str, f: dataclasses.Field, value) -> None:
                          f"got {value!r}")
     if "vector" in meta and value is not None:
         _check_vector(name, value, meta["vector"], meta.get("nonzero", False))
+    if meta.get("positive_entries") and not all(math.isfinite(v) and v > 0.0 for v in value):
+        raise ValueError(f"config field '{name}' must hold finite numbers > 0; got {list(value)!r}")
 
 
 def _check_vector(name: str, value, size: int, nonzero: bool) -> None:
@@ -166,6 +168,23 @@ def _check_names(config) -> None:
         raise ValueError(f"config field 'arm': {e}") from None
 
 
+def _check_limits(config) -> None:
+    """``limits``: enforced only on an arm under sampled control; acceleration limits for the
+    acceleration law, torque limits under computed torque (where they act)."""
+    limits = config.limits
+    if limits.enabled and config.arm == "free_hand":
+        raise ValueError("config field 'limits.enabled': the free hand has no joints to limit")
+    if limits.enabled and config.control_period <= 0.0:
+        raise ValueError("config field 'limits.enabled': the limits are kept over each held "
+                         "control step; they need control_period > 0")
+    if limits.acceleration and config.law != Law.ACCELERATION:
+        raise ValueError("config field 'limits.acceleration': acceleration limits apply to the "
+                         "acceleration law (law: acceleration); the rate law commands joint rates")
+    if limits.torque and config.joint_level != JointLevel.COMPUTED_TORQUE:
+        raise ValueError("config field 'limits.torque': torque limits apply under computed "
+                         "torque (joint_level: computed_torque)")
+
+
 def _size(n_bytes: float) -> str:
     for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
         if n_bytes < 1000.0 or unit == "PB":
@@ -204,4 +223,5 @@ def validate(config) -> None:
     _check_gains(config)
     _check_simulator(config.simulator)
     _check_names(config)
+    _check_limits(config)
     check_budget(config)

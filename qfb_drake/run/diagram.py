@@ -37,6 +37,11 @@ With ``control_period > 0`` the joint-level command (θ̇_C, θ̈_C or the torqu
 computed torque ``computed_torque_hold`` chooses what is held: ``torque`` (the inverse dynamics'
 output, a realistic digital torque loop) or ``acceleration`` (θ̈_C held, the inverse dynamics
 evaluated continuously on the current state; docs/computed_torque_hold.md has the numbers).
+
+With ``limits.enabled`` the law keeps the joints inside the limits of
+:mod:`qfb_drake.run.joint_bounds` (a start outside them is refused here, naming the joint), its
+``limit_telemetry`` is logged and reaches the health log, and under computed torque the torque
+passes a Saturation (``torque_saturation``) at the effort limits before the plant.
 """
 
 from __future__ import annotations
@@ -51,7 +56,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import (
-    Demultiplexer, Integrator, LinearSystem, Multiplexer, ZeroOrderHold,
+    Demultiplexer, Integrator, LinearSystem, Multiplexer, Saturation, ZeroOrderHold,
 )
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 
@@ -74,6 +79,8 @@ from qfb_drake.systems import (
 from qfb_drake.systems.orientation_noise import NoiseSequence
 from qfb_drake.run.telemetry import WXYZ, XYZ, add_logger, named, signal
 from qfb_drake.run.health import JointLimits
+from qfb_drake.run.joint_bounds import arm_limits, check_start, law_bounds
+from qfb_drake.core.limits import LIMIT_TELEMETRY, JointBounds
 from qfb_drake.run.health_log import HealthLog
 from qfb_drake.run.health_signals import HealthInputs
 from qfb_drake.run.reference import closed_form_reference
@@ -113,6 +120,7 @@ class BuiltDiagram:
     loaded_arm: LoadedArm | None = None  # limits, locked joints, load summary (None: free hand)
     health_log: HealthLog | None = None  # the control-rate health signals (qfb_drake.run.health_log)
     joint_limits: JointLimits | None = None  # the plant's limits (None: free hand)
+    joint_bounds: JointBounds | None = None  # what the law keeps inside (limits.enabled)
     closed_form_from_config: bool = True  # rule 2's closed form is the config's (no ω_d override)
 
     def set_gains(self, context, **gains) -> LawGains:
@@ -224,6 +232,8 @@ class _Hand:
     free_hand: FreeHand | None = None
     kinematics: object = None  # the system with the hand ports (set by _add_controller)
     loaded: LoadedArm | None = None  # what loading the arm kept, locked and skipped
+    limits: JointLimits | None = None  # the arm's limits with the configured ones over them
+    bounds: JointBounds | None = None  # what the law keeps inside (limits.enabled)
 
 
 def _add_arm(builder, config: SimulationConfig, arm: ArmSpec, needs_velocity: bool) -> _Hand:
@@ -247,8 +257,12 @@ def _add_arm(builder, config: SimulationConfig, arm: ArmSpec, needs_velocity: bo
         raise ValueError(f"arm {arm.url}: only revolute/prismatic chains are supported (nq == nv); got nq={nq}, nv={nv}")
     frame_E = plant.GetFrameByName(loaded.ee_frame, loaded.model)
     q0 = _resolve_q0(plant, config, arm, loaded)
+    limits = arm_limits(config, plant)
+    bounds = law_bounds(config, plant, limits)
+    check_start(q0, bounds, limits)
     return _Hand(_hand_model(config, plant, frame_E, arm), nv, _hand_pose(plant, frame_E, q0), plant,
-                 scene_graph, q0, loaded.joint_names, frame_E, loaded=loaded)
+                 scene_graph, q0, loaded.joint_names, frame_E, loaded=loaded, limits=limits,
+                 bounds=bounds)
 
 
 def _hand_model(config: SimulationConfig, plant, frame_E, arm: ArmSpec):
@@ -352,11 +366,11 @@ def _add_controller(builder, config, hand: _Hand, path, angular_velocity, needs_
     common = dict(inverse=inverse_settings(config), update_period=period)
     if config.law == Law.RATE:
         ranges = _joint_ranges(config, hand)
-        law = ResolvedRateController(hand.nv, gains, joint_ranges=ranges, **common)
+        law = ResolvedRateController(hand.nv, gains, joint_ranges=ranges, limits=hand.bounds, **common)
         law.set_name("resolved_rate")
     else:
         law = ResolvedAccelerationController(hand.nv, gains, num_positions=hand.model.num_positions,
-                                             **common)
+                                             limits=hand.bounds, **common)
         law.set_name("resolved_acceleration")
     builder.AddSystem(law)
 
@@ -400,7 +414,7 @@ def _add_fused_law(builder, config, hand: _Hand, needs_velocity: bool, path, q_W
     common = dict(sign_policy=config.sign_policy, hysteresis=config.hysteresis,
                   update_period=config.control_period, inverse=inverse_settings(config),
                   path=path, q_WD=q_WD, noise=noise, track_switches=_track_switches(config),
-                  hold_command=not dynamic and config.control_period > 0.0)
+                  hold_command=not dynamic and config.control_period > 0.0, limits=hand.bounds)
     gains = law_gains(config, hand.nv)
     if config.law == Law.RATE:
         law = FusedResolvedRate(hand.model, needs_velocity, gains,
@@ -485,6 +499,11 @@ def _add_joint_level(builder, config, hand: _Hand, law):
         torque = inverse_dynamics.get_output_port_generalized_force()
         if not hold_acceleration:
             torque, zoh = _held(builder, torque, period, law)
+        if hand.bounds is not None:  # the limits' torque saturation (the health log sees τ before it)
+            saturation = builder.AddSystem(Saturation(-hand.limits.effort, hand.limits.effort))
+            saturation.set_name("torque_saturation")
+            connect(torque, saturation.get_input_port())
+            torque = saturation.get_output_port()
         connect(torque, plant.get_actuation_input_port())
         return inverse_dynamics, state_port, zoh
     if config.law == Law.RATE:
@@ -557,13 +576,14 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
     else:
         servo, state_port, zoh = _add_joint_level(builder, config, hand, law)
         state_columns = named("q", hand.joint_names) + named("v", hand.joint_names)
-    limits = None if free else JointLimits.from_plant(hand.plant)
+    limits = hand.limits
+    limit_port = law.GetOutputPort("limit_telemetry") if law.HasOutputPort("limit_telemetry") else None
     health_log = HealthLog(  # the per-tick health signals (qfb_drake.run.health_log)
         builder, config.control_period, law.health_signals(error),
         estimated_state=None if free else state_port,
         generalized_force=servo.get_output_port_generalized_force()
         if config.joint_level == JointLevel.COMPUTED_TORQUE else None,
-        num_positions=0 if free else hand.plant.num_positions())
+        num_positions=0 if free else hand.plant.num_positions(), limit_telemetry=limit_port)
 
     kinematics = hand.kinematics
     twist = lambda frame: named(f"w_W{frame}_W", XYZ) + named(f"v_W{frame}_W", XYZ)  # noqa: E731
@@ -591,6 +611,8 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
     ]
     if needs_velocity:
         signals.append(signal(kinematics.GetOutputPort("V_WE_W"), twist("E")))
+    if limit_port is not None:
+        signals.append(signal(limit_port, LIMIT_TELEMETRY))
     logger, columns = add_logger(builder, signals, config.log_period)
 
     visualizer = None
@@ -615,6 +637,6 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         q0=hand.q0, q_WD0=q_WD0, logger=logger, columns=columns, joint_names=hand.joint_names,
         trajectory=trajectory, kinematics=kinematics, error=error, law=law, servo=servo, zoh=zoh,
         visualizer=visualizer, free_hand=hand.free_hand, X_WE0=hand.X_WE0,
-        loaded_arm=hand.loaded, health_log=health_log, joint_limits=limits,
+        loaded_arm=hand.loaded, health_log=health_log, joint_limits=limits, joint_bounds=hand.bounds,
         closed_form_from_config=angular_velocity is None,
     )

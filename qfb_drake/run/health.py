@@ -26,15 +26,16 @@ Rules (thresholds from :class:`qfb_drake.run.config.HealthRules`, the ``health``
    so a run long enough to be judged should end near zero; a deliberately short or
    non-converging study will carry this warning, truthfully).
 4. **Joint speed** (``velocity_limit_fraction``): for every joint, the peak over the ticks of
-   θ̇_i / (URDF velocity limit in that direction) must not exceed this fraction. Joints without
-   a limit (infinite) are never flagged.
+   θ̇_i / (URDF velocity limit, or ``limits.velocity``, in that direction) must not exceed this
+   fraction (to rounding, :data:`ROUNDING`). Joints without a limit (infinite) are never flagged.
 5. **Conditioning** (``min_sigma_ratio``): the worst σ_min/σ_max of the hand Jacobian J over
    the ticks must not fall below this.
 6. **Joint limits** (``joint_limit_margin``, rad): no joint may go further than this past its
-   position limits. Continuous joints (infinite limits) have none.
+   position limits (to :data:`ROUNDING` rad). Continuous joints (infinite limits) have none.
 7. **Torque saturation** (computed torque only): the commanded generalized force of no joint
-   may exceed the effort limit of its actuator (Drake's continuous plant clamps the applied
-   torque to that limit without a word, so the commanded torque is compared here).
+   may exceed the effort limit of its actuator (or ``limits.torque``; Drake's continuous plant
+   clamps the applied torque to that limit without a word, so the commanded torque is compared
+   here).
 8. **Singularity passed between ticks** (:func:`singularity_between_ticks`): a sign change of
    det J between two ticks (n = 6) with σ_min/σ_max ≥ ``min_sigma_ratio`` at both, or a joint
    rate more than :data:`RATE_JUMP_FACTOR` × ‖V‖/σ_min of the previous tick. The numbers are
@@ -42,6 +43,17 @@ Rules (thresholds from :class:`qfb_drake.run.config.HealthRules`, the ``health``
    law's command θ̇_C, the acceleration law's measured θ̇, with V = J θ̇ its hand twist.
 9. **Integrator trouble**: the error-controlled integrator reported failed substeps, or
    shrank a step below :data:`MIN_ADAPTED_STEP` (s) to meet its accuracy.
+10. **Held at a position limit** (``limits.enabled``, :mod:`qfb_drake.core.limits`): the law
+    kept a joint inside its range by stopping the hand's motion: at some ticks a position bound
+    scaled the hand's command below :data:`HELD_SCALE` (α) or made the joints brake (β < 1).
+    The record names the joint and the bound that held it first (:attr:`RunHealth.limit_stop`:
+    the stop reason) and when. Scaling by the velocity and acceleration limits (the hand moving
+    as fast as the joints allow) is the limits working and is only reported
+    (``limited_fraction``, ``min_limit_scale``, ``limit_brake_ticks``).
+
+Rule 7 also gives the fraction of ticks whose commanded torque was past an effort limit
+(``saturated_fraction``; with the limits enabled the torque is saturated there, at the
+``limits.torque`` values or the model's effort limits).
 
 Model-loading warnings (strings from the model loader: skipped collision meshes, locked
 joints, ...) are kept in the record and shown in :meth:`RunHealth.summary_line`; they describe
@@ -71,6 +83,12 @@ from qfb_drake.core.inverse import crossed_singularity
 RATE_JUMP_FACTOR = 10.0
 #: Rule 9: an adapted step below this (s) means the integrator fought the dynamics.
 MIN_ADAPTED_STEP = 1e-9
+#: Rules 4 and 6: a joint that meets its limit to rounding (the limits keep joints at it, to
+#: ~1e-16) is not past it: a speed ratio may exceed the allowed fraction by this relative part,
+#: a position its limit by this many rad.
+ROUNDING = 1e-9
+#: Rule 10: a tick whose hand command the limits scaled below this held the hand.
+HELD_SCALE = 0.01
 #: Exit code of a completed run with warnings under ``--strict``.
 EXIT_WARNINGS = 3
 EXIT_STOPPED = 1
@@ -269,6 +287,17 @@ class RunHealth:
     peak_torques: tuple = ()  # max |τ_i| commanded (NaN: not computed torque)
     effort_limits: tuple = ()
     first_saturation_time: float = math.nan
+    saturated_fraction: float = math.nan  # of the ticks, commanded torque past an effort limit
+    limits_enforced: bool = False  # the law kept the limits (rule 10)
+    limited_fraction: float = math.nan  # of the ticks, command scaled (min(α, β) < 1)
+    min_limit_scale: float = math.nan
+    min_limit_scale_time: float = math.nan
+    limit_hold_ticks: int = 0  # held at a position bound (rule 10)
+    first_limit_hold_time: float = math.nan
+    limit_hold_joint: str = ""  # the joint and bound that first held the hand
+    limit_hold_bound: str = ""
+    limit_brake_ticks: int = 0  # β < 1 (any bound)
+    first_limit_brake_time: float = math.nan
     integrator_steps: int = 0
     integrator_substep_failures: int = 0
     integrator_error_shrinkages: int = 0
@@ -303,6 +332,14 @@ class RunHealth:
         return float(np.nanmax(np.where(np.isinf(self.effort_limits), 0.0, r)))
 
     @property
+    def limit_stop(self) -> str:
+        """The stop reason of rule 10 ("" when the limits never held the hand)."""
+        if not self.limit_hold_ticks:
+            return ""
+        return (f"held at joint {self.limit_hold_joint}'s {self.limit_hold_bound} limit from "
+                f"t = {self.first_limit_hold_time:.4g} s")
+
+    @property
     def status(self) -> str:
         if not self.completed:
             return self.message
@@ -328,21 +365,23 @@ class RunHealth:
             out.append(f"final orientation error {math.degrees(self.final_angle):.3g}° "
                        f"(allowed {r.final_angle_tolerance_deg:g}°)")
         for i, name in enumerate(self.joint_names):
-            if self.peak_speed_ratios[i] > r.velocity_limit_fraction:
+            if self.peak_speed_ratios[i] > r.velocity_limit_fraction * (1.0 + ROUNDING):
                 out.append(f"joint {name} at {self.peak_speeds[i]:.3g} rad/s, "
                            f"{self.peak_speed_ratios[i]:.3g} × its velocity limit")
         if self.worst_sigma_ratio < r.min_sigma_ratio:
             out.append(f"σ_min/σ_max of J fell to {self.worst_sigma_ratio:.3g} at t = "
                        f"{self.worst_sigma_time:.4g} s (allowed {r.min_sigma_ratio:g})")
         for i, name in enumerate(self.joint_names):
-            if self.limit_excess[i] > r.joint_limit_margin:
+            if self.limit_excess[i] > r.joint_limit_margin + ROUNDING:
                 out.append(f"joint {name} {self.limit_excess[i]:.3g} rad past its limit at t = "
                            f"{self.limit_excess_times[i]:.4g} s (first past at "
                            f"{self.first_breach_times[i]:.4g} s)")
         saturated = [f"{n} {tau:.3g}/{lim:.3g} N·m" for n, tau, lim in
                      zip(self.joint_names, self.peak_torques, self.effort_limits) if tau > lim]
         if saturated:
-            out.append(f"torque saturated from t = {self.first_saturation_time:.4g} s: "
+            fraction = "" if math.isnan(self.saturated_fraction) else \
+                f" at {100 * self.saturated_fraction:.3g}% of the ticks"
+            out.append(f"torque saturated{fraction} from t = {self.first_saturation_time:.4g} s: "
                        f"{', '.join(saturated)} (commanded/effort limit)")
         if self.det_sign_changes:
             out.append(f"singularity stepped over between ticks {self.det_sign_changes}× (det J changed "
@@ -350,6 +389,9 @@ class RunHealth:
         if self.rate_jumps:
             out.append(f"joint-rate jump beyond {RATE_JUMP_FACTOR:g} ‖V‖/σ_min {self.rate_jumps}×, first "
                        f"at t = {self.first_rate_jump_time:.4g} s")
+        if self.limit_stop:
+            out.append(f"{self.limit_stop}: the hand's command was scaled below {HELD_SCALE:g} or the "
+                       f"joints braked, to keep the range, at {self.limit_hold_ticks} of {self.ticks} ticks")
         if self.integrator_substep_failures or self.integrator_smallest_step < MIN_ADAPTED_STEP:
             out.append(f"integrator trouble: {self.integrator_substep_failures} failed substeps, "
                        f"smallest adapted step {self.integrator_smallest_step:.3g} s")
@@ -371,6 +413,9 @@ class RunHealth:
             parts.append(f"limits {'ok' if excess == 0.0 else f'{excess:.3g} rad past ({joint})'}")
         if not math.isnan(self.peak_torque_ratio):
             parts.append(f"torque {self.peak_torque_ratio:.3g} × effort limit")
+        if self.limits_enforced:
+            parts.append(f"limits kept: command scaled at {100 * self.limited_fraction:.3g}% of ticks "
+                         f"(scale ≥ {self.min_limit_scale:.3g})")
         if self.loading_warnings:
             parts.append(f"{len(self.loading_warnings)} model-loading warning(s)")
         return f"{self.status} | {', '.join(parts)}"
@@ -419,7 +464,7 @@ class RunHealth:
         for key in _JOINT_TUPLES + ("loading_warnings",):
             if isinstance(kwargs.get(key), str):
                 kwargs[key] = tuple(json.loads(kwargs[key]))
-        for key in ("completed", "closed_form"):
+        for key in ("completed", "closed_form", "limits_enforced"):
             if key in kwargs:
                 kwargs[key] = bool(kwargs[key])
         for f in dataclasses.fields(cls):

@@ -3,8 +3,9 @@
 The law's signals e_p (3), φ (1) and ``inverse_telemetry`` (6,
 :data:`qfb_drake.core.inverse.TELEMETRY`; :meth:`qfb_drake.systems.law_base.LawSystem.health_signals`:
 one port of a fused law, three of a modular one), for an arm the joint state [q; v]
-(nq + nv), and under computed torque the commanded generalized force τ (nv) go through one
-Multiplexer into a VectorLogSink that
+(nq + nv), under computed torque the commanded generalized force τ (nv), and with the limits
+enabled the law's ``limit_telemetry`` (:data:`qfb_drake.core.limits.LIMIT_TELEMETRY`) go through
+one Multiplexer into a VectorLogSink that
 publishes every control period (every integrator step in continuous time): no Python system
 is evaluated for health between ticks. :meth:`HealthLog.read` hands what was logged since the
 last read to :func:`qfb_drake.run.health_signals.fold_health` as :class:`TickSignals` and
@@ -24,7 +25,7 @@ class HealthLog:
     """The logger of a run's health signals and the layout of its rows (module docstring)."""
 
     def __init__(self, builder, period: float, law_signals: list, estimated_state=None,
-                 generalized_force=None, num_positions: int = 0):
+                 generalized_force=None, num_positions: int = 0, limit_telemetry=None):
         if sum(port.size() for port in law_signals) != 4 + len(TELEMETRY):
             raise ValueError(f"the law's health signals must be e_p (3), phi (1) and "
                              f"inverse_telemetry ({len(TELEMETRY)})")
@@ -33,6 +34,8 @@ class HealthLog:
             ports.append(("x", estimated_state))
         if generalized_force is not None:
             ports.append(("tau", generalized_force))
+        if limit_telemetry is not None:
+            ports.append(("limits", limit_telemetry))
         sizes = [port.size() for _, port in ports]
         mux = builder.AddSystem(Multiplexer(sizes))
         mux.set_name("health_mux")
@@ -58,4 +61,6 @@ class HealthLog:
             fields.update(q=x[..., :self._nq], v=x[..., self._nq:], telemetry=rows[..., 4:4 + len(TELEMETRY)])
         if "tau" in c:
             fields["tau"] = rows[..., c["tau"]]
+        if "limits" in c:
+            fields["limits"] = rows[..., c["limits"]]
         return TickSignals(**fields)

@@ -19,8 +19,12 @@ and last tick and its peak with time; the largest gap |φ − φ_closed form| (r
 (:func:`qfb_drake.run.health.singularity_between_ticks`, the previous tick carried from chunk to
 chunk); per joint the peak speed, the peak ratio to its velocity limit, the largest excess past
 its position limits with its time and the first breach, the peak torque and the first tick
-past an effort limit. A NaN ‖e_p‖ wins its peak (it marks a diverged run); joint rows that are
-not finite are skipped.
+past an effort limit and how many ticks were; with the limits enabled (the law's
+``limit_telemetry``, :data:`qfb_drake.core.limits.LIMIT_TELEMETRY`) the ticks the limits scaled
+the command, the smallest scale α, the ticks the joints braked (β < 1) and those the hand was
+held at a position limit (a position bound set α < :data:`HELD_SCALE`, or braked), with the
+first of each and the joint and bound that held it first. A NaN ‖e_p‖ wins
+its peak (it marks a diverged run); joint rows that are not finite are skipped.
 """
 
 from __future__ import annotations
@@ -32,12 +36,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from qfb_drake.core.inverse import TELEMETRY
+from qfb_drake.core.limits import KIND_NAMES, LIMIT_TELEMETRY, POSITION
 from qfb_drake.run.health import (
-    JacobianTick, JointLimits, RunHealth, limit_excess, singularity_between_ticks, speed_ratio,
+    HELD_SCALE, JacobianTick, JointLimits, RunHealth, limit_excess, singularity_between_ticks,
+    speed_ratio,
 )
 from qfb_drake.run.reference import ClosedFormReference, physical_angle
 
 _TEL = {name: i for i, name in enumerate(TELEMETRY)}
+_LIM = {name: i for i, name in enumerate(LIMIT_TELEMETRY)}
 _NAN = math.nan
 
 
@@ -46,8 +53,9 @@ class TickSignals:
     """One chunk of control ticks of N runs (rows = ticks, axis 1 = runs).
 
     ``e_p`` (k, N, 3), ``phi`` (k, N); for an arm ``q``, ``v`` (k, N, n) and ``telemetry``
-    (k, N, 6); under computed torque ``tau`` (k, N, n). ``alive`` (k, N): the ticks each run
-    actually reached (a batch's stopped runs); None: all.
+    (k, N, 6); under computed torque ``tau`` (k, N, n); with the limits enabled ``limits``
+    (k, N, 5: the law's ``limit_telemetry``). ``alive`` (k, N): the ticks each run actually
+    reached (a batch's stopped runs); None: all.
     """
 
     t: np.ndarray
@@ -57,6 +65,7 @@ class TickSignals:
     v: np.ndarray | None = None
     telemetry: np.ndarray | None = None
     tau: np.ndarray | None = None
+    limits: np.ndarray | None = None
     alive: np.ndarray | None = None
 
 
@@ -97,6 +106,16 @@ class HealthPeaks:
     breach_t: np.ndarray
     torque_peak: np.ndarray
     carry: object = None  # the reference's read position
+    sat_ticks: np.ndarray | None = None  # ticks past an effort limit
+    limit_ticks: np.ndarray | None = None  # ticks the limits scaled (min(α, β) < 1)
+    scale_min: np.ndarray | None = None
+    scale_min_t: np.ndarray | None = None
+    hold_ticks: np.ndarray | None = None  # at a position bound, α < HELD_SCALE or β < 1
+    hold_t: np.ndarray | None = None
+    hold_joint: np.ndarray | None = None  # limit_joint and limit_kind at the first hold
+    hold_kind: np.ndarray | None = None
+    brake_ticks: np.ndarray | None = None  # β < 1
+    brake_t: np.ndarray | None = None
 
     @staticmethod
     def start(runs: int, joints: int, reference: ClosedFormReference | None = None) -> "HealthPeaks":
@@ -110,7 +129,11 @@ class HealthPeaks:
             rate_jumps=zeros.astype(int), rate_jump_t=nan, sat_t=nan,
             speed_peak=per_joint(0.0), ratio_peak=per_joint(0.0), excess_peak=per_joint(0.0),
             excess_t=per_joint(_NAN), breach_t=per_joint(_NAN), torque_peak=per_joint(_NAN),
-            carry=reference.start() if reference is not None else None)
+            carry=reference.start() if reference is not None else None,
+            sat_ticks=zeros.astype(int), limit_ticks=zeros.astype(int),
+            scale_min=np.full(runs, math.inf), scale_min_t=nan, hold_ticks=zeros.astype(int),
+            hold_t=nan, hold_joint=np.full(runs, -1.0), hold_kind=zeros, brake_ticks=zeros.astype(int),
+            brake_t=nan)
 
 
 def _peak(peak, peak_t, values, t, mask):
@@ -159,7 +182,32 @@ def fold_health(peaks: HealthPeaks, signals: TickSignals, inputs: HealthInputs) 
                                                    np.abs(angle - reference), s.t, judged)
     if inputs.limits is not None and s.q is not None:
         new.update(_fold_joints(peaks, s, alive, inputs))
+    if s.limits is not None:
+        new.update(_fold_limits(peaks, s, alive))
     return dataclasses.replace(peaks, **new)
+
+
+def _fold_limits(peaks: HealthPeaks, s: TickSignals, alive) -> dict:
+    """The limits' part of the peaks (module docstring) from ``limit_telemetry``."""
+    alpha, beta = s.limits[..., _LIM["limit_scale"]], s.limits[..., _LIM["limit_base_scale"]]
+    scale = np.where(alive, np.minimum(alpha, beta), np.inf)
+    braked = alive & (beta < 1.0)
+    at_range = np.abs(s.limits[..., _LIM["limit_kind"]]) == POSITION
+    held = alive & at_range & ((alpha < HELD_SCALE) | (beta < 1.0))
+    i = scale.argmin(axis=0)
+    runs = np.arange(scale.shape[1])
+    lower = scale[i, runs] < peaks.scale_min
+    first = (peaks.hold_joint < 0) & held.any(axis=0)
+    at_first = held.argmax(axis=0)
+    return dict(
+        limit_ticks=peaks.limit_ticks + (scale < 1.0).sum(axis=0),
+        scale_min=np.where(lower, scale[i, runs], peaks.scale_min),
+        scale_min_t=np.where(lower, s.t[i], peaks.scale_min_t),
+        hold_ticks=peaks.hold_ticks + held.sum(axis=0), hold_t=_first_time(peaks.hold_t, held, s.t),
+        hold_joint=np.where(first, s.limits[at_first, runs, _LIM["limit_joint"]], peaks.hold_joint),
+        hold_kind=np.where(first, s.limits[at_first, runs, _LIM["limit_kind"]], peaks.hold_kind),
+        brake_ticks=peaks.brake_ticks + braked.sum(axis=0),
+        brake_t=_first_time(peaks.brake_t, braked, s.t))
 
 
 def _rows(s: TickSignals, alive: np.ndarray):
@@ -224,6 +272,7 @@ def _fold_joints(peaks: HealthPeaks, s: TickSignals, alive, inputs: HealthInputs
                                       np.fmax(peaks.torque_peak, chunk_tau), peaks.torque_peak)
         over = (tau > limits.effort).any(axis=-1) & ok
         new["sat_t"] = _first_time(peaks.sat_t, over, s.t)
+        new["sat_ticks"] = peaks.sat_ticks + over.sum(axis=0)
     return new
 
 
@@ -257,4 +306,30 @@ def health_record(peaks: HealthPeaks, run: int, inputs: HealthInputs, completed:
         first_det_sign_change_time=get("det_flip_t"), rate_jumps=int(peaks.rate_jumps[run]),
         first_rate_jump_time=get("rate_jump_t"), first_saturation_time=get("sat_t"),
         loading_warnings=tuple(str(w) for w in loading_warnings), rules=rules,
-        **joints, **(integrator or {}))
+        **joints, **_limit_fields(peaks, run, ticks, limits), **(integrator or {}))
+
+
+def _limit_fields(peaks: HealthPeaks, run: int, ticks: int, limits) -> dict:
+    """The record's limit and saturation fields (NaN / empty where nothing was measured)."""
+    out = {}
+    if limits is not None and ticks and not np.all(np.isnan(peaks.torque_peak[run])):
+        out["saturated_fraction"] = float(peaks.sat_ticks[run]) / ticks
+    if not (ticks and math.isfinite(peaks.scale_min[run])):
+        return out
+    joint = int(peaks.hold_joint[run])
+    names = dict(zip(limits.index, limits.names)) if limits is not None else {}
+    kind = float(peaks.hold_kind[run])
+    out.update(
+        limits_enforced=True, limited_fraction=float(peaks.limit_ticks[run]) / ticks,
+        min_limit_scale=float(peaks.scale_min[run]), min_limit_scale_time=float(peaks.scale_min_t[run]),
+        limit_hold_ticks=int(peaks.hold_ticks[run]), first_limit_hold_time=float(peaks.hold_t[run]),
+        limit_hold_joint=names.get(joint, str(joint) if joint >= 0 else ""),
+        limit_hold_bound=bound_name(kind) if joint >= 0 else "",
+        limit_brake_ticks=int(peaks.brake_ticks[run]), first_limit_brake_time=float(peaks.brake_t[run]))
+    return out
+
+
+def bound_name(kind: float) -> str:
+    """``limit_kind`` as words: "upper position", "lower velocity", ..."""
+    name = KIND_NAMES.get(int(abs(kind)), "")
+    return f"{'upper' if kind > 0 else 'lower'} {name}" if name else ""

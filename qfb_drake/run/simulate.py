@@ -20,6 +20,7 @@ from qfb_drake.core.errors import is_simulation_failure
 from qfb_drake.run.diagram import BuiltDiagram, build_diagram, inverse_settings
 from qfb_drake.run.health import RunHealth, integrator_statistics
 from qfb_drake.run.health_signals import HealthPeaks, fold_health, health_record
+from qfb_drake.core import limits
 from qfb_drake.core.inverse import solve_resolved
 from qfb_drake.run.telemetry import derived_columns
 
@@ -141,6 +142,8 @@ def initialize(built: BuiltDiagram, context) -> None:
             trajectory = built.trajectory
             V_d = trajectory.GetOutputPort("V_WE_desired").Eval(trajectory.GetMyContextFromRoot(context))
             v0 = solve_resolved(J, V_d, inverse_settings(config))
+            if built.joint_bounds is not None:  # start inside the limits: v(0) scaled into them
+                v0 = limits.scaled_into(v0, *limits.velocity_bounds(built.q0, built.joint_bounds))
         set_state(built.q0, v0)
     law.hold_current_command(law.GetMyMutableContextFromRoot(context))
     if built.zoh is not None:

@@ -9,6 +9,7 @@
     output_ports:
     - desired_acceleration  (nv: θ̈_C of eq. 34; connects to Drake's InverseDynamics)
     - desired_acceleration_held  (nv: sampled and held; only with ``hold_command``)
+    - limit_telemetry       (5; only with ``limits``, as ResolvedAccelerationController's)
     - K0_used               (9: the 3×3 gain applied to e0, eq. 40 or 44)
     - X_WE, p_WE_W, Jv_V_WE_W, V_WE_W, AsBias_WE_W, quaternion_measured, deta, dq_D, dq_W,
       e0_W, phi, V, h, switch_count, e_p_W, inverse_telemetry   (FusedResolvedMotion; its
@@ -22,7 +23,8 @@ HandKinematics and QuaternionError, from the same function
           (− (I − J⁺J) K_n θ̇)
 
 with K0 = k0 (eq. 40) or k0 (2 δη)⁻¹ bounded by ``deta_min`` (eq. 44,
-:func:`qfb_drake.core.formulas.k0_used`).
+:func:`qfb_drake.core.formulas.k0_used`). With ``limits`` the command is
+:func:`~qfb_drake.core.laws.limited_acceleration_command`'s.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ import numpy as np
 
 from qfb_drake.core import laws
 from qfb_drake.core.gains import LawGains
+from qfb_drake.core.limits import telemetry as limit_telemetry
 from qfb_drake.systems.fused_resolved_motion import FusedResolvedMotion
 
 _EYE = np.eye(3).ravel()
@@ -56,6 +59,13 @@ class FusedResolvedAcceleration(FusedResolvedMotion):
         return t.sample.V_WE_W  # V = J θ̇ measured, as the modular law
 
     def _calc_law(self, t) -> None:
-        t.commands["desired_acceleration"] = laws.acceleration_command(
+        if self._limits is None:
+            t.commands["desired_acceleration"] = laws.acceleration_command(
+                t.inverse, t.A_d, t.sample.V_WE_W, t.V_d, t.e0, t.e_p, t.deta, t.sample.AsBias_WE_W,
+                t.gains, t.x[self._nq:])
+            return
+        limited, steering = laws.limited_acceleration_command(
             t.inverse, t.A_d, t.sample.V_WE_W, t.V_d, t.e0, t.e_p, t.deta, t.sample.AsBias_WE_W,
-            t.gains, t.x[self._nq:])
+            t.gains, t.x[:self._nq], t.x[self._nq:], self._limits)
+        t.commands["desired_acceleration"] = limited.command
+        t.commands["limit_telemetry"] = limit_telemetry(limited, steering)

@@ -31,6 +31,7 @@ law (:mod:`qfb_drake.core.laws`).
                            quaternion_measured stacked, for the logger)
     - <command>_held      (nv; only with ``hold_command``: the command sampled every
                            ``update_period`` and held, what a ZeroOrderHold would output)
+    - limit_telemetry     (5; only with ``limits``: as the modular law's)
 
 The desired motion comes either from the input ports (any source, e.g. DesiredTrajectory) or,
 with ``path`` and a constant ``q_WD`` given, from ``path(t)`` called inside the tick (no port
@@ -44,6 +45,9 @@ when 0): the sign memory ``[q_WE, h, switch count]`` (not under ``shortest`` unl
 tracked), the sign of det J at the last update (exact inverse, n = 6: a singularity passed
 between two ticks stops the run) and the held command. With none of them there is no event:
 the tick enters Python only when a port is evaluated.
+
+With ``limits`` (:class:`qfb_drake.core.limits.JointBounds`) the subclass's law is the limited
+one of :mod:`qfb_drake.core.laws`, as in the modular laws.
 """
 
 from __future__ import annotations
@@ -58,6 +62,7 @@ from qfb_drake.core.gains import LawGains
 from qfb_drake.core import quaternion as quat
 from qfb_drake.core.gains import check_law_arguments
 from qfb_drake.core.inverse import TELEMETRY, InverseSettings, ResolvedInverse
+from qfb_drake.core.limits import LIMIT_TELEMETRY
 from qfb_drake.core.choices import SignPolicy
 from qfb_drake.systems.quaternion_error import (
     ERROR_TELEMETRY, check_memory_arguments, initial_memory, needs_sign_memory, updated_memory,
@@ -98,6 +103,7 @@ class FusedResolvedMotion(LawSystem):
         q_WD=None,
         noise=None,
         track_switches: bool = False,
+        limits=None,
     ):
         LawSystem.__init__(self, gains, scalar_K0)
         nq, nv = model.num_positions, model.num_velocities
@@ -115,6 +121,7 @@ class FusedResolvedMotion(LawSystem):
         self._needs_A = needs_acceleration_desired
         self._path = path
         self._noise = noise
+        self._limits = limits
         self._task = None
         if path is not None:
             self._task = self.DeclareNumericParameter(BasicVector(np.concatenate((
@@ -198,6 +205,8 @@ class FusedResolvedMotion(LawSystem):
             "error_telemetry", sum(size for _, size in ERROR_TELEMETRY),
             self._calc_error_telemetry, prerequisites_of_calc=tick,
         )
+        if self._limits is not None:
+            self._declare_command("limit_telemetry", len(LIMIT_TELEMETRY))
 
     def _telemetry(self, t: _Tick) -> tuple:
         return t.inverse.telemetry(self._telemetry_twist(t))

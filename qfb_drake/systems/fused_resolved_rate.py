@@ -12,6 +12,7 @@
     - velocity_command_held     (nv: θ̇_C sampled and held; only with ``hold_command``)
     - acceleration_feedforward  (nv: d θ̇_C / dt along the measured motion; only with_velocity)
     - desired_acceleration      (nv: θ̈_ff + Kv_joint (θ̇_C − θ̇); only with Kv_joint)
+    - limit_telemetry           (5; only with ``limits``, as ResolvedRateController's)
     - K0_used                   (9)
     - X_WE, p_WE_W, Jv_V_WE_W, (V_WE_W, AsBias_WE_W), quaternion_measured, deta, dq_D, dq_W,
       e0_W, phi, V, h, switch_count, e_p_W, inverse_telemetry   (FusedResolvedMotion; its
@@ -26,7 +27,8 @@ and QuaternionError, from the same functions (:func:`qfb_drake.core.laws.rate_co
 
 With ``Kv_joint`` it also computes :class:`~qfb_drake.systems.JointVelocityServo`'s
 ``θ̈ = θ̈_ff + Kv_joint (θ̇_C − θ̇)``, so that under computed torque no separate servo system is
-evaluated each tick.
+evaluated each tick. With ``limits`` the command is
+:func:`~qfb_drake.core.laws.limited_rate_command`'s and θ̈_ff is scaled by its α.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from qfb_drake.core import formulas as f
 from qfb_drake.core import laws
 from qfb_drake.core.gains import LawGains
 from qfb_drake.core.gains import positive_scalar
+from qfb_drake.core.limits import telemetry as limit_telemetry
 from qfb_drake.systems.fused_resolved_motion import FusedResolvedMotion
 
 
@@ -70,12 +73,21 @@ class FusedResolvedRate(FusedResolvedMotion):
     def _calc_law(self, t) -> None:
         q = t.x[: self._nq]
         commands = t.commands
-        commands["velocity_command"] = command = laws.rate_command(
-            t.inverse, t.V_d, t.e0, t.e_p, t.gains, q, self._ranges)
+        limited = None
+        if self._limits is None:
+            command = laws.rate_command(t.inverse, t.V_d, t.e0, t.e_p, t.gains, q, self._ranges)
+        else:
+            limited, steering = laws.limited_rate_command(
+                t.inverse, t.V_d, t.e0, t.e_p, t.gains, q, self._ranges, self._limits)
+            command = limited.command
+            commands["limit_telemetry"] = limit_telemetry(limited, steering)
+        commands["velocity_command"] = command
         if not self._with_velocity:
             return
         commands["acceleration_feedforward"] = feedforward = laws.rate_feedforward(
             t.inverse, t.A_d, t.sample.V_WE_W, t.V_d, t.deta, t.dq_W, t.sample.AsBias_WE_W, t.gains)
+        if limited is not None:
+            commands["acceleration_feedforward"] = feedforward = laws.limited_feedforward(feedforward, limited)
         if self._Kv_joint is not None:
             commands["desired_acceleration"] = f.velocity_servo(
                 t.x[self._nq:], command, feedforward, self._Kv_joint)

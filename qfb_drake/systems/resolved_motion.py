@@ -15,7 +15,8 @@ and the outputs ``e_p_W`` (3, eq. 2), ``K0_used`` (9, the 3×3 gain applied to e
 and ``inverse_telemetry`` (6, :data:`qfb_drake.core.inverse.TELEMETRY`: σ_min, σ_max of J, the
 damping λ² used, sign det J, and ‖V‖ and the row-space speed of the tick's joint rates, V = J θ̇:
 the rate law's command θ̇_C, the acceleration law's measured θ̇; the health monitor reads these
-instead of J). Subclasses add their own inputs and command outputs.
+instead of J). Subclasses add their own inputs and command outputs, and with joint limits the
+``limit_telemetry`` output (5, :data:`qfb_drake.core.limits.LIMIT_TELEMETRY`).
 
 The gains are one numeric parameter (:class:`qfb_drake.core.gains.LawGains`, given whole to the
 constructor; :meth:`~qfb_drake.systems.law_base.LawSystem.set_gains`), J⁺ one cache entry per J (:class:`qfb_drake.core.inverse.ResolvedInverse`, exact or damped). With
@@ -36,6 +37,8 @@ from qfb_drake.core.gains import LawGains
 from qfb_drake.core.errors import SingularJacobianError
 from qfb_drake.core.gains import check_law_arguments
 from qfb_drake.core.inverse import TELEMETRY, InverseSettings, ResolvedInverse, crossed_singularity
+from qfb_drake.core.limits import LIMIT_TELEMETRY
+from qfb_drake.core.limits import telemetry as limit_telemetry
 from qfb_drake.systems.law_base import LawSystem
 
 
@@ -105,6 +108,18 @@ class ResolvedMotionLaw(LawSystem):
             lambda c, out: out.SetFromVector(self._inverse.Eval(c).telemetry(twist(c))),
             prerequisites_of_calc={self._inverse.ticket()} | set(prerequisites),
         )
+
+    def _declare_limited(self, calc, prerequisites) -> None:
+        """The ``limited`` cache entry, ``calc(context)`` = ``(LimitedCommand, ‖steering‖)`` of
+        :mod:`qfb_drake.core.laws`, and the ``limit_telemetry`` output reading it."""
+        self._limited = self.DeclareCacheEntry(
+            "limited", ValueProducer(allocate=lambda: AbstractValue.Make(object()),
+                                     calc=lambda c, value: value.set_value(calc(c))),
+            prerequisites_of_calc=set(prerequisites))
+        self.DeclareVectorOutputPort(
+            "limit_telemetry", len(LIMIT_TELEMETRY),
+            lambda c, out: out.SetFromVector(limit_telemetry(*self._limited.Eval(c))),
+            prerequisites_of_calc={self._limited.ticket()})
 
     @property
     def num_velocities(self) -> int:
