@@ -278,7 +278,7 @@ def test_every_field_is_reachable_and_print_config_round_trips(tmp_path, capsys)
     """One flag per top-level field (generated), dotted --set for the nested ones."""
     help_text = build_parser()._subparsers._group_actions[0].choices["run"].format_help()
     for f in dataclasses.fields(SimulationConfig):
-        if f.name in ("circle", "simulator", "health", "visual"):
+        if f.name in ("circle", "simulator", "health", "visual", "limits"):
             continue
         flag = "--package" if f.name == "packages" else (
             f"--{f.name}" if f.name[0] == "K" and f.name != "Kv_joint" else "--" + f.name.replace("_", "-"))

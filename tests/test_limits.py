@@ -353,3 +353,26 @@ def test_fused_equals_modular_with_the_limits_acting(arm, law, joint_level):
     assert runs[0]["limit_scale"].min() < 1.0
     for name, values in runs[0].columns.items():
         np.testing.assert_allclose(runs[1][name], values, rtol=0, atol=1e-9, err_msg=name)
+
+
+@pytest.mark.slow
+def test_the_limits_experiment_short_mode(tmp_path):
+    """experiments/limits.py --short on the srs7: the laws with limits keep every limit, the
+    paper's law without them does not on the fast reorientation, and the files are written."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "experiments" / "limits.py"
+    spec = importlib.util.spec_from_file_location("limits_experiment", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.main(["--short", "--arm", "srs7", "--out", str(tmp_path), "--quiet"]) == 0
+    from qfb_drake.output.analysis import read_table
+
+    rows = read_table(tmp_path / "table.csv")
+    kept = {(r["task"], r["controller"]): r["kept"] in (True, "True") for r in rows}
+    assert all(kept[(task, c)] for task in ("section_v", "fast_reorientation")
+               for c in ("eq. 20 + limits", "eq. 34 + limits"))
+    assert not kept[("fast_reorientation", "eq. 20, no limits")]
+    for name in ("table.md", "torque.md", "errors.png", "torque.png"):
+        assert (tmp_path / name).stat().st_size > 0

@@ -38,14 +38,18 @@ def rate_command(inverse: ResolvedInverse, V_d, e0, e_p, gains: LawGains, q=None
     return _rate_parts(inverse, V_d, e0, e_p, gains, q, ranges)[1]
 
 
-def _steered(inverse: ResolvedInverse, command, depth, goal, bounds: JointBounds):
-    """``command`` + the null-space steering of :func:`limits.steering_push` and its norm (n > 6,
-    a joint in a steering zone); else the command itself and 0."""
-    if inverse.J.shape[1] <= 6 or not np.any(depth):
+def _steered(inverse: ResolvedInverse, command, q, bounds: JointBounds, goal):
+    """``command`` + the null-space steering of :func:`limits.steering_push` toward
+    ``goal(depth)``, and its norm; the command itself and 0 for n = 6 (no null space) or with
+    no joint in a steering zone."""
+    if inverse.J.shape[1] <= 6:
+        return command, 0.0
+    depth = limits.steering_depth(q, bounds)
+    if not depth.any():
         return command, 0.0
     R = inverse.row_space
     N = np.eye(R.shape[1]) - R.T.dot(R)
-    push = limits.steering_push(N, command, goal, limits.steering_weight(depth, bounds))
+    push = limits.steering_push(N, command, goal(depth), limits.steering_weight(depth, bounds))
     return command + push, float(np.sqrt(push.dot(push)))
 
 
@@ -55,9 +59,8 @@ def limited_rate_command(inverse: ResolvedInverse, V_d, e0, e_p, gains: LawGains
     (:mod:`qfb_drake.core.limits`): ``(LimitedCommand, ‖steering‖)``; the hand's twist is
     α [ω_d − K0 e0 ; ṗ_d − Kp e_p], and θ̇ = 0 is the stop."""
     task, command = _rate_parts(inverse, V_d, e0, e_p, gains, q, ranges)
-    depth = limits.steering_depth(q, bounds)
-    command, steering = _steered(inverse, command, depth, limits.rate_goal(depth, bounds), bounds)
-    limited = limits.limit_command(command, task, np.zeros_like(command), limits.rate_bounds(q, bounds))
+    command, steering = _steered(inverse, command, q, bounds, lambda depth: limits.rate_goal(depth, bounds))
+    limited = limits.limit_command(command, task, 0.0, limits.rate_bounds(q, bounds))
     return limited, steering
 
 
@@ -104,9 +107,8 @@ def limited_acceleration_command(inverse: ResolvedInverse, A_d, V_WE, V_d, e0, e
     v = np.asarray(v)
     A = _acceleration_bracket(A_d, V_WE, V_d, e0, e_p, deta, gains)
     command = _acceleration_from(inverse, A, AsBias, gains, v)
-    depth = limits.steering_depth(q, bounds)
-    command, steering = _steered(inverse, command, depth, limits.acceleration_goal(depth, v, bounds),
-                                 bounds)
+    command, steering = _steered(inverse, command, q, bounds,
+                                 lambda depth: limits.acceleration_goal(depth, v, bounds))
     limited = limits.limit_command(command, inverse.solve(A), limits.acceleration_stop(v, bounds),
                                    limits.acceleration_bounds(q, v, bounds))
     return limited, steering

@@ -20,7 +20,8 @@ per-run scalars with the joint axis reduced.
   its range and the parabola between ticks stays inside it too.
 
 **Scaling** (:func:`limit_command`), Drake's ``DoDifferentialInverseKinematics`` in spirit (it
-scales the commanded spatial velocity by α ∈ [0, 1]): a law's command is ``full = task + base``
+scales the commanded spatial velocity by α ∈ [0, 1]). A command inside the bounds is kept as
+it is: no limit is active. Otherwise: a law's command is ``full = task + base``
 with ``task`` = J⁺ of the hand command and ``base`` what remains (the null-space terms; for
 eq. 34 also −J⁺J̇θ̇). The limited command is::
 
@@ -31,7 +32,7 @@ every ordinary case), then α ∈ [0, 1] the largest for which the whole is. ``s
 inside: θ̇ = 0 for the rate law, the per-joint brake for the acceleration law. With β = 1 the
 hand's command keeps its direction, scaled by α (J N = 0): the rate law's twist is α V, the
 acceleration law's hand acceleration α A. β < 1 (only when coasting would break a limit) is the
-documented alternative: the joints brake. α = β = 1 returns ``full`` itself, unchanged.
+documented alternative: the joints brake.
 
 **Steering** (n > 6, :func:`steering_push`): inside a zone of width d next to a limit, at depth
 ζ, weight w = |ζ|/d, a null-space motion makes the joint's rate ``(1 − w) θ̇ + w k ζ`` (rate
@@ -111,22 +112,27 @@ def telemetry(limited: LimitedCommand, steering=0.0) -> tuple:
     return (limited.alpha, limited.beta, limited.joint, limited.kind, steering)
 
 
-def _tightest(bounds: list, kinds: tuple, upper: bool):
-    """The tightest of per-joint bounds ``bounds`` (each ``(..., n)``) and the kind of it."""
-    stack = np.stack(np.broadcast_arrays(*bounds))
-    i = stack.argmin(axis=0) if upper else stack.argmax(axis=0)
-    value = np.take_along_axis(stack, i[None], axis=0)[0]
-    return value, np.asarray(kinds, dtype=float)[i]
+class Bounds(NamedTuple):
+    """Per-joint bounds of a held step and what they are made of: ``lower`` is the largest of
+    ``lower_parts``, ``upper`` the smallest of ``upper_parts``, each part ``(kind, array)``."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+    lower_parts: tuple
+    upper_parts: tuple
 
 
-def rate_bounds(q, b: JointBounds):
-    """``(lower, upper, lower_kind, upper_kind)`` of θ̇ for one held step (module docstring)."""
+#: Stands for an infinite room (a continuous joint) where a formula would meet ∞/∞.
+_FAR = 1e300
+
+
+def rate_bounds(q, b: JointBounds) -> Bounds:
+    """The bounds of θ̇ for one held step (module docstring)."""
     h = b.period
-    upper, up_kind = _tightest([b.velocity_upper, (b.position_upper - q) / h],
-                               (VELOCITY, POSITION), True)
-    lower, lo_kind = _tightest([b.velocity_lower, (b.position_lower - q) / h],
-                               (VELOCITY, POSITION), False)
-    return lower, upper, lo_kind, up_kind
+    up, lo = (b.position_upper - q) / h, (b.position_lower - q) / h
+    return Bounds(np.maximum(b.velocity_lower, lo), np.minimum(b.velocity_upper, up),
+                  ((VELOCITY, b.velocity_lower), (POSITION, lo)),
+                  ((VELOCITY, b.velocity_upper), (POSITION, up)))
 
 
 def viable_next_velocity(room, v, braking, h):
@@ -135,25 +141,24 @@ def viable_next_velocity(room, v, braking, h):
 
     With ``q⁺ = q + h (v + v⁺)/2`` this is ``v⁺²/(2D) + h v⁺ ≤ R``, ``R = room − h v/2``:
     ``v⁺ = 2R / (h + √(h² + 2R/D))`` for R ≥ 0 (the stable root; D = ∞ gives R/h), and
-    ``2R/h`` (moving back) for R < 0. Infinite room (a continuous joint): ∞."""
-    R = room - 0.5 * h * v
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ahead = 2.0 * R / (h + np.sqrt(h * h + 2.0 * np.maximum(R, 0.0) / braking))
-    return np.where(np.isinf(room), np.inf, np.where(R < 0.0, 2.0 * R / h, ahead))
+    ``2R/h`` (moving back) for R < 0. Infinite room (a continuous joint): about 1e300/h."""
+    R = np.minimum(room, _FAR) - 0.5 * h * v
+    ahead = 2.0 * R / (h + np.sqrt(h * h + 2.0 * np.maximum(R, 0.0) / braking))
+    return np.where(R < 0.0, 2.0 * R / h, ahead)
 
 
-def acceleration_bounds(q, v, b: JointBounds):
-    """``(lower, upper, lower_kind, upper_kind)`` of θ̈ for one held step (module docstring):
-    the acceleration limits, v⁺ inside the velocity limits, and a viable next state."""
+def acceleration_bounds(q, v, b: JointBounds) -> Bounds:
+    """The bounds of θ̈ for one held step (module docstring): the acceleration limits, v⁺
+    inside the velocity limits, and a viable next state."""
     h = b.period
     up_position = (viable_next_velocity(b.position_upper - q, v, -b.acceleration_lower, h) - v) / h
     lo_position = -(viable_next_velocity(q - b.position_lower, -v, b.acceleration_upper, h) + v) / h
-    kinds = (ACCELERATION, VELOCITY, POSITION)
-    upper, up_kind = _tightest([b.acceleration_upper, (b.velocity_upper - v) / h, up_position],
-                               kinds, True)
-    lower, lo_kind = _tightest([b.acceleration_lower, (b.velocity_lower - v) / h, lo_position],
-                               kinds, False)
-    return lower, upper, lo_kind, up_kind
+    up_velocity, lo_velocity = (b.velocity_upper - v) / h, (b.velocity_lower - v) / h
+    return Bounds(
+        np.maximum(np.maximum(b.acceleration_lower, lo_velocity), lo_position),
+        np.minimum(np.minimum(b.acceleration_upper, up_velocity), up_position),
+        ((ACCELERATION, b.acceleration_lower), (VELOCITY, lo_velocity), (POSITION, lo_position)),
+        ((ACCELERATION, b.acceleration_upper), (VELOCITY, up_velocity), (POSITION, up_position)))
 
 
 def acceleration_stop(v, b: JointBounds):
@@ -165,10 +170,9 @@ def acceleration_stop(v, b: JointBounds):
 def viable_speed(room, braking, h):
     """The largest speed toward a limit ``room`` away from which the arm can still stop
     inside it, ``s(v) ≤ room``: ``v = 2 room / (h/2 + √(h²/4 + 2 room/D))``."""
-    room = np.maximum(room, 0.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        speed = 2.0 * room / (0.5 * h + np.sqrt(0.25 * h * h + 2.0 * room / braking))
-    return np.where(np.isinf(room), np.inf, speed)
+    room = np.clip(room, 0.0, _FAR)
+    speed = 2.0 * room / (0.5 * h + np.sqrt(0.25 * h * h + 2.0 * room / braking))
+    return np.where(room >= _FAR, np.inf, speed)
 
 
 def velocity_bounds(q, b: JointBounds):
@@ -188,12 +192,12 @@ def scaled_into(v, lower, upper):
 def largest_step(start, direction, lower, upper):
     """``(s, joint, side)``: the largest s ∈ [0, 1] with ``lower ≤ start + s direction ≤
     upper`` for every joint (``start`` inside), the joint that binds (−1 when s = 1) and its
-    side (+1 upper, −1 lower, 0)."""
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        room = np.where(direction > 0.0, upper - start, lower - start)
-        ratio = np.where(direction != 0.0, room / direction, np.inf)
+    side (+1 upper, −1 lower, 0). A direction below 1e-300 counts as none."""
+    room = np.where(direction > 0.0, upper - start, lower - start)
+    ratio = np.divide(room, direction, out=np.full(np.shape(room), np.inf),
+                      where=np.abs(direction) > 1e-300)
     ratio = np.where(np.isnan(ratio), np.inf, np.maximum(ratio, 0.0))
-    j = ratio.argmin(axis=-1)
+    j = np.asarray(ratio.argmin(axis=-1))
     s = np.minimum(np.take_along_axis(ratio, j[..., None], axis=-1)[..., 0], 1.0)
     side = np.sign(np.take_along_axis(direction, j[..., None], axis=-1)[..., 0])
     bound = s < 1.0
@@ -204,29 +208,43 @@ def _scalar(x):
     return float(x) if np.ndim(x) == 0 else x
 
 
-def limit_command(full, task, stop, bounds) -> LimitedCommand:
-    """``stop + β (base − stop) + α task`` with ``base = full − task`` (module docstring);
-    ``bounds`` is ``(lower, upper, lower_kind, upper_kind)`` of :func:`rate_bounds` or
-    :func:`acceleration_bounds`. Bounds that exclude ``stop`` (a state already past them) are
-    widened to include it."""
-    lower, upper, lo_kind, up_kind = bounds
+def _kind(parts, bound, joint, sign: float):
+    """The kind of the part that makes ``bound`` at ``joint`` (per run), times ``sign``."""
+    index = np.maximum(joint, 0).astype(int)[..., None]
+    value = np.take_along_axis(np.broadcast_to(bound, np.shape(bound)), index, -1)[..., 0]
+    kind = np.zeros(np.shape(value))
+    for k, part in reversed(parts):
+        at = np.take_along_axis(np.broadcast_to(part, np.shape(bound)), index, -1)[..., 0]
+        kind = np.where(at == value, sign * k, kind)
+    return kind
+
+
+def limit_command(full, task, stop, bounds: Bounds) -> LimitedCommand:
+    """``full`` itself where it is inside ``bounds`` (:func:`rate_bounds`,
+    :func:`acceleration_bounds`); elsewhere ``stop + β (base − stop) + α task`` with ``base =
+    full − task`` (module docstring). Bounds that exclude ``stop`` (a state already past them)
+    are widened to include it. Floats for one run, arrays over runs."""
+    lower, upper = bounds.lower, bounds.upper
+    inside = np.maximum(lower - full, full - upper).max(axis=-1) <= 0.0
+    if (bool(inside) if np.ndim(inside) == 0 else inside.all()):
+        one = 1.0 if np.ndim(inside) == 0 else np.ones(np.shape(inside))
+        return LimitedCommand(full, one, one, -one, 0.0 * one)
     lower, upper = np.minimum(lower, stop), np.maximum(upper, stop)
     base = full - task
     beta, beta_joint, beta_side = largest_step(stop, base - stop, lower, upper)
     unbraked = (beta == 1.0)[..., None]
     start = np.where(unbraked, base, stop + beta[..., None] * (base - stop))
     alpha, alpha_joint, alpha_side = largest_step(start, task, lower, upper)
-    free = (alpha == 1.0)[..., None] & unbraked
+    free = inside[..., None]
     command = np.where(free, full, start + alpha[..., None] * task)
     braked = beta < 1.0
-    joint = np.where(braked, beta_joint, alpha_joint)
+    joint = np.where(inside, -1, np.where(braked, beta_joint, alpha_joint))
     side = np.where(braked, beta_side, alpha_side)
-    index = np.maximum(joint, 0).astype(int)[..., None]
-    kind = np.where(side > 0, np.take_along_axis(np.broadcast_to(up_kind, np.shape(full)), index, -1)[..., 0],
-                    -np.take_along_axis(np.broadcast_to(lo_kind, np.shape(full)), index, -1)[..., 0])
-    kind = np.where(joint >= 0, kind, 0.0)
-    return LimitedCommand(command, _scalar(alpha), _scalar(beta), _scalar(joint.astype(float)),
-                          _scalar(kind))
+    kind = np.where(side > 0, _kind(bounds.upper_parts, bounds.upper, joint, 1.0),
+                    _kind(bounds.lower_parts, bounds.lower, joint, -1.0))
+    return LimitedCommand(command, _scalar(np.where(inside, 1.0, alpha)),
+                          _scalar(np.where(inside, 1.0, beta)), _scalar(joint.astype(float)),
+                          _scalar(np.where(joint >= 0, kind, 0.0)))
 
 
 def steering_depth(q, b: JointBounds):
@@ -239,8 +257,9 @@ def steering_depth(q, b: JointBounds):
 
 def steering_weight(depth, b: JointBounds):
     """w = |ζ|/d ∈ [0, 1]: 0 at a zone's inner edge (the law unchanged), 1 at the bound."""
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(depth != 0.0, np.minimum(np.abs(depth) / b.steering_distance, 1.0), 0.0)
+    ratio = np.divide(np.abs(depth), b.steering_distance, out=np.zeros(np.shape(depth)),
+                      where=depth != 0.0)
+    return np.minimum(ratio, 1.0)
 
 
 def rate_goal(depth, b: JointBounds):

@@ -65,8 +65,8 @@ class TickSignals:
     v: np.ndarray | None = None
     telemetry: np.ndarray | None = None
     tau: np.ndarray | None = None
-    limits: np.ndarray | None = None
     alive: np.ndarray | None = None
+    limits: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
