@@ -111,11 +111,11 @@ def _add_modular(builder, config, hand: Hand, needs_velocity: bool):
     common = dict(inverse=inverse_settings(config), update_period=period)
     if config.law == Law.RATE:
         law = ResolvedRateController(hand.nv, gains, joint_ranges=joint_ranges(config, hand),
-                                     feedforward=needs_velocity, **common)
+                                     limits=hand.bounds, feedforward=needs_velocity, **common)
         law.set_name("resolved_rate")
     else:
         law = ResolvedAccelerationController(hand.nv, gains, num_positions=hand.model.num_positions,
-                                             **common)
+                                             limits=hand.bounds, **common)
         law.set_name("resolved_acceleration")
     builder.AddSystem(law)
     return error, law
@@ -160,7 +160,7 @@ def add_fused_law(builder, config, hand: Hand, needs_velocity: bool, path, q_WD)
     common = dict(sign_policy=config.sign_policy, hysteresis=config.hysteresis,
                   update_period=config.control_period, inverse=inverse_settings(config),
                   path=path, q_WD=q_WD, noise=noise, track_switches=track_switches(config),
-                  hold_command=not dynamic and config.control_period > 0.0)
+                  hold_command=not dynamic and config.control_period > 0.0, limits=hand.bounds)
     gains = law_gains(config, hand.nv)
     if config.law == Law.RATE:
         law = FusedResolvedRate(hand.model, needs_velocity, gains,

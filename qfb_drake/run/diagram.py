@@ -44,6 +44,11 @@ With ``control_period > 0`` the joint-level command (θ̇_C, θ̈_C or the torqu
 computed torque ``computed_torque_hold`` chooses what is held: ``torque`` (the inverse dynamics'
 output, a realistic digital torque loop) or ``acceleration`` (θ̈_C held, the inverse dynamics
 evaluated continuously on the current state; docs/computed_torque_hold.md has the numbers).
+
+With ``limits.enabled`` the law keeps the joints inside the limits of
+:mod:`qfb_drake.run.joint_bounds` (a start outside them is refused here, naming the joint), its
+``limit_telemetry`` is logged and reaches the health log, and under computed torque the torque
+passes a Saturation (``torque_saturation``) at the effort limits before the plant.
 """
 
 from __future__ import annotations
@@ -72,6 +77,7 @@ from qfb_drake.systems import (
 )
 from qfb_drake.run.telemetry import WXYZ, XYZ, add_logger, named, run_signals
 from qfb_drake.run.health import JointLimits
+from qfb_drake.core.limits import LIMIT_TELEMETRY, JointBounds
 from qfb_drake.run.health_log import HealthLog
 from qfb_drake.run.health_signals import HealthInputs
 from qfb_drake.run.reference import closed_form_reference
@@ -111,6 +117,7 @@ class BuiltDiagram:
     loaded_arm: LoadedArm | None = None  # limits, locked joints, load summary (None: free hand)
     health_log: HealthLog | None = None  # the control-rate health signals (qfb_drake.run.health_log)
     joint_limits: JointLimits | None = None  # the plant's limits (None: free hand)
+    joint_bounds: JointBounds | None = None  # what the law keeps inside (limits.enabled)
     closed_form_from_config: bool = True  # rule 2's closed form is the config's (no ω_d override)
 
     def set_gains(self, context, **gains) -> LawGains:
@@ -256,17 +263,19 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
     else:
         servo, state_port, zoh = add_joint_level(builder, config, hand, law)
         state_columns = named("q", hand.joint_names) + named("v", hand.joint_names)
-    limits = None if free else JointLimits.from_plant(hand.plant)
+    limits = hand.limits
+    limit_port = law.GetOutputPort("limit_telemetry") if law.HasOutputPort("limit_telemetry") else None
     health_log = HealthLog(  # the per-tick health signals (qfb_drake.run.health_log)
         builder, config.control_period, law.health_signals(error),
         estimated_state=None if free else state_port,
         generalized_force=servo.get_output_port_generalized_force()
         if config.joint_level == JointLevel.COMPUTED_TORQUE else None,
-        num_positions=0 if free else hand.plant.num_positions())
+        num_positions=0 if free else hand.plant.num_positions(), limit_telemetry=limit_port)
 
     kinematics = hand.kinematics
     logger, columns = add_logger(builder, run_signals(
-        error, law, kinematics, trajectory, q_WD_source, state_port, state_columns, needs_velocity),
+        error, law, kinematics, trajectory, q_WD_source, state_port, state_columns, needs_velocity,
+        limit_port),
         config.log_period)
     visualizer = None
     if meshcat is not None and not free:
@@ -281,6 +290,6 @@ def build_diagram(config: SimulationConfig, meshcat=None, path=None, angular_vel
         q0=hand.q0, q_WD0=q_WD0, logger=logger, columns=columns, joint_names=hand.joint_names,
         trajectory=trajectory, kinematics=kinematics, error=error, law=law, servo=servo, zoh=zoh,
         visualizer=visualizer, free_hand=hand.free_hand, X_WE0=hand.X_WE0,
-        loaded_arm=hand.loaded, health_log=health_log, joint_limits=limits,
+        loaded_arm=hand.loaded, health_log=health_log, joint_limits=limits, joint_bounds=hand.bounds,
         closed_form_from_config=angular_velocity is None and desired_orientation is None,
     )

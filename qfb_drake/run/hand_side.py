@@ -17,6 +17,9 @@ from qfb_drake.robot.hand_models import IdealHand, PlantHand, ZeroReferenceHand
 from qfb_drake.robot.joint_positions import configured_q0
 from qfb_drake.robot.loading import LoadedArm, LoadOptions
 from qfb_drake.run.config import SimulationConfig
+from qfb_drake.run.health import JointLimits
+from qfb_drake.run.joint_bounds import arm_limits, check_start, law_bounds
+from qfb_drake.core.limits import JointBounds
 from qfb_drake.systems import FreeHand
 
 
@@ -55,6 +58,8 @@ class Hand:
     free_hand: FreeHand | None = None
     kinematics: object = None  # the system with the hand ports (set by add_controller)
     loaded: LoadedArm | None = None  # what loading the arm kept, locked and skipped
+    limits: JointLimits | None = None  # the arm's limits with the configured ones over them
+    bounds: JointBounds | None = None  # what the law keeps inside (limits.enabled)
 
 
 def add_arm(builder, config: SimulationConfig, arm: ArmSpec, needs_velocity: bool) -> Hand:
@@ -78,8 +83,12 @@ def add_arm(builder, config: SimulationConfig, arm: ArmSpec, needs_velocity: boo
         raise ValueError(f"arm {arm.url}: only revolute/prismatic chains are supported (nq == nv); got nq={nq}, nv={nv}")
     frame_E = plant.GetFrameByName(loaded.ee_frame, loaded.model)
     q0 = resolve_q0(plant, config, arm, loaded)
+    limits = arm_limits(config, plant)
+    bounds = law_bounds(config, plant, limits)
+    check_start(q0, bounds, limits)
     return Hand(hand_model(config, plant, frame_E, arm), nv, hand_pose(plant, frame_E, q0), plant,
-                 scene_graph, q0, loaded.joint_names, frame_E, loaded=loaded)
+                scene_graph, q0, loaded.joint_names, frame_E, loaded=loaded, limits=limits,
+                bounds=bounds)
 
 
 def hand_model(config: SimulationConfig, plant, frame_E, arm: ArmSpec):

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.systems.controllers import InverseDynamics
-from pydrake.systems.primitives import Demultiplexer, Integrator, LinearSystem, Multiplexer, ZeroOrderHold
+from pydrake.systems.primitives import Demultiplexer, Integrator, LinearSystem, Multiplexer, Saturation, ZeroOrderHold
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 
 from qfb_drake.core.choices import HeldSignal, JointLevel, Law
@@ -134,5 +134,10 @@ def _computed_torque(builder, config, hand: Hand, law):
     torque = inverse_dynamics.get_output_port_generalized_force()
     if config.computed_torque_hold != HeldSignal.ACCELERATION:
         torque, zoh = held(builder, torque, period, law)
+    if hand.bounds is not None:  # the limits' torque saturation (the health log sees τ before it)
+        saturation = builder.AddSystem(Saturation(-hand.limits.effort, hand.limits.effort))
+        saturation.set_name("torque_saturation")
+        connect(torque, saturation.get_input_port())
+        torque = saturation.get_output_port()
     connect(torque, plant.get_actuation_input_port())
     return inverse_dynamics, state_port, zoh

@@ -15,6 +15,7 @@ from pydrake.systems.primitives import Multiplexer, VectorLogSink
 from qfb_drake.core import quaternion as quat
 from qfb_drake.core.choices import Law
 from qfb_drake.core.inverse import TELEMETRY
+from qfb_drake.core.limits import LIMIT_TELEMETRY
 
 XYZ = ("x", "y", "z")
 WXYZ = ("w", "x", "y", "z")
@@ -64,10 +65,11 @@ ERROR_COLUMNS = ("deta", *named("dq_D", XYZ), *named("dq_W", XYZ), *named("e0_W"
 
 
 def run_signals(error, law, kinematics, trajectory, q_WD_source, state_port, state_columns,
-                needs_velocity: bool) -> list[Signal]:
+                needs_velocity: bool, limit_port=None) -> list[Signal]:
     """The signals a run logs (column names in :data:`ERROR_COLUMNS` and below): the error's
     ``error_telemetry``, q_WD, e_p, the K0 applied, the inverse's telemetry, p_WE, the desired
-    twist, the joint (or free-hand) state, and the measured twist when the law reads it."""
+    twist, the joint (or free-hand) state, the measured twist when the law reads it, and the
+    law's ``limit_telemetry`` (:data:`qfb_drake.core.limits.LIMIT_TELEMETRY`) when it keeps limits."""
     twist = lambda frame: named(f"w_W{frame}_W", XYZ) + named(f"v_W{frame}_W", XYZ)  # noqa: E731
     signals = [
         signal(error.GetOutputPort("error_telemetry"), ERROR_COLUMNS),
@@ -81,6 +83,8 @@ def run_signals(error, law, kinematics, trajectory, q_WD_source, state_port, sta
     ]
     if needs_velocity:
         signals.append(signal(kinematics.GetOutputPort("V_WE_W"), twist("E")))
+    if limit_port is not None:
+        signals.append(signal(limit_port, LIMIT_TELEMETRY))
     return signals
 
 
