@@ -51,7 +51,7 @@ def test_the_same_functions_on_arrays_give_the_floats_to_the_bit():
     e_p = rng.normal(size=(n, 3))
     K0, Kp, Kv, Kw = (tuple(spd(rng).ravel()) for _ in range(4))
     for policy in (f.SHORTEST, f.CONTINUOUS, f.HYBRID):
-        for form in (f.QUATERNION, f.EULER_ROTATION):
+        for form in (f.QUATERNION, f.EULER_ROTATION, f.LOGARITHM):
             arrays = f.signed_error(policy, tuple(q_WD.T), tuple(q_WE.T), h)
             deta, dq_D, dq_W, sign = arrays
             e0 = f.feedback(form, deta, dq_W)

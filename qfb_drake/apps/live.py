@@ -7,7 +7,8 @@ page can use them too, and a warning says so):
 * ``roll (deg)``, ``pitch (deg)``, ``yaw (deg)``: the desired orientation R_WD =
   RollPitchYaw(roll, pitch, yaw) (Drake's convention: R = Rz(yaw) Ry(pitch) Rx(roll));
 * ``Kp``, ``K0``: the position and orientation gains of eq. 20 (scalar, × I);
-* ``feedback``: 0 = e0 = δq (eq. 28), 1 = e0 = 2 δη δq (Euler rotation, eq. 30);
+* ``feedback``: 0 = e0 = δq (eq. 28), 1 = e0 = 2 δη δq (Euler rotation, eq. 30),
+  2 = e0 = φ r (the logarithm, docs/error_forms.md);
 * ``Stop``: ends the view (Ctrl-C does too).
 
 The desired position is held where the hand starts (the configuration's circle speed is set to
@@ -33,13 +34,13 @@ from pydrake.systems.analysis import InitializeParams
 from pydrake.systems.primitives import ConstantVectorSource
 
 from qfb_drake.core import quaternion as quat
+from qfb_drake.core.choices import FEEDBACK_FORMS as FORMS
 from qfb_drake.core.choices import FeedbackForm
 from qfb_drake.run.config import SimulationConfig, validate
 from qfb_drake.core.errors import ControlFailure
 
 ROLL, PITCH, YAW = "roll (deg)", "pitch (deg)", "yaw (deg)"
-KP_SLIDER, K0_SLIDER, FEEDBACK, STOP = "Kp", "K0", "feedback (0 = δq, 1 = 2δη δq)", "Stop"
-FORMS = (FeedbackForm.QUATERNION, FeedbackForm.EULER_ROTATION)
+KP_SLIDER, K0_SLIDER, FEEDBACK, STOP = "Kp", "K0", "feedback (0 = δq, 1 = 2δη δq, 2 = φ r)", "Stop"
 
 
 def live_config(config: SimulationConfig) -> SimulationConfig:
@@ -84,7 +85,7 @@ class LiveView:
             meshcat.AddSlider(name, -180.0, 180.0, 0.5, float(value))
         meshcat.AddSlider(KP_SLIDER, 0.0, 10.0, 0.05, Kp)
         meshcat.AddSlider(K0_SLIDER, 0.0, 10.0, 0.05, K0)
-        meshcat.AddSlider(FEEDBACK, 0.0, 1.0, 1.0, float(FORMS.index(self.config.feedback)))
+        meshcat.AddSlider(FEEDBACK, 0.0, len(FORMS) - 1.0, 1.0, float(FORMS.index(self.config.feedback)))
         meshcat.AddButton(STOP, "Escape")
         self._read = self._controls()
         self.message = ""

@@ -15,14 +15,17 @@ class Law(StrEnum):
 
 
 class FeedbackForm(StrEnum):
-    """Which orientation feedback ``e0`` the laws use (section III)."""
+    """Which orientation feedback ``e0`` the laws use (section III, and the logarithm that
+    Drake's DiffIK, pink and mink use; docs/error_forms.md compares the three)."""
 
-    QUATERNION = "quaternion"  # eq. 28: e0 = δq
+    QUATERNION = "quaternion"  # eq. 28: e0 = δq = sin(φ/2) r
     EULER_ROTATION = "euler"  # eq. 30: e0 = 2 δη δq = sin φ r
+    LOGARITHM = "log"  # e0 = φ r = 2 atan2(‖δq‖, δη) δq/‖δq‖, the rotation vector of the error
 
 
-#: The feedback forms in the order their index is stored in a numeric parameter.
-FEEDBACK_FORMS = (FeedbackForm.QUATERNION, FeedbackForm.EULER_ROTATION)
+#: The feedback forms in the order their index is stored in a numeric parameter (new forms go
+#: at the end, so a stored index keeps its meaning).
+FEEDBACK_FORMS = (FeedbackForm.QUATERNION, FeedbackForm.EULER_ROTATION, FeedbackForm.LOGARITHM)
 
 
 class SignPolicy(StrEnum):

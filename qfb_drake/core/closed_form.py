@@ -15,29 +15,51 @@ therefore stays fixed, and only φ changes. From :func:`qfb_drake.core.quaternio
 * EULER_ROTATION (eq. 30), ``e0 = sin φ r``: ``φ̇ = −k sin φ``, ``∫ dφ / sin φ = ln tan(φ/2)``,
   so ``tan(φ/2) = tan(φ0/2) e^(−k t)`` and ``‖δq‖ = sin(φ/2) = u / sqrt(1 + u²)`` with
   ``u = tan(φ/2)``.
+* LOGARITHM, ``e0 = φ r``: ``φ̇ = −k φ``, so ``φ = φ0 e^(−k t)``: the angle decays at the rate
+  k at every angle (the δq form's rate near 0 is k/2, the Euler form's k), and
+  ``‖δq‖ = sin(φ0 e^(−k t)/2)``.
 
-For φ0 = 90°, k = 0.2 (section V): ‖δq‖(10 s) = 0.2978 and 0.1341, respectively. Both need
-0 ≤ φ0 < π; at φ0 = π the Euler form stays at 180° (δη = 0 is an equilibrium, section III).
+For φ0 = 90°, k = 0.2 (section V): ‖δq‖(10 s) = 0.2978, 0.1341 and 0.1061, respectively. The
+δq and log forms hold for 0 ≤ φ0 < 2π (φ0 > π: the continuous policy's long way); the Euler
+form for 0 ≤ φ0 ≤ π, where φ0 = π stays at 180° (δη = 0 is an equilibrium, section III).
+
+Resolved acceleration (eq. 36) about a fixed axis from rest, ``φ̈ = −kω φ̇ − K0 |e0|``: with the
+log form and K0 = k0 the error is exactly linear, ``φ̈ + kω φ̇ + k0 φ = 0``, the same equation
+as the position error's (eq. 35), solved by :func:`acceleration_log_angle`. (The δq and Euler
+forms give ``k0 sin(φ/2)`` there: no elementary solution; qfb_drake.output.analysis integrates
+them.)
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from qfb_drake.core.choices import FeedbackForm
 
 
+def rate_function(phi, form: FeedbackForm):
+    """g of ``φ̇ = −k g(φ)``: sin(φ/2) (δq), sin φ (Euler) or φ (log); floats or arrays."""
+    form = FeedbackForm(form)
+    if form == FeedbackForm.QUATERNION:
+        return np.sin(0.5 * phi)
+    return np.sin(phi) if form == FeedbackForm.EULER_ROTATION else phi
+
+
 def error_angle(t, phi0, k, form: FeedbackForm) -> np.ndarray:
     """φ(t) for the fixed-axis solution of eq. 22 (module docstring).
 
-    The δq form holds for 0 ≤ φ0 < 2π (φ0 > π is a start with δη < 0 under the continuous
-    sign policy: the unwinding run); the Euler form for 0 ≤ φ0 ≤ π, φ0 = π staying at π.
-    ``phi0`` and ``k`` may be arrays over runs: they broadcast against ``t``.
+    The δq and log forms hold for 0 ≤ φ0 < 2π (φ0 > π is a start with δη < 0 under the
+    continuous sign policy: the unwinding run); the Euler form for 0 ≤ φ0 ≤ π, φ0 = π
+    staying at π. ``phi0`` and ``k`` may be arrays over runs: they broadcast against ``t``.
     """
-    t, phi0 = np.asarray(t, dtype=float), np.asarray(phi0, dtype=float)
-    if FeedbackForm(form) == FeedbackForm.QUATERNION:
+    t, phi0, form = np.asarray(t, dtype=float), np.asarray(phi0, dtype=float), FeedbackForm(form)
+    if form != FeedbackForm.EULER_ROTATION:
         if not np.all((0.0 <= phi0) & (phi0 < 2.0 * np.pi)):
-            raise ValueError(f"phi0 must be in [0, 2 pi) for the quaternion form; got {phi0}")
+            raise ValueError(f"phi0 must be in [0, 2 pi) for the {form.value} form; got {phi0}")
+        if form == FeedbackForm.LOGARITHM:
+            return phi0 * np.exp(-k * t)
         return 4.0 * np.arctan(np.tan(phi0 / 4.0) * np.exp(-0.5 * k * t))
     if not np.all((0.0 <= phi0) & (phi0 <= np.pi)):
         raise ValueError(f"phi0 must be in [0, pi] for the Euler form; got {phi0}")
@@ -48,13 +70,36 @@ def travel_time(phi1: float, phi2: float, k: float, form: FeedbackForm) -> float
     """Time for the fixed-axis solution to take the error from φ1 down to φ2.
 
     δq form, from ``φ̇ = −k sin(φ/2)``: ``t = (2/k) ln(tan(φ1/4) / tan(φ2/4))``. Euler form, from
-    ``φ̇ = −k sin φ``: ``t = (1/k) ln(tan(φ1/2) / tan(φ2/2))`` (infinite from φ1 = π).
+    ``φ̇ = −k sin φ``: ``t = (1/k) ln(tan(φ1/2) / tan(φ2/2))`` (infinite from φ1 = π). Log form,
+    from ``φ̇ = −k φ``: ``t = (1/k) ln(φ1/φ2)``.
     """
-    if FeedbackForm(form) is FeedbackForm.QUATERNION:
+    form = FeedbackForm(form)
+    if form == FeedbackForm.QUATERNION:
         return float(2.0 / k * np.log(np.tan(phi1 / 4.0) / np.tan(phi2 / 4.0)))
+    if form == FeedbackForm.LOGARITHM:
+        return float(1.0 / k * np.log(phi1 / phi2))
     if phi1 >= np.pi:
         return float("inf")
     return float(1.0 / k * np.log(np.tan(phi1 / 2.0) / np.tan(phi2 / 2.0)))
+
+
+def acceleration_log_angle(t, phi0: float, k0: float, kw: float) -> np.ndarray:
+    """φ(t) of eq. 36 with the log form about a fixed axis from rest (φ̇(0) = 0, ω_d = 0):
+    ``φ̈ + kω φ̇ + k0 φ = 0``, i.e. ``φ = φ0 e^(−a t) (C(t) + a S(t))`` with a = kω/2, β² = a² − k0
+    and C, S = cosh βt, sinh(βt)/β (β² > 0), 1, t (β = 0) or cos, sin (β² < 0). The signed
+    angle: below 0 the hand has overshot, turned past the desired orientation."""
+    t = np.asarray(t, dtype=float)
+    a = 0.5 * kw
+    b2 = a * a - k0
+    if b2 > 0.0:
+        b = math.sqrt(b2)
+        C, S = np.cosh(b * t), np.sinh(b * t) / b
+    elif b2 < 0.0:
+        b = math.sqrt(-b2)
+        C, S = np.cos(b * t), np.sin(b * t) / b
+    else:
+        C, S = np.ones_like(t), t
+    return phi0 * np.exp(-a * t) * (C + a * S)
 
 
 def dq_norm(t, phi0: float, k: float, form: FeedbackForm) -> np.ndarray:
@@ -64,10 +109,9 @@ def dq_norm(t, phi0: float, k: float, form: FeedbackForm) -> np.ndarray:
 
 def sampled_step(phi, k, form: FeedbackForm, period: float):
     """One held period of eq. 22 about the fixed axis: the command ω = −k e0(φ_j) of the tick
-    t_j is held over [t_j, t_j + h), so ``φ_(j+1) = φ_j − h k sin(φ_j/2)`` (δq) or
-    ``φ_j − h k sin φ_j`` (Euler). Floats or arrays over runs."""
-    g = np.sin(0.5 * phi) if FeedbackForm(form) == FeedbackForm.QUATERNION else np.sin(phi)
-    return phi - period * k * g
+    t_j is held over [t_j, t_j + h), so ``φ_(j+1) = φ_j − h k g(φ_j)`` with g of
+    :func:`rate_function`. Floats or arrays over runs."""
+    return phi - period * k * rate_function(phi, form)
 
 
 def sampled_error_angle(t, phi0: float, k: float, form: FeedbackForm, period: float) -> np.ndarray:

@@ -17,6 +17,8 @@ Quaternion operations (eq. 13 and the rotation R_WD δq_D) come from
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from qfb_drake.core.quaternion import error_angle as quat_error_angle
@@ -28,6 +30,10 @@ rotate = rotate_floats
 
 QUATERNION = "quaternion"  # eq. 28: e0 = δq
 EULER_ROTATION = "euler"  # eq. 30: e0 = 2 δη δq = sin φ r
+LOGARITHM = "log"  # e0 = φ r, the rotation vector (Drake's DiffIK, pink, mink)
+
+#: Below this ‖δq‖ the log form's rate factor is its Taylor series (exact to rounding).
+_SMALL_DQ = 1e-4
 
 SHORTEST, CONTINUOUS, HYBRID = "shortest", "continuous", "hybrid"
 
@@ -82,22 +88,69 @@ def signed_error(policy: str, q_WD, q_WE, h):
     return s * deta_raw, dq_D, rotate(q_WD, dq_D), s
 
 
+def _sqrt(x):
+    return math.sqrt(x) if isinstance(x, float) else np.sqrt(x)
+
+
+def _atan2(y, x):
+    return math.atan2(y, x) if isinstance(y, float) and isinstance(x, float) else np.arctan2(y, x)
+
+
+def log_scale(deta, dq):
+    """``φ/‖δq‖`` with φ = 2 atan2(‖δq‖, δη), so that the log form is ``e0 = φ r = (φ/‖δq‖) δq``.
+
+    atan2 keeps the ratio exact to rounding for any ‖δq‖ > 0 (→ 2/δη as δq → 0). At δq = 0
+    exactly it is that limit, 2/δη, for δη > 0, and 0 for δη = −1 (the other sign of the
+    identity, reached only under the ``continuous`` policy): there φ = 2π has no axis, and
+    e0 = 0 makes it an equilibrium, as it is for the δq form.
+    """
+    s = _sqrt(dq[0] * dq[0] + dq[1] * dq[1] + dq[2] * dq[2])
+    positive, ahead = s > 0.0, deta > 0.0
+    limit = select(ahead, 2.0 / select(ahead, deta, 1.0), 0.0)
+    return select(positive, 2.0 * _atan2(s, deta) / select(positive, s, 1.0), limit)
+
+
+def _log_scale_rate(deta, dq):
+    """``g = (φ − 2 δη ‖δq‖)/‖δq‖³`` of the log form's rate (:func:`feedback_rate`): with
+    unit (δη, δq), d/dt (φ/‖δq‖) = −g δq·δq̇ − 2 δη̇. Below ‖δq‖ = 1e-4 with δη > 0 it is the
+    series ``4/3 + 2/5 ‖δq‖²`` (φ = 2 asin ‖δq‖ there), error O(‖δq‖⁴)."""
+    s2 = dq[0] * dq[0] + dq[1] * dq[1] + dq[2] * dq[2]
+    s = _sqrt(s2)
+    series = (s < _SMALL_DQ) & (deta > 0.0)
+    safe = select(s > 0.0, s, 1.0)
+    direct = (2.0 * _atan2(s, deta) - 2.0 * deta * s) / (safe * safe * safe)
+    return select(series, 4.0 / 3.0 + 0.4 * s2, direct)
+
+
 def feedback(form: str, deta, dq_W):
-    """``e0``: δq_W (eq. 28, ``quaternion``) or ``2 δη δq_W = sin φ r`` (eq. 30, ``euler``)."""
+    """``e0``: δq_W (eq. 28, ``quaternion``), ``2 δη δq_W = sin φ r`` (eq. 30, ``euler``) or
+    ``φ r`` (``log``, :func:`log_scale`).
+
+    φ r is the angle and axis of the pair the sign policy gave: φ ∈ [0, π] under ``shortest``
+    (δη ≥ 0); under ``continuous`` a pair with δη < 0 has φ ∈ (π, 2π), the long way round
+    about r (the same rotation as (2π − φ) about −r), so the log form unwinds as δq does.
+    """
     if form == QUATERNION:
         return tuple(dq_W)
-    s = 2.0 * deta
+    s = 2.0 * deta if form == EULER_ROTATION else log_scale(deta, dq_W)
     return (s * dq_W[0], s * dq_W[1], s * dq_W[2])
 
 
 def feedback_rate(form: str, deta, dq_W, w_WE_W, w_WD_W):
-    """``d e0/dt`` along the measured motion, from the error rate of eqs. 23, 24 and 27."""
+    """``d e0/dt`` along the measured motion, from the error rate of eqs. 23, 24 and 27.
+
+    Log form, e0 = f δq with f = φ/‖δq‖: ``ė0 = f δq̇ − (g δq·δq̇ + 2 δη̇) δq``
+    (:func:`_log_scale_rate`)."""
     deta_dot, (ax, ay, az) = error_rate_floats(deta, dq_W, w_WE_W, w_WD_W)
     if form == QUATERNION:
         return (ax, ay, az)
     qx, qy, qz = dq_W
-    return (2.0 * (deta_dot * qx + deta * ax), 2.0 * (deta_dot * qy + deta * ay),
-            2.0 * (deta_dot * qz + deta * az))
+    if form == EULER_ROTATION:
+        return (2.0 * (deta_dot * qx + deta * ax), 2.0 * (deta_dot * qy + deta * ay),
+                2.0 * (deta_dot * qz + deta * az))
+    scale = log_scale(deta, dq_W)
+    c = _log_scale_rate(deta, dq_W) * (qx * ax + qy * ay + qz * az) + 2.0 * deta_dot
+    return (scale * ax - c * qx, scale * ay - c * qy, scale * az - c * qz)
 
 
 def position_error(p_WE_W, p_WD_W):
@@ -124,13 +177,15 @@ def rate_twist(V_d, e0, e_p, K0, Kp):
 
 
 def k0_used(form: str, k0, deta, deta_min):
-    """The scalar K0 of the acceleration law: ``k0`` (eq. 40) or ``k0 (2 δη)⁻¹`` (eq. 44).
+    """The scalar K0 of the acceleration law: ``k0`` (eq. 40, and the log form) or
+    ``k0 (2 δη)⁻¹`` (eq. 44).
 
     Eq. 44's gain is unbounded at δη = 0 (180°): |δη| is kept ≥ ``deta_min`` with its sign
     (δη = 0 counts as +), so closer to 180° the feedback is ``(δη/deta_min) δq``, which
-    vanishes at δη = 0 instead of meeting 0·∞.
+    vanishes at δη = 0 instead of meeting 0·∞. The log form keeps K0 = k0: then
+    ``k0 φ²/2 + ½‖ω − ω_d‖²`` (not eq. 37) has V̇ = −Δωᵀ Kω Δω (docs/error_forms.md).
     """
-    if form == QUATERNION:
+    if form != EULER_ROTATION:
         return k0 + 0.0 * deta
     magnitude = select(abs(deta) > deta_min, abs(deta), deta_min + 0.0 * deta)
     return k0 / (2.0 * select(deta >= 0.0, magnitude, -magnitude))

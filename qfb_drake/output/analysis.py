@@ -4,8 +4,8 @@ Post-processing of a :class:`~qfb_drake.run.simulate.SimulationResult` (or of pl
 fixed-axis reference solutions the experiments compare with, and the experiments' table and
 npz writers (:func:`write_table`, :func:`read_table`, :func:`save_runs`).
 
-Fixed-axis references (constant desired orientation, ω_d = 0, K0 = k I). Both feedback forms
-give a command parallel to the error axis r_W, so r_W stays fixed and only the error angle φ
+Fixed-axis references (constant desired orientation, ω_d = 0, K0 = k I). The three feedback
+forms give a command parallel to the error axis r_W, so r_W stays fixed and only the error angle φ
 changes, with ``φ̇ = r_W · ω`` (:mod:`qfb_drake.core.closed_form`):
 
 * resolved rate (eq. 22): ``φ̇ = −k sin(φ/2)`` for e0 = δq (eq. 28) and ``φ̇ = −k sin φ`` for
@@ -17,6 +17,8 @@ changes, with ``φ̇ = r_W · ω`` (:mod:`qfb_drake.core.closed_form`):
   for eq. 40, and ``k0 (2 δη)⁻¹ sin φ`` for eq. 44, which with the bound ``|δη| ≥ δη_min`` of
   :func:`qfb_drake.core.formulas.k0_used` is ``k0 sin(φ/2) min(1, |δη|/δη_min)``
   (:func:`acceleration_law_angle`, integrated by RK4).
+* the log form e0 = φ r: ``φ̇ = −k φ`` and ``φ̈ = −Kω φ̇ − k0 φ``, both linear, in closed form
+  (:func:`qfb_drake.core.closed_form.error_angle`, :func:`~qfb_drake.core.closed_form.acceleration_log_angle`).
 
 Lyapunov rates. :func:`lyapunov_rates` evaluates, on the logged samples, the paper's
 expressions for V̇: eqs. 29 and 32 (resolved rate, V of eq. 25) and eqs. 38 and 41 (resolved
@@ -145,6 +147,8 @@ def acceleration_feedback_magnitude(phi, k0: float, form: FeedbackForm, deta_min
     phi = np.asarray(phi, dtype=float)
     if FeedbackForm(form) is FeedbackForm.QUATERNION:
         return k0 * np.sin(0.5 * phi)
+    if FeedbackForm(form) is FeedbackForm.LOGARITHM:
+        return k0 * phi
     return formulas.k0_used(FeedbackForm.EULER_ROTATION, k0, np.cos(0.5 * phi), deta_min) * np.sin(phi)
 
 
@@ -159,11 +163,13 @@ def acceleration_law_angle(t, phi0: float, k0: float, Kw: float, form: FeedbackF
     n = int(np.ceil(t.max() / step)) + 1
     grid = np.arange(n + 1) * step
 
-    quaternion_form = FeedbackForm(form) is FeedbackForm.QUATERNION
+    form = FeedbackForm(form)
 
     def feedback(phi: float) -> float:  # acceleration_feedback_magnitude, scalar and fast
-        if quaternion_form:
+        if form is FeedbackForm.QUATERNION:
             return k0 * math.sin(0.5 * phi)
+        if form is FeedbackForm.LOGARITHM:
+            return k0 * phi
         return formulas.k0_used(FeedbackForm.EULER_ROTATION, k0, math.cos(0.5 * phi), deta_min) * math.sin(phi)
 
     def f(x):
@@ -197,7 +203,9 @@ def lyapunov_rates(result) -> dict[str, np.ndarray]:
     ``eq29 = −δqᵀ K0 δq`` (e0 = δq), ``eq32 = −2 δη δqᵀ K0 δq`` (e0 = 2 δη δq).
     Resolved acceleration (V of eq. 37, logged as ``V_eq37``), Δω = ω − ω_d:
     ``eq38 = −Δωᵀ Kω Δω + Δωᵀ (k0 δq − K0 e0)`` (always), ``eq41 = −Δωᵀ Kω Δω`` (when
-    K0 e0 = k0 δq, i.e. eq. 40, or eq. 44 while |δη| ≥ δη_min).
+    K0 e0 = k0 δq, i.e. eq. 40, or eq. 44 while |δη| ≥ δη_min; not for the log form, whose
+    Lyapunov function is another, docs/error_forms.md). The log form's rate law gets
+    ``eq26 = −δqᵀ K0 e0`` (eq. 26 with e0 = φ r).
     Returns ``{"V": the logged V, name: V̇}`` with the names that apply.
     """
     from qfb_drake.core.choices import Law
@@ -212,6 +220,9 @@ def lyapunov_rates(result) -> dict[str, np.ndarray]:
         quadratic = np.sum(dq * K0dq, axis=1)
         if FeedbackForm(config.feedback) is FeedbackForm.QUATERNION:
             return {"V": result["V"], "eq29": -quadratic}
+        if FeedbackForm(config.feedback) is FeedbackForm.LOGARITHM:  # eq. 26 with e0 = φ r
+            K0e0 = np.einsum("nij,nj->ni", K0, result.vectors("e0_W"))
+            return {"V": result["V"], "eq26": -np.sum(dq * K0e0, axis=1)}
         return {"V": result["V"], "eq32": -2.0 * deta * quadratic}
     Kw = gain_matrix(config.Kw, "Kw")
     dw = result.vectors("w_WE_W") - result.vectors("w_WD_W")
@@ -219,8 +230,10 @@ def lyapunov_rates(result) -> dict[str, np.ndarray]:
     e0 = result.vectors("e0_W")
     K0e0 = np.einsum("nij,nj->ni", K0, e0)
     k0 = float(np.ravel(config.resolved_K0())[0])  # V_eq37 = k0 V + ½‖Δω‖²
-    return {"V": result["V_eq37"], "eq38": damping + np.sum(dw * (k0 * dq - K0e0), axis=1),
-            "eq41": damping}
+    rates = {"V": result["V_eq37"], "eq38": damping + np.sum(dw * (k0 * dq - K0e0), axis=1)}
+    if FeedbackForm(config.feedback) is not FeedbackForm.LOGARITHM:  # eq. 41 needs K0 e0 = k0 δq
+        rates["eq41"] = damping
+    return rates
 
 
 def third_derivative_bound(t: np.ndarray, y: np.ndarray) -> float:

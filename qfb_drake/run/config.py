@@ -139,7 +139,7 @@ class SimulationConfig:
         help="rad; plant order, or joint=angle (the other joints at the arm's start pose); "
              "none: the arm's start pose", factory=list)
     law: str = _choice(Law.RATE, "rate: eq. 20; acceleration: eq. 34")
-    feedback: str = _choice(FeedbackForm.QUATERNION, "e0 = δq (quaternion) or 2 δη δq (euler)")
+    feedback: str = _choice(FeedbackForm.QUATERNION, "e0 = δq (quaternion), 2 δη δq (euler) or φ r (log)")
     sign_policy: str = _choice(SignPolicy.SHORTEST, "the q ≡ −q choice")
     hysteresis: float = setting(0.2, "δ of the hybrid sign policy", above=0.0, below=1.0)
     flip_desired_quaternion: bool = setting(False, "start q_WD in the other hemisphere (same rotation)")

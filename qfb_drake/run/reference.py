@@ -23,16 +23,16 @@ def initial_error_angle(config) -> float:
 
     * ``shortest`` negates such a pair, and ``hybrid`` starts with h(0) = sign δη(0): both feed
       back the short-way angle ``min(φ, 2π − φ)``.
-    * ``continuous`` keeps the pair: e0 = δq then drives φ' through π to 0, the long way
-      (φ̇ = −k sin(φ/2) holds on all of [0, 2π), see :mod:`qfb_drake.core.closed_form`), so the
-      closed form starts from φ' itself.
+    * ``continuous`` keeps the pair: e0 = δq (or φ r) then drives φ' through π to 0, the long
+      way (φ̇ = −k sin(φ/2), or −k φ, holds on all of [0, 2π), see
+      :mod:`qfb_drake.core.closed_form`), so the closed form starts from φ' itself.
     * The Euler form e0 = 2 δη δq is the same for both signs of the pair, so under every
       policy the hand turns as from the short-way angle.
     """
     half = 0.5 * np.radians(config.offset_angle_deg)
     deta = -np.cos(half) if config.flip_desired_quaternion else np.cos(half)
     phi = 2.0 * np.arctan2(abs(np.sin(half)), deta)
-    if config.sign_policy == SignPolicy.CONTINUOUS and config.feedback == FeedbackForm.QUATERNION:
+    if config.sign_policy == SignPolicy.CONTINUOUS and config.feedback != FeedbackForm.EULER_ROTATION:
         return float(phi)
     return float(min(phi, 2.0 * np.pi - phi))
 
