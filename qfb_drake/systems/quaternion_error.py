@@ -11,7 +11,8 @@
     - deta                (1: δη of the pair the law uses, eq. 31)
     - dq_D                (3: δq in the desired frame D, eq. 27)
     - dq_W                (3: δq_W = R_WD δq_D)
-    - e0_W                (3: QUATERNION e0 = δq_W (eq. 28); EULER_ROTATION e0 = 2 δη δq_W (eq. 30))
+    - e0_W                (3: QUATERNION e0 = δq_W (eq. 28); EULER_ROTATION e0 = 2 δη δq_W (eq. 30);
+                           LOGARITHM e0 = φ r_W, the error's rotation vector)
     - phi                 (1: error angle φ = 2 atan2(‖δq‖, δη), in [0, 2π])
     - V                   (1: eq. 25 for the pair used, V = 2 (1 − δη))
     - h                   (1: the sign applied at the last update, ±1)
@@ -37,7 +38,9 @@ the rotations (q ≡ −q), so what the law sees depends on a sign policy:
 For the EULER_ROTATION form e0 = 2 δη δq = sin φ r is invariant under (δη, δq) → −(δη, δq),
 so in the resolved-rate law the three policies give the same feedback (their δη, V and h
 outputs still differ). The resolved-acceleration law's eq. 44 gain (2 δη)⁻¹ carries the sign
-of δη, so there K0 e0 = δq and the policies matter again (``continuous`` unwinds).
+of δη, so there K0 e0 = δq and the policies matter again (``continuous`` unwinds). The LOGARITHM
+form φ r is odd like δq: under ``continuous`` a pair with δη < 0 gives φ ∈ (π, 2π) about r,
+the long way round (docs/error_forms.md).
 
 The memory (last measured quaternion, h and the switch count) is updated every
 ``update_period`` seconds, or at every simulator step when ``update_period`` is 0. Under
@@ -172,7 +175,7 @@ class QuaternionError(LeafSystem):
         return FEEDBACK_FORMS[int(context.get_numeric_parameter(self._form).GetAtIndex(0))]
 
     def set_feedback(self, context, form) -> None:
-        """Switch the feedback form (e0 = δq or 2 δη δq) in ``context``."""
+        """Switch the feedback form (e0 = δq, 2 δη δq or φ r) in ``context``."""
         context.get_mutable_numeric_parameter(self._form).SetAtIndex(0, float(FEEDBACK_FORMS.index(FeedbackForm(form))))
 
     @property

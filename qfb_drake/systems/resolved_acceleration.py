@@ -29,6 +29,9 @@ K0 is chosen by the feedback form so that V of eq. 37 satisfies eq. 41,
   (180°): here |δη| is bounded below by ``deta_min`` (default 1e-3, i.e. within 0.11° of 180°
   the gain stops growing at k0/(2·deta_min) = 500 k0), and the gain actually used is the
   ``K0_used`` output.
+* LOGARITHM, e0 = φ r: ``K0 = k0 I``. Eq. 37's V̇ then keeps the term Δωᵀ k0 (δq − φ r),
+  of either sign, but ``k0 φ²/2 + ½‖ω − ω_d‖²`` has V̇ = −Δωᵀ Kω Δω, and about a fixed axis
+  the error obeys the linear φ̈ + Kω φ̇ + k0 φ = 0 (docs/error_forms.md).
 """
 
 from __future__ import annotations
