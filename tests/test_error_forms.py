@@ -29,6 +29,7 @@ from qfb_drake.output import analysis as an
 from qfb_drake.run.reference import initial_error_angle
 
 LOG = FeedbackForm.LOGARITHM
+FORMS_ALL = (FeedbackForm.QUATERNION, FeedbackForm.EULER_ROTATION, LOG)
 
 
 def unit_quaternions(rng, n):
@@ -121,7 +122,7 @@ def test_rotation_matrix_residual_is_yuans_euler_form():
     e_R = ½ vee(R_dᵀR − RᵀR_d) = sin φ n (in D coordinates): in W that is Yuan's eq. 30,
     2 δη δq_W, under every sign policy (the Euler form is even in the pair)."""
     rng = np.random.default_rng(30)
-    vee = lambda S: np.array([S[2, 1], S[0, 2], S[1, 0]])  # noqa: E731
+    vee = lambda S: np.array([S[2, 1], S[0, 2], S[1, 0]])
     for q_WD, q_WE in zip(unit_quaternions(rng, 200), unit_quaternions(rng, 200)):
         R_d, R = quat.to_rotation_matrix(q_WD), quat.to_rotation_matrix(q_WE)
         e_R_W = R_d @ (0.5 * vee(R_d.T @ R - R.T @ R_d))
@@ -289,3 +290,68 @@ def test_log_form_batch_equals_the_diagram(law):
             np.testing.assert_allclose(batch.columns[name][:, j], result[name], rtol=0,
                                        atol=1e-12 * max(1.0, float(np.max(np.abs(result[name])))),
                                        err_msg=f"{name} of run {j}")
+
+
+# -- Drake's DiffIK as the reference, and the experiment -----------------------------------------
+
+
+def test_diffik_reference_runs_the_same_task_as_a_log_law():
+    """DiffIK on the qfb task: it starts where the law starts (φ(0) = the configured angle,
+    e_p(0) = the position offset) and turns about the fixed error axis (its rotation part is
+    log(R_WD R_WEᵀ), the log form with the gain 1/h, scaled at the joint velocity limits), so the
+    rotation travelled is exactly the error closed. Noise goes on its target only: the logged
+    q_WD stays the noiseless desired orientation."""
+    from qfb_drake.run.diffik import diffik_run
+
+    config = SimulationConfig(arm="srs7", duration=1.0, offset_axis=[1.0, -1.0, 1.0],
+                              offset_angle_deg=120.0, position_offset=[0.01, 0.0, 0.0], log_period=0.01)
+    config.circle.speed = 0.0
+    run = diffik_run(config)
+    phi = an.shortest_angle(run.q_WD, run.q_WE)
+    assert phi[0] == pytest.approx(math.radians(120.0), abs=1e-12)
+    assert np.linalg.norm(run.p_WE[0] - run.p_WD[0]) == pytest.approx(0.01, abs=1e-12)
+    assert phi[-1] < 1e-9 and np.linalg.norm(run.p_WE[-1] - run.p_WD[-1]) < 1e-9
+    moving = phi > 1e-6
+    axes = []
+    for q_WD, q_WE in zip(run.q_WD[moving], run.q_WE[moving]):
+        _, dq_W = error_pair(q_WD, q_WE)
+        axes.append(np.array(dq_W) / np.linalg.norm(dq_W))
+    # DiffIK integrates q by forward Euler, q + h v: the hand turns about the commanded axis to
+    # O(h) per tick, so the axis drifts (measured 1.5e-3 rad over the 120°) and the travel
+    # exceeds the error closed by O(h) (measured 5.6e-7 rad)
+    np.testing.assert_allclose(axes, np.broadcast_to(axes[0], np.shape(axes)), rtol=0, atol=5e-3)
+    assert an.total_rotation(run.q_WE) == pytest.approx(phi[0] - phi[-1], abs=1e-5)
+    config.orientation_noise_deg = 1.0
+    noisy = diffik_run(config)
+    np.testing.assert_allclose(noisy.q_WD, run.q_WD, rtol=0, atol=1e-15)
+    assert np.max(np.abs(noisy.q - run.q)) > 1e-4  # the noise did reach the integrator
+
+
+def test_error_forms_experiment_short(tmp_path):
+    """The experiment's short mode: its rate-law rows land where the fixed-axis closed forms
+    put them, the hybrid sign never switches under 1° noise while shortest δq does, and under
+    ``continuous`` δq and φ r unwind while 2δη δq and DiffIK turn the 30° short way."""
+    from qfb_drake.apps.cli import _load_experiment, experiments, main
+
+    assert main(["experiment", "error_forms", "--short", "--out", str(tmp_path), "--quiet"]) == 0
+    module = _load_experiment(experiments()["error_forms"])
+    for name in ("start.csv", "noise.md", "section_v.csv", "sign.csv", "error_forms.png",
+                 "convergence.png", "travel.png", "index.html"):
+        assert (tmp_path / name).exists(), name
+    rows = {(r["table"], r["law"], r["feedback"], r.get("policy")): r for r in
+            ({**r, "table": t} for t in module.TABLES for r in an.read_table(tmp_path / f"{t}.csv"))}
+    for form, label, k in [(form, form.value, 0.5) for form in FORMS_ALL] + [(LOG, module.LOG_SLOW, 0.5 / math.pi)]:
+        start = rows[("start", "rate", label, None)]
+        # the held closed form (1 ms): exact for J = I, off by O(h²) per tick on an arm as J
+        # changes within a period (measured ≤ 0.0021° here after 3 s); a slip in a form is ≥ 1°
+        expected = closed_form.sampled_error_angle(3.0, math.radians(179.9), k, form, 1e-3)
+        assert start["phiT_deg"] == pytest.approx(math.degrees(expected), abs=0.01), label
+        assert start["health"] == "completed"
+        v = rows[("section_v", "rate", form.value, None)]
+        assert v["dq_10s"] == pytest.approx(v["dq_10s_ref"], rel=1e-3)
+    noise = an.read_table(tmp_path / "noise.csv")
+    assert all(r["switches"] == 0 for r in noise if r["policy"] == "hybrid")
+    assert next(r["switches"] for r in noise if r["policy"] == "shortest" and r["feedback"] == "quaternion") > 0
+    sign = {(r["law"], r["feedback"]): r["rotation_deg"] for r in an.read_table(tmp_path / "sign.csv")}
+    assert sign[("rate", "quaternion")] > 30.5 and sign[("rate", "log")] > 200.0  # long way
+    assert sign[("rate", "euler")] < 30.0 and sign[("diffik", "log, gain 1/h")] == pytest.approx(30.0, abs=1e-6)

@@ -75,7 +75,8 @@ class LawGains:
     """The law's numbers, in W: 3×3 gains as 9-tuples (rows), scalars as floats.
 
     ``K0`` is the rate law's gain (eq. 20); the acceleration law uses ``k0 = K0[0]`` with
-    K0 = k0 I (eq. 40) or k0 (2 δη)⁻¹ I (eq. 44), as a scalar.
+    K0 = k0 I (eq. 40, and the log form) or k0 (2 δη)⁻¹ I (eq. 44), as a scalar. ``feedback``
+    is stored as its index in :data:`~qfb_drake.core.choices.FEEDBACK_FORMS`.
     """
 
     Kp: tuple = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
