@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -50,7 +51,8 @@ def assert_same_run(batch, j: int, result, what: str, tol: float = 1e-10) -> Non
         np.testing.assert_allclose(batch.columns[name][:m, j], expected, rtol=0, atol=tol * scale,
                                    err_msg=f"{what}: {name}")
     a, b = batch.health[j], result.health
-    assert a.status == b.status and a.warnings() == b.warnings(), what
+    assert_same_sentences([a.status], [b.status], what)
+    assert_same_sentences(a.warnings(), b.warnings(), what)
     for f in dataclasses.fields(b):
         x, y = getattr(a, f.name), getattr(b, f.name)
         if f.name in INTEGRATOR_FIELDS or f.name == "orientation_gap_time" and not b.orientation_gap > 1e-9:
@@ -61,6 +63,19 @@ def assert_same_run(batch, j: int, result, what: str, tol: float = 1e-10) -> Non
         else:
             assert x == y, f"{what}: {f.name}"
 
+_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:e[-+]?\d+)?")
+
+
+def assert_same_sentences(a: list, b: list, what: str) -> None:
+    """The same warnings, word for word, their numbers to 1e-9 (a start error printed as
+    1.11e-16 m in one and 0 m in the other is the same rounding)."""
+    assert [_NUMBER.sub("#", s) for s in a] == [_NUMBER.sub("#", s) for s in b], what
+    for x, y in zip(a, b):
+        np.testing.assert_allclose([float(v) for v in _NUMBER.findall(x)],
+                                   [float(v) for v in _NUMBER.findall(y)], rtol=1e-3, atol=1e-9,
+                                   err_msg=what)
+
+
 def run_both(base: dict, runs=RUNS):
     configs = [SimulationConfig(**{**base, **run}) for run in runs]
     batch = simulate_batch(configs)
@@ -70,7 +85,7 @@ def run_both(base: dict, runs=RUNS):
 
 
 @pytest.mark.parametrize("law", ["rate", "acceleration"])
-@pytest.mark.parametrize("feedback", ["quaternion", "euler"])
+@pytest.mark.parametrize("feedback", ["quaternion", "euler", "log"])
 @pytest.mark.parametrize("policy", ["continuous", "shortest", "hybrid"])
 def test_t3_batch_equals_the_diagram(law, feedback, policy):
     runs = RUNS + ([dict(K0=[0.3, 0.2, 0.25])] if law == "rate" else [])
@@ -124,6 +139,32 @@ def test_srs7_with_the_null_space_terms(law):
     run_both(dict(arm="srs7", law=law, sign_policy="hybrid", duration=0.4, log_period=0.02, **extra))
 
 
+@pytest.mark.parametrize("law", ["rate", "acceleration"])
+def test_limits_held_scaled_and_steered_as_in_the_diagram(law):
+    """``limits.enabled`` (issue 17) in the batch: t3_776 with joint2 started 0.05 rad below its
+    upper limit and a task that drives it up (held there, the bound named), tight velocity
+    (and acceleration) limits that scale the hand's command, and srs7 with joint1 inside its
+    steering zone (the null-space push). The logged limit_telemetry, the joints and the health
+    record's limit fields equal the diagram's."""
+    from qfb_drake.robot.arms import ARMS
+    from qfb_drake.run.config import JointLimitsConfig
+
+    tight = dict(velocity=[0.4]) | (dict(acceleration=[3.0]) if law == "acceleration" else {})
+    q0 = list(ARMS["t3_776"].q0)
+    q0[1] = 1.70
+    runs = [dict(q0=q0), dict(offset_angle_deg=150.0, offset_axis=[0.3, 0.5, 0.8], Kp=2.0)]
+    batch = run_both(dict(arm="t3_776", law=law, K0=1.0, offset_angle_deg=60.0, duration=0.6,
+                          log_period=0.01, inverse="damped", start_at_rest=True,
+                          limits=JointLimitsConfig(enabled=True, **tight)), runs)
+    assert all(h.limits_enforced for h in batch.health)
+    assert np.nanmin(batch.columns["limit_scale"]) < 0.5  # the limits did act
+    q0 = list(ARMS["srs7"].q0)
+    q0[0] = 2.85  # upper limit 2.967: inside the 0.2 rad steering zone
+    batch = run_both(dict(arm="srs7", law=law, q0=q0, duration=0.4, log_period=0.01, start_at_rest=True,
+                          limits=JointLimitsConfig(enabled=True)), [dict(), dict(offset_angle_deg=90.0)])
+    assert np.nanmax(batch.columns["limit_steering"]) > 0.0
+
+
 def test_vendor_arm(tmp_path):
     """A vendor-style URDF (tests/test_vendor_models.py's arm: base_link, tool0 on a fixed joint)."""
     from tests.test_vendor_models import JOINTS, Q0, arm_urdf, write
@@ -141,7 +182,8 @@ def test_a_diverging_run_stops_alone_and_keeps_its_log():
     beside it equals its own diagram run. (The damped inverse: the exact one would stop at
     the first tick on the det J sign change of the first wild step. The diagram's run of it
     ends differently, its error-controlled integrator giving up at t = 1 ms.)"""
-    base = dict(arm="t3_776", law="acceleration", inverse="damped", duration=0.3, log_period=0.001)
+    base = dict(arm="t3_776", law="acceleration", inverse="damped", duration=0.3, log_period=0.001,
+                allow_unstable_gains=True)  # the discrete-gain check would refuse Kw = 1e30
     configs = [SimulationConfig(**base, Kw=1e30), SimulationConfig(**base)]
     batch = simulate_batch(configs)
     assert not batch.completed[0] and batch.completed[1]

@@ -190,6 +190,7 @@ def test_the_reference_starts_the_log_form_the_long_way_only_under_continuous():
 def continuous(**fields) -> SimulationConfig:
     config = SimulationConfig(feedback="log", control_period=0.0, log_period=0.02, **fields)
     config.simulator.accuracy = 1e-9
+    config.health.final_angle_tolerance_deg = 180.0  # short runs: judged by the closed form (rule 2)
     return config
 
 
@@ -247,8 +248,10 @@ def test_a_wrong_log_formula_is_not_called_a_success(monkeypatch):
     """Rule 2 of the health record holds the log form to φ0 e^(−kt): a slip that feeds back
     2 δq (the small-angle value of φ r) at every angle ends with a warning, not 'completed'."""
     monkeypatch.setattr(f, "log_scale", lambda deta, dq: 2.0 + 0.0 * deta)
-    result = simulate(SimulationConfig(arm="free_hand", feedback="log", K0=1.0, duration=3.0,
-                                       offset_angle_deg=150.0, control_period=0.01))
+    config = SimulationConfig(arm="free_hand", feedback="log", K0=1.0, duration=3.0,
+                              offset_angle_deg=150.0, control_period=0.01)
+    config.health.final_angle_tolerance_deg = 180.0  # rule 3 off: rule 2 alone must catch it
+    result = simulate(config)
     assert result.completed
     assert result.health.closed_form and result.health.orientation_gap > 0.1
     assert result.health.status.startswith("completed with warnings: orientation")

@@ -41,16 +41,20 @@ def rate_command(inverse: ResolvedInverse, V_d, e0, e_p, gains: LawGains, q=None
 def _steered(inverse: ResolvedInverse, command, q, bounds: JointBounds, goal):
     """``command`` + the null-space steering of :func:`limits.steering_push` toward
     ``goal(depth)``, and its norm; the command itself and 0 for n = 6 (no null space) or with
-    no joint in a steering zone."""
-    if inverse.J.shape[1] <= 6:
-        return command, 0.0
+    no joint in a steering zone. One run (n,) or runs (N, n) (``inverse`` a
+    :class:`~qfb_drake.core.inverse.BatchInverse`)."""
+    n = np.shape(command)[-1]
+    none = 0.0 if np.ndim(command) == 1 else np.zeros(np.shape(command)[0])
+    if n <= 6:
+        return command, none
     depth = limits.steering_depth(q, bounds)
     if not depth.any():
-        return command, 0.0
-    R = inverse.row_space
-    N = np.eye(R.shape[1]) - R.T.dot(R)
+        return command, none
+    R = inverse.row_space  # (6, n), or (N, 6, n)
+    N = np.eye(n) - np.swapaxes(R, -1, -2) @ R
     push = limits.steering_push(N, command, goal(depth), limits.steering_weight(depth, bounds))
-    return command + push, float(np.sqrt(push.dot(push)))
+    norm = np.sqrt((push * push).sum(axis=-1))
+    return command + push, float(norm) if np.ndim(norm) == 0 else norm
 
 
 def limited_rate_command(inverse: ResolvedInverse, V_d, e0, e_p, gains: LawGains, q,

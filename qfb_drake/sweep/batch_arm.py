@@ -14,7 +14,12 @@ over runs:
   damped), the law by :func:`qfb_drake.core.laws.rate_command` /
   :func:`~qfb_drake.core.laws.acceleration_command` themselves, null-space terms included;
   with the exact inverse on a 6-joint arm a sign change of det J since the last tick stops the
-  run (:func:`qfb_drake.core.inverse.crossed_singularity`);
+  run (:func:`qfb_drake.core.inverse.crossed_singularity`); with ``limits.enabled`` the
+  limited laws (:func:`qfb_drake.core.laws.limited_rate_command` /
+  :func:`~qfb_drake.core.laws.limited_acceleration_command`) on the diagram's
+  :class:`~qfb_drake.core.limits.JointBounds` (:func:`qfb_drake.run.joint_bounds.law_bounds`),
+  their ``limit_telemetry`` logged and folded into the health record; a run that starts outside
+  the kept range stops at t = 0 with the diagram's refusal as its message;
 * ideal servos, the held command stepped exactly over each control period: the rate law's
   ``q ← q + h θ̇_C`` (the diagram's Integrator of a piecewise-constant input), the acceleration
   law's ``q ← q + v h + θ̈_C h²/2``, ``v ← v + θ̈_C h``. The rate law's logged joint rates are
@@ -30,6 +35,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 
 from qfb_drake.core import laws
+from qfb_drake.core import limits as joint_limits
 from qfb_drake.core.choices import InverseKind, Law
 from qfb_drake.core.errors import SingularJacobianError
 from qfb_drake.core.inverse import BatchInverse, InverseSettings, JointRanges, crossed_singularity, stack_matvec
@@ -40,6 +46,7 @@ from qfb_drake.robot.joint_positions import configured_q0
 from qfb_drake.robot.loading import LoadOptions
 from qfb_drake.robot.zero_reference import from_plant
 from qfb_drake.run.health import JointLimits
+from qfb_drake.run.joint_bounds import arm_limits, check_start, law_bounds
 from qfb_drake.sweep.batch_setup import BatchGains, health_inputs, task_components
 from qfb_drake.systems.resolved_motion import check_crossing
 from qfb_drake.task.paths import circle_components
@@ -76,7 +83,7 @@ def start_poses(model: LoadedModel, configs) -> np.ndarray:
     """q(0) of every run (N, n), as the diagram resolves it: the configured or registered
     start (:func:`qfb_drake.robot.joint_positions.configured_q0`), else the start-pose search
     (one per distinct ``q0``)."""
-    from qfb_drake.task.start_pose import start_pose_for
+    from qfb_drake.task.fit import start_pose_for
 
     found: dict = {}
     rows = []
@@ -111,7 +118,9 @@ class ArmRuns:
         self.hc = first.control_period
         self.settings = inverse_settings(first)
         self.gains = BatchGains.of(configs, n)
-        self.health_inputs = health_inputs(configs, model.limits)
+        self.limits = arm_limits(first, model.plant)  # the shared `limits:` over the model's
+        self.bounds = law_bounds(first, model.plant, self.limits)
+        self.health_inputs = health_inputs(configs, self.limits)
         self.ranges = None
         if not self.acceleration and first.nullspace_gain > 0.0 and n > 6:
             plant = model.plant
@@ -131,8 +140,15 @@ class ArmRuns:
             _, v_d, _ = self.desired(0.0)
             zeros = np.zeros(len(configs))
             self.v = inverse.solve(np.array([zeros, zeros, zeros, *(zeros + x for x in v_d)]))
+            if self.bounds is not None:  # start inside the limits: v(0) scaled into them
+                self.v = joint_limits.scaled_into(self.v, *joint_limits.velocity_bounds(self.q, self.bounds))
             self.initial_failures = inverse.failures
-        self._sample = self.telemetry = self.det_sign = None
+        for j, q0 in enumerate(self.q):
+            try:
+                check_start(q0, self.bounds, self.limits)
+            except ValueError as e:
+                self.initial_failures.setdefault(j, str(e))
+        self._sample = self.telemetry = self.det_sign = self.limit_telemetry = None
 
     def desired(self, t: float):
         """``(p_d, ṗ_d, p̈_d)`` of every run at ``t`` (3-tuples of components)."""
@@ -154,14 +170,27 @@ class ArmRuns:
             for j in np.flatnonzero(crossed_singularity(det_before, inverse.det_sign) & alive):
                 failures.setdefault(int(j), _crossing_message(det_before[j], inverse, j, t))
         V_d = _as_arrays(V_d, len(self.q))
+        bounds = self.bounds
         if self.acceleration:
             k0_now = laws.k0_used(self.gains, deta)
-            command = laws.acceleration_command(inverse, _as_arrays(A_d, len(self.q)), s.V_WE_W, V_d,
-                                                e0, e_p, deta, s.AsBias_WE_W, self.gains, self.v)
+            A_d = _as_arrays(A_d, len(self.q))
+            if bounds is None:
+                command = laws.acceleration_command(inverse, A_d, s.V_WE_W, V_d, e0, e_p, deta,
+                                                    s.AsBias_WE_W, self.gains, self.v)
+            else:
+                limited, steering = laws.limited_acceleration_command(
+                    inverse, A_d, s.V_WE_W, V_d, e0, e_p, deta, s.AsBias_WE_W, self.gains, self.q,
+                    self.v, bounds)
+                command, self.limit_telemetry = limited.command, joint_limits.telemetry(limited, steering)
             self.telemetry = inverse.telemetry(s.V_WE_W)
         else:
             k0_now = self.gains.K0[0]
-            command = laws.rate_command(inverse, V_d, e0, e_p, self.gains, self.q, self.ranges)
+            if bounds is None:
+                command = laws.rate_command(inverse, V_d, e0, e_p, self.gains, self.q, self.ranges)
+            else:
+                limited, steering = laws.limited_rate_command(inverse, V_d, e0, e_p, self.gains, self.q,
+                                                              self.ranges, bounds)
+                command, self.limit_telemetry = limited.command, joint_limits.telemetry(limited, steering)
             if self.v is None:
                 self.v = command  # the held command at t = 0 (simulate's hold_current_command)
             self.telemetry = inverse.telemetry(stack_matvec(s.J, command).T)
@@ -190,6 +219,9 @@ class ArmRuns:
         if self.acceleration:
             V = self._sample.V_WE_W
             out.update(w_WE_W=tuple(V[:3]), v_WE_W=tuple(V[3:]))
+        if self.limit_telemetry is not None:
+            n = len(self.q)
+            out.update({name: np.zeros(n) + x for name, x in zip(joint_limits.LIMIT_TELEMETRY, self.limit_telemetry)})
         return out
 
 

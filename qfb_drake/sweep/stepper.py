@@ -39,6 +39,7 @@ import numpy as np
 
 from qfb_drake.core import formulas as f
 from qfb_drake.core.inverse import TELEMETRY
+from qfb_drake.core.limits import LIMIT_TELEMETRY
 from qfb_drake.robot.arms import FREE_HAND, resolve_arm
 from qfb_drake.run.health_signals import HealthPeaks, TickSignals, fold_health, health_record
 from qfb_drake.sweep.batch_arm import ArmRuns
@@ -105,10 +106,12 @@ class _Health:
         self.t, self.rows = np.empty(self.chunk), 0
         self.e_p, self.phi = np.empty((self.chunk, n, 3)), np.empty((self.chunk, n))
         self.alive = np.empty((self.chunk, n), dtype=bool)
-        self.joints = None
+        self.joints = self.limits = None
         if joints:
             self.joints = [np.empty((self.chunk, n, joints)), np.empty((self.chunk, n, joints)),
                            np.empty((self.chunk, n, len(TELEMETRY)))]
+        if getattr(runs, "bounds", None) is not None:
+            self.limits = np.empty((self.chunk, n, len(LIMIT_TELEMETRY)))
 
     def add(self, t, e_p, phi, alive, runs) -> None:
         r = self.rows
@@ -120,6 +123,9 @@ class _Health:
             q[r], v[r] = runs.q, runs.v
             for c, x in enumerate(runs.telemetry):
                 tel[r, :, c] = x
+        if self.limits is not None:
+            for c, x in enumerate(runs.limit_telemetry):
+                self.limits[r, :, c] = x
         self.rows += 1
         if self.rows == self.chunk:
             self.fold()
@@ -130,7 +136,8 @@ class _Health:
             return
         joints = self.joints if self.joints is not None else (None, None, None)
         signals = TickSignals(self.t[:r], self.e_p[:r], self.phi[:r],
-                              *(x[:r] if x is not None else None for x in joints), alive=self.alive[:r])
+                              *(x[:r] if x is not None else None for x in joints), alive=self.alive[:r],
+                              limits=self.limits[:r] if self.limits is not None else None)
         self.peaks = fold_health(self.peaks, signals, self.inputs)
         self.rows = 0
 

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from qfb_drake.core import formulas as f
 from qfb_drake.core import laws
 from qfb_drake.core.gains import LawGains
 from qfb_drake.core.inverse import InverseSettings
@@ -97,6 +98,14 @@ class ResolvedAccelerationController(ResolvedMotionLaw):
     def k0_used(self, context) -> float:
         """The scalar K0 applied: k0 (eq. 40) or k0 (2 δη)⁻¹ with the bound (eq. 44)."""
         return laws.k0_used(self.gains(context), self._deta.Eval(context)[0])
+
+    def commanded_acceleration(self, context) -> np.ndarray:
+        """The bracket of eq. 34: the hand spatial acceleration commanded (eqs. 35–36)."""
+        g = self.gains(context)
+        return np.array(f.acceleration_twist(
+            self._A_desired.Eval(context), self._V_WE.Eval(context), self._V_desired.Eval(context),
+            self._e0.Eval(context), self.position_error(context), self.k0_used(context),
+            g.Kw, g.Kv, g.Kp))
 
     def desired_acceleration(self, context) -> np.ndarray:
         """θ̈_C of eq. 34 (kept inside the limits, with limits)."""
