@@ -451,11 +451,12 @@ def long_run_memory(minutes: float, log_periods=(0.01, 1.0), chunk: float = 60.0
 
 
 def logging_cost(duration: float, repeats: int) -> dict:
-    """µs per tick with the telemetry logged every 1 ms, 10 ms, 100 ms and only at t = 0."""
+    """µs per tick with the telemetry logged every 1 ms, 10 ms, 100 ms and only at t = 0 and
+    the end ("never": a log period of the whole duration, the longest a configuration takes)."""
     cases = []
     for law, level in (("rate", "kinematic"), ("rate", "computed_torque")):
-        for log_period in (TICK, 0.01, 0.1, 1e9):
-            label = "never" if log_period > 1e6 else f"{log_period * 1e3:g}ms"
+        for log_period in (TICK, 0.01, 0.1, duration):
+            label = "never" if log_period == duration else f"{log_period * 1e3:g}ms"
             cases.append(qfb_case(f"{law}_{level[:3]}_log_{label}", section_v_config(
                 "t3_776", "fused", law=law, joint_level=level, duration=duration,
                 log_period=log_period)))

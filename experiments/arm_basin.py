@@ -1,7 +1,7 @@
 """The basin of convergence of eqs. 20 and 34 on real arms, over SO(3) and the workspace.
 
-What no single run shows: on t3_776 and srs7, for both laws, both feedback forms (e0 = δq,
-eq. 28; e0 = 2 δη δq, eq. 30) and the three sign policies (continuous, shortest, hybrid), from
+What no single run shows: on t3_776 and srs7, for both laws, the three feedback forms (e0 = δq,
+eq. 28; e0 = 2 δη δq, eq. 30; the logarithm e0 = φ r, docs/error_forms.md) and the three sign policies (continuous, shortest, hybrid), from
 initial orientation errors drawn uniformly over SO(3) (uniform on S³, so half of them with the
 desired quaternion in the opposite hemisphere and with draws up to 180°) and start poses drawn
 across the workspace (uniform within the joint limits, kept where σ_min/σ_max of J ≥ 0.05), how
@@ -9,14 +9,14 @@ many runs converge, how fast, how far the hand turns, how fast the joints move, 
 (a singular J under the paper's exact inverse, det J changing sign between two ticks) or end
 with warnings (their health record: joint-rate limits, joint limits, the hand off its path, …).
 
-The study is two sweeps (one per arm: 12 cases × ``--draws`` runs, the same draws for every
+The study is two sweeps (one per arm: 18 cases × ``--draws`` runs, the same draws for every
 case: common random numbers), run by :func:`qfb_drake.sweep.run_sweep` with the batch stepper
 (:mod:`qfb_drake.sweep.stepper`); ``--out`` gets ``<arm>.sqlite`` (a rerun resumes),
 ``summary.md``/``summary.csv`` (one row per case), ``basin.png`` (fraction converged against
 the initial error angle), ``times.png`` (convergence time against the initial angle),
 ``joint_rates.png`` (peak joint rate per case) and ``wall_time.txt``.
 
-    python experiments/arm_basin.py --draws 420 --out results/arm_basin   # 10 080 runs
+    python experiments/arm_basin.py --draws 280 --out results/arm_basin   # 10 080 runs
     python experiments/arm_basin.py --short                               # 2 draws, 0.3 s
 """
 
@@ -39,7 +39,10 @@ ARMS = ("t3_776", "srs7")
 #: Eq. 20: K0 = 4 /s (from 179° to 1° in 2.7 s with e0 = δq, 2.4 s with 2 δη δq, eq. 22).
 #: Eq. 34: k0 = 32, Kω = 8: K0 e0 = k0 δq under eqs. 40 and 44 alike, so for small errors
 #: φ̈ = −(k0/2) φ − Kω φ̇, critically damped at 4 rad/s (90° to 1° in ~1.7 s); Kp, Kv the defaults.
+#: The log form (K0 e0 = k0 φ r) has φ̈ = −k0 φ − Kω φ̇ with these gains: 5.7 rad/s, damping 0.71.
 GAINS = {"rate": {"K0": 4.0}, "acceleration": {"K0": 32.0, "Kw": 8.0}}
+FORMS = ("quaternion", "euler", "log")
+POLICIES = ("continuous", "shortest", "hybrid")
 TOLERANCE_DEG = 1.0
 
 
@@ -59,12 +62,12 @@ def start_poses(arm: str, count: int, seed: int, min_ratio: float = 0.05) -> lis
 
 
 def spec_data(arm: str, draws: int, duration: float, poses: int) -> dict:
-    """One arm's sweep: 12 cases (law × feedback × policy) × ``draws`` runs."""
+    """One arm's sweep: 18 cases (law × feedback × policy) × ``draws`` runs."""
     return {"name": f"arm_basin_{arm}", "seed": 16, "draws": draws, "chunk": draws,
             "executor": "batch", "tolerance_deg": TOLERANCE_DEG,
             "base": {"arm": arm, "duration": duration, "log_period": 0.01},
             "cases": [{"law": law, **GAINS[law]} for law in GAINS],
-            "grid": {"feedback": ["quaternion", "euler"], "sign_policy": ["continuous", "shortest", "hybrid"]},
+            "grid": {"feedback": list(FORMS), "sign_policy": list(POLICIES)},
             "random": {"initial_error": "uniform_so3",
                        "q0": {"choice": start_poses(arm, poses, seed=16)}}}
 
@@ -98,8 +101,8 @@ def runs_of(out: Path) -> dict:
 def _cases(runs: dict):
     for arm in ARMS:
         for law in GAINS:
-            for form in ("quaternion", "euler"):
-                for policy in ("continuous", "shortest", "hybrid"):
+            for form in FORMS:
+                for policy in POLICIES:
                     mask = ((runs["arm"] == arm) & (runs["law"] == law) & (runs["feedback"] == form)
                             & (runs["sign_policy"] == policy))
                     yield (arm, law, form, policy), mask
@@ -144,9 +147,9 @@ def plot(runs: dict, out: Path) -> None:
         angle, converged = runs["angle_deg"][m], runs["converged"][m].astype(bool)
         which = np.digitize(angle, edges[1:-1])
         fraction = [converged[which == b].mean() if np.any(which == b) else np.nan for b in range(len(centres))]
-        style = "-" if form == "quaternion" else "--"
+        style = {"quaternion": "-", "euler": "--", "log": ":"}[form]
         ax_b.plot(centres, fraction, style, color=colours[policy], marker="o", ms=3, label=f"{policy}, {form}")
-        ax_t.plot(angle[converged], runs["t_converge"][m][converged], "." if form == "quaternion" else "x",
+        ax_t.plot(angle[converged], runs["t_converge"][m][converged], {"quaternion": ".", "euler": "x", "log": "+"}[form],
                   color=colours[policy], ms=2, alpha=0.5, label=f"{policy}, {form}")
     for name, (fig, axes) in figures.items():
         for ax, (arm, law) in zip(axes.ravel(), panels):
@@ -170,7 +173,7 @@ def plot(runs: dict, out: Path) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--draws", type=int, default=420, help="runs per case (24 cases)")
+    parser.add_argument("--draws", type=int, default=280, help="runs per case (36 cases: 2 arms × 18)")
     parser.add_argument("--duration", type=float, default=3.0, help="s per run (1 ms hold)")
     parser.add_argument("--poses", type=int, default=200, help="start poses per arm to draw from")
     parser.add_argument("--workers", type=int, default=0, help="local Dask worker processes (0: this process)")

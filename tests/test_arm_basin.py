@@ -47,11 +47,11 @@ def test_short_study_writes_its_table_and_figures_from_the_stores(tmp_path):
     for name in ("summary.md", "summary.csv", "basin.png", "times.png", "joint_rates.png", "wall_time.txt"):
         assert (tmp_path / name).is_file(), name
     rows = basin.summary_rows(basin.runs_of(tmp_path))
-    assert len(rows) == 24 and all(r["runs"] == 2 for r in rows)
+    assert len(rows) == 36 and all(r["runs"] == 2 for r in rows)  # 2 arms × 2 laws × 3 forms × 3 policies
     for arm in basin.ARMS:
         store = read_columns(tmp_path / f"{arm}.sqlite")
-        assert set(store["executor"]) == {"batch"} and len(store["idx"]) == 24
+        assert set(store["executor"]) == {"batch"} and len(store["idx"]) == 36
         stopped = 100.0 * np.mean(~store["completed"].astype(bool))
         mine = [r for r in rows if r["arm"] == arm]
         assert np.mean([r["stopped_pct"] for r in mine]) == pytest.approx(stopped)
-    assert "48 runs" in (tmp_path / "wall_time.txt").read_text()
+    assert "72 runs" in (tmp_path / "wall_time.txt").read_text()

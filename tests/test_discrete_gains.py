@@ -68,6 +68,22 @@ def test_acceleration_law_error_follows_the_held_second_order_map():
             free_hand(law="acceleration", Kp=kp, Kv=kv)))
 
 
+@pytest.mark.parametrize("feedback, stiffness", [("quaternion", 0.5), ("euler", 0.5), ("log", 1.0)])
+def test_acceleration_law_orientation_boundary_depends_on_the_form(feedback, stiffness):
+    """Eq. 34 at small angles: K0 e0 ≈ (k0/2) φ r for δq (eq. 40) and for 2 δη δq (eq. 44), but
+    k0 φ r for the log form, so the held map's boundary h·(that stiffness) = 2 Kω sits at k0 =
+    2 Kω/h for the log form and at twice that for the other two; the check and the run agree on
+    each side of it."""
+    kw = 5.0
+    boundary = 2.0 * kw / (stiffness * H)
+    for k0, grows in ((0.9 * boundary, False), (1.1 * boundary, True)):
+        config = free_hand(law="acceleration", feedback=feedback, K0=k0, Kw=kw, offset_angle_deg=0.5,
+                           position_offset=[0.0, 0.0, 0.0], duration=0.5)
+        phi = simulate(config)["phi"]
+        assert (phi[-5:].max() > phi[0]) == grows, (feedback, k0)
+        assert bool(discrete_gain_problems(config)) == grows, (feedback, k0)
+
+
 def test_jury_region_of_the_held_second_order_map():
     """Scalar gains: spectral radius < 1 exactly when h kv < 2 and h kp < 2 kv (Jury's test on
     z² − (2 − h kv − h² kp/2) z + 1 − h kv + h² kp/2)."""

@@ -229,7 +229,8 @@ def discrete_gain_problems(config) -> list[str]:
     :func:`~qfb_drake.core.gains.held_second_order_radius`), one sentence each with the bound;
     [] under continuous control. Rate law: Kp (I − h Kp), K0 (I − h K0/2 for δq, I − h K0
     for the Euler form) and, under computed torque, the joint velocity servo (1 − h Kv_joint);
-    acceleration law: (Kp, Kv) and (k0/2, Kw).
+    acceleration law: (Kp, Kv) and (k0/2, Kw) (δq and 2 δη δq: K0 e0 = k0 δq ≈ k0 φ/2 for small
+    errors), (k0, Kw) for the log form (K0 e0 = k0 φ r).
     """
     h = config.control_period
     if h == 0.0:
@@ -247,12 +248,14 @@ def discrete_gain_problems(config) -> list[str]:
                            f"h·Kv_joint < 2, here {h * config.Kv_joint:.4g}"))
     else:
         k0 = float(np.ravel(K0)[0])
+        log = config.feedback == FeedbackForm.LOGARITHM
+        stiffness, named = (k0, "k0") if log else (0.5 * k0, "k0/2")
         checks = [(name, held_second_order_radius(kp, kv, h), f"of the held [e; ė] map ({what})",
                    f"h·{v} < 2 and h·{p} < 2·{v} for scalar gains; here h·{v} = "
                    f"{h * _largest(kv):.4g}, h·{p} = {h * _largest(kp):.4g}, 2·{v} = {2 * _largest(kv):.4g}")
                   for name, kp, kv, what, p, v in (
                       ("Kp, Kv", config.Kp, config.Kv, "eq. 34, position", "Kp", "Kv"),
-                      ("K0, Kw", 0.5 * k0, config.Kw, "eq. 34, orientation", "k0/2", "Kw"))]
+                      ("K0, Kw", stiffness, config.Kw, "eq. 34, orientation", named, "Kw"))]
     for name, radius, what, need in checks:
         if radius >= 1.0:
             out.append(f"unstable discrete gain {name}: spectral radius {what} = {radius:.4g} "
