@@ -53,6 +53,7 @@ from qfb_drake.output import analysis as an
 from qfb_drake.output.figures_180 import plot_rotation_travelled
 from qfb_drake.output.plots import save_figure
 from qfb_drake.output.report import write_experiment_report
+from qfb_drake.robot.drake_log import drake_log_level
 from qfb_drake.run.diffik import diffik_run
 from qfb_drake.run.reference import physical_angle
 
@@ -293,12 +294,12 @@ def plot_travel(tables: dict, path: Path) -> Path:
 def run(out, short: bool = False, progress: bool = True) -> dict:
     """Run :func:`plan`; return ``{"tables": {task: rows}, "texts": {task: markdown}}``."""
     out = Path(out)
-    logging.getLogger("drake").setLevel(logging.ERROR)  # DiffIK's "stuck" at its speed limits
     tables, traces = {name: [] for name in TABLES}, []
     for case in plan(short):
         if progress:
             print(case.table, case.labels, file=sys.stderr)
-        trace = run_case(case)
+        with drake_log_level(logging.ERROR):  # DiffIK's "stuck" at its speed limits
+            trace = run_case(case)
         tables[case.table].append(measure(case, trace))
         if case.table == "start":
             traces.append((case, trace))

@@ -167,7 +167,7 @@ def test_limits_held_scaled_and_steered_as_in_the_diagram(law):
 
 def test_vendor_arm(tmp_path):
     """A vendor-style URDF (tests/test_vendor_models.py's arm: base_link, tool0 on a fixed joint)."""
-    from tests.test_vendor_models import JOINTS, Q0, arm_urdf, write
+    from test_vendor_models import JOINTS, Q0, arm_urdf, write
 
     urdf = write(tmp_path / "vendor_arm.urdf", arm_urdf())
     base = dict(arm=str(urdf), ee_frame="tool0", q0=Q0, law="acceleration", feedback="euler",

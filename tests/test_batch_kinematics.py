@@ -52,7 +52,7 @@ def test_shipped_arms(arm):
 def test_vendor_arms(tmp_path):
     """Vendor-style URDFs: base_link root, tool0 on a fixed joint; a gripper whose fingers the
     loader locks (off the chain to tool0); the base placed with an offset and a rotation."""
-    from tests.test_vendor_models import arm_urdf, write
+    from test_vendor_models import arm_urdf, write
 
     plain = write(tmp_path / "plain.urdf", arm_urdf())
     assert_matches_the_plant(*plant_of(str(plain), LoadOptions(ee_frame="tool0")), seed=1)

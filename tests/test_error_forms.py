@@ -349,7 +349,11 @@ def test_error_forms_experiment_short(tmp_path):
         # changes within a period (measured ≤ 0.0021° here after 3 s); a slip in a form is ≥ 1°
         expected = closed_form.sampled_error_angle(3.0, math.radians(179.9), k, form, 1e-3)
         assert start["phiT_deg"] == pytest.approx(math.degrees(expected), abs=0.01), label
-        assert start["health"] == "completed"
+        # rule 2 (the closed form) finds no gap; rule 3 may say that 3 s from 179.9° is too short
+        # to converge, and then that the closed form expects the same angle
+        health = start["health"]
+        assert health == "completed" or (health.startswith("completed with warnings: not converged")
+                                         and ";" not in health and "closed form expects" in health), health
         v = rows[("section_v", "rate", form.value, None)]
         assert v["dq_10s"] == pytest.approx(v["dq_10s_ref"], rel=1e-3)
     noise = an.read_table(tmp_path / "noise.csv")

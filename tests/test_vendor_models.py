@@ -330,6 +330,24 @@ def test_a_material_defined_twice_with_different_colours_is_renamed(tmp_path):
     run(urdf)
 
 
+def test_parser_warnings_reach_the_summary_when_drakes_logger_is_silenced(tmp_path, capfd):
+    """A script that set Drake's logger to ERROR (experiments/error_forms.py did, in process,
+    which once emptied the summary of every later load in the test run) still gets the model's
+    parser warnings in the summary, none on the terminal, and its own level back."""
+    extra = '<safety_controller k_velocity="10"/>'
+    urdf = write(tmp_path / "arm.urdf", arm_urdf(joint_extra=extra, transmissions=JOINTS))
+    drake = logging.getLogger("drake")
+    before = drake.level
+    drake.setLevel(logging.ERROR)
+    try:
+        _, arm = loaded(urdf)
+        assert sum("safety_controller" in w for w in arm.summary.parser_warnings) == 6
+        assert drake.level == logging.ERROR
+    finally:
+        drake.setLevel(before)
+    assert "safety_controller" not in capfd.readouterr().err
+
+
 def test_parser_warnings_go_to_the_summary_not_the_terminal(tmp_path, capfd, caplog):
     extra = '<safety_controller k_velocity="10"/><dynamics damping="0.2" friction="0.3"/>'
     urdf = write(tmp_path / "arm.urdf", arm_urdf(joint_extra=extra, transmissions=JOINTS))

@@ -24,6 +24,8 @@ from pathlib import Path
 
 from pydrake.geometry import Meshcat, MeshcatParams
 
+from qfb_drake.robot.drake_log import drake_log_level
+
 
 def start_meshcat(host: str = "localhost", port: int | None = None) -> Meshcat:
     """A Meshcat server listening on ``host`` (localhost unless asked otherwise).
@@ -79,13 +81,8 @@ _thread_pool = threading.local()  # .idle: this thread's idle recorders
 
 
 def _new_recorder() -> Meshcat:
-    drake_log = logging.getLogger("drake")  # no "Meshcat listening at ..." for a recorder
-    level = drake_log.level
-    drake_log.setLevel(logging.WARNING)
-    try:
+    with drake_log_level(logging.WARNING):  # no "Meshcat listening at ..." for a recorder
         return start_meshcat("127.0.0.1", 0)
-    finally:
-        drake_log.setLevel(level)
 
 
 @contextlib.contextmanager

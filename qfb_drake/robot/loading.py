@@ -47,6 +47,7 @@ from pydrake.multibody.tree import ModelInstanceIndex
 
 from qfb_drake.core.choices import JointLevel
 from qfb_drake.robot import description_copy, packages, structure, xacro_files
+from qfb_drake.robot.drake_log import drake_log_level
 from qfb_drake.robot.packages import ModelFiles
 from qfb_drake.robot.surgery import actuators, cut
 
@@ -152,7 +153,9 @@ class LoadedArm:
 class _CollectDrakeWarnings(logging.Filter):
     """Keeps Drake's log records (parser warnings) off the terminal while active: a filter on
     the ``drake`` logger that collects each record's message and drops the record there, so no
-    handler sees it, the logger's own or any ancestor's, whatever ``propagate`` says."""
+    handler sees it, the logger's own or any ancestor's, whatever ``propagate`` says. The
+    logger is held at WARNING or below meanwhile, so the warnings reach the summary even where
+    the user (or a script) has silenced Drake's logger."""
 
     def __init__(self):
         super().__init__()
@@ -165,11 +168,14 @@ class _CollectDrakeWarnings(logging.Filter):
 
     def __enter__(self):
         self._logger = logging.getLogger("drake")
+        self._level = drake_log_level(min(self._logger.getEffectiveLevel(), logging.WARNING))
+        self._level.__enter__()
         self._logger.addFilter(self)
         return self
 
     def __exit__(self, *exc):
         self._logger.removeFilter(self)
+        self._level.__exit__(*exc)
 
 
 
