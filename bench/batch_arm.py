@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import tempfile
 import time
@@ -38,6 +37,8 @@ import tracemalloc
 from pathlib import Path
 
 import numpy as np
+
+from bench_output import machine, write_result
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -201,16 +202,10 @@ def main(argv=None) -> int:
     out["overhead_t3_776"] = overhead("t3_776", 100 if args.quick else 200, 1.0 if args.quick else 2.0)
     print("overhead:", json.dumps(out["overhead_t3_776"]), flush=True)
     out["dask_t3_776"] = dask_rates("t3_776", 100 if args.quick else 200, 1.0 if args.quick else 2.0)
-    import pydrake
 
-    out["machine"] = {"python": platform.python_version(), "numpy": np.__version__,
-                      "drake": getattr(pydrake, "__version__", "?"), "cpus": os.cpu_count(),
-                      "load_average_start": load0, "load_average_end": os.getloadavg(),
-                      "date": time.strftime("%Y-%m-%d %H:%M")}
+    out["machine"] = {**machine(), "load_average_start": load0}
     out["bench_wall_s"] = time.perf_counter() - t0
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(out, indent=2) + "\n")
-    print(f"written {args.out}")
+    write_result(args.out, out)
     return 0
 
 

@@ -45,7 +45,6 @@ from __future__ import annotations
 import argparse
 import gc
 import importlib.metadata
-import json
 import logging
 import os
 import platform
@@ -60,6 +59,8 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+
+from bench_output import write_result
 from pydrake.common.value import AbstractValue
 from pydrake.multibody.inverse_kinematics import (
     DifferentialInverseKinematicsIntegrator, DifferentialInverseKinematicsParameters,
@@ -386,7 +387,7 @@ def compare(arm: str, duration: float, repeats: int, q0=None, memory: bool = Tru
 def scaling_joints(duration: float, repeats: int, chain12: str) -> dict:
     """µs per tick against the number of joints (6, 7, 12), main cases interleaved."""
     arms = [("t3_776", None), ("srs7", None), (chain12, CHAIN12_Q0)]
-    cases, names = [], []
+    cases = []
     for arm, q0 in arms:
         extra = {} if q0 is None else {"q0": list(q0)}
         n = 12 if q0 is not None else len(resolve_arm(arm).q0)
@@ -548,10 +549,7 @@ def main(argv=None) -> int:
     result["load_average_end"] = os.getloadavg()
     print(f"\npeak RSS {result['peak_rss_MB']:.0f} MB; load average start {load_start}, "
           f"end {result['load_average_end']}")
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {out}")
+    write_result(args.out, result)
     return 0
 
 

@@ -21,15 +21,14 @@ Benchmarks never assert speed.
 from __future__ import annotations
 
 import argparse
-import importlib.metadata
-import json
-import platform
 import statistics
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+from bench_output import machine, write_result
 from pydrake.math import RigidTransform, RotationMatrix
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
@@ -111,14 +110,9 @@ def main(argv=None) -> int:
     result = {
         "what": "ms per pose (ArmInverse.solve: pose by pose, interleaved rounds; Drake: one pass)",
         "poses": args.poses, "rounds": args.rounds,
-        "drake": importlib.metadata.version("drake"), "numpy": np.__version__,
-        "python": platform.python_version(), "machine": platform.machine(),
-        "date": time.strftime("%Y-%m-%d"), "rows": rows,
+        **machine(), "rows": rows,
     }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {out}")
+    write_result(args.out, result)
     return 0
 
 

@@ -19,8 +19,6 @@ so slow drifts of the machine hit both alike. Benchmarks never assert speed.
 from __future__ import annotations
 
 import argparse
-import importlib.metadata
-import json
 import platform
 import statistics
 import sys
@@ -28,6 +26,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from bench_output import machine, write_result
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 
@@ -128,15 +128,9 @@ def main(argv=None) -> int:
     result = {
         "what": "median microseconds per call, interleaved A B timing (bench/kinematics_cost.py)",
         "states": args.states, "rounds": args.rounds,
-        "drake": importlib.metadata.version("drake"), "numpy": np.__version__,
-        "python": platform.python_version(), "machine": platform.machine(),
-        "processor": platform.processor() or platform.machine(),
-        "date": time.strftime("%Y-%m-%d"), "rows": rows,
+        **machine(), "processor": platform.processor() or platform.machine(), "rows": rows,
     }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {out}")
+    write_result(args.out, result)
     return 0
 
 

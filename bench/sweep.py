@@ -28,7 +28,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import site
 import sys
 import tempfile
@@ -36,6 +35,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from bench_output import machine, write_result
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -248,17 +249,11 @@ def main(argv=None) -> int:
     t3 = bench_t3_loops(args.t3_duration, args.pinocchio_site)
     sweeps = bench_sweeps(args)
     import dask
-    import pydrake
 
     results = {"free_hand_in_process": free_hand, "t3_section_v": t3, "sweeps": sweeps,
-               "machine": {"python": platform.python_version(), "numpy": np.__version__,
-                           "drake": getattr(pydrake, "__version__", "?"), "dask": dask.__version__,
-                           "cpus": os.cpu_count(), "load_average": os.getloadavg(),
-                           "date": time.strftime("%Y-%m-%d")},
+               "machine": {**machine(), "dask": dask.__version__},
                "bench_wall_s": time.perf_counter() - t0}
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(results, indent=2) + "\n")
-    print(f"written {args.out}")
+    write_result(args.out, results)
     return 0
 
 

@@ -77,7 +77,7 @@ from qfb_drake.systems import (
 )
 from qfb_drake.run.telemetry import WXYZ, XYZ, add_logger, named, run_signals
 from qfb_drake.run.health import JointLimits
-from qfb_drake.core.limits import LIMIT_TELEMETRY, JointBounds
+from qfb_drake.core.limits import JointBounds
 from qfb_drake.run.health_log import HealthLog
 from qfb_drake.run.health_signals import HealthInputs
 from qfb_drake.run.reference import closed_form_reference
