@@ -39,10 +39,12 @@ def initial_error_angle(config) -> float:
 
 def fixed_axis_parameters(config):
     """``(φ0, k)`` of eq. 22's fixed-axis solution when it applies to ``config``, else None: the
-    rate law with a constant desired orientation and an isotropic K0 = k I, starting from
-    :func:`initial_error_angle`."""
+    rate law with a constant desired orientation, an isotropic K0 = k I and no orientation
+    noise (a noisy measurement steers the hand off the fixed axis: the closed form is not the
+    noisy loop's), starting from :func:`initial_error_angle`."""
     K0 = config.resolved_K0()
-    if config.law != Law.RATE or np.size(K0) != 1 or any(config.desired_angular_velocity):
+    if (config.law != Law.RATE or np.size(K0) != 1 or any(config.desired_angular_velocity)
+            or config.orientation_noise_deg != 0.0):
         return None
     return initial_error_angle(config), float(np.ravel(K0)[0])
 
