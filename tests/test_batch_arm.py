@@ -197,6 +197,17 @@ def test_a_diverging_run_stops_alone_and_keeps_its_log():
     assert_same_run(batch, 1, simulate(configs[1]), "the run beside it")
 
 
+def test_allowed_unstable_gains_are_named_as_in_the_diagram():
+    """allow_unstable_gains (issue 15): the health record's gain warning and a stop's message
+    name the unstable gain in the batch as in the diagram. Kp = 2010 at h = 1 ms: spectral
+    radius 1.01, the position error grows ×1.01 a tick; the run beside it is stable."""
+    batch = run_both(dict(arm="t3_776", duration=0.05, log_period=0.001, inverse="damped",
+                          allow_unstable_gains=True, position_offset=[0.01, 0.0, 0.0]),
+                     [dict(Kp=2010.0), dict()])
+    assert batch.health[0].gain_warnings and not batch.health[1].gain_warnings
+    assert "unstable discrete gain Kp" in batch.health[0].status
+
+
 @pytest.mark.parametrize("law", ["rate", "acceleration"])
 def test_a_run_does_not_depend_on_the_batch_it_is_in(law):
     """Bit for bit: a run alone, in a batch of 3 and in a batch of 7 (how a resumed sweep may cut

@@ -348,6 +348,47 @@ def test_parser_warnings_reach_the_summary_when_drakes_logger_is_silenced(tmp_pa
     assert "safety_controller" not in capfd.readouterr().err
 
 
+def test_overlapping_loads_in_threads_each_get_their_own_warnings():
+    """Two loads that overlap in two threads (a sweep's threaded worker): A starts, B starts, B
+    warns, A ends, B warns again, B ends. Each load gets only its own thread's warnings, none
+    is lost when A ends first, and the user's level (ERROR) is back after the last one."""
+    import threading
+
+    from qfb_drake.robot.drake_log import collected_drake_warnings
+
+    drake = logging.getLogger("drake")
+    before = drake.level
+    drake.setLevel(logging.ERROR)
+    got, steps = {}, [threading.Event() for _ in range(4)]
+
+    def load_a():
+        with collected_drake_warnings() as messages:
+            steps[0].set()
+            steps[1].wait(5)
+        got["A"] = list(messages)
+        steps[2].set()
+
+    def load_b():
+        steps[0].wait(5)
+        with collected_drake_warnings() as messages:
+            drake.warning("warning of B's model")
+            steps[1].set()
+            steps[2].wait(5)
+            drake.warning("second warning of B's model")
+        got["B"] = list(messages)
+
+    try:
+        threads = [threading.Thread(target=load_a), threading.Thread(target=load_b)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(10)
+        assert got == {"A": [], "B": ["warning of B's model", "second warning of B's model"]}
+        assert drake.level == logging.ERROR and not drake.filters
+    finally:
+        drake.setLevel(before)
+
+
 def test_parser_warnings_go_to_the_summary_not_the_terminal(tmp_path, capfd, caplog):
     extra = '<safety_controller k_velocity="10"/><dynamics damping="0.2" friction="0.3"/>'
     urdf = write(tmp_path / "arm.urdf", arm_urdf(joint_extra=extra, transmissions=JOINTS))

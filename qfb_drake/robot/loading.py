@@ -34,7 +34,6 @@ a ValueError naming the model.
 
 from __future__ import annotations
 
-import logging
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,7 +46,7 @@ from pydrake.multibody.tree import ModelInstanceIndex
 
 from qfb_drake.core.choices import JointLevel
 from qfb_drake.robot import description_copy, packages, structure, xacro_files
-from qfb_drake.robot.drake_log import drake_log_level
+from qfb_drake.robot.drake_log import collected_drake_warnings
 from qfb_drake.robot.packages import ModelFiles
 from qfb_drake.robot.surgery import actuators, cut
 
@@ -150,36 +149,6 @@ class LoadedArm:
                 f"{list(self.joint_names)}; qfb_drake supports serial chains")
 
 
-class _CollectDrakeWarnings(logging.Filter):
-    """Keeps Drake's log records (parser warnings) off the terminal while active: a filter on
-    the ``drake`` logger that collects each record's message and drops the record there, so no
-    handler sees it, the logger's own or any ancestor's, whatever ``propagate`` says. The
-    logger is held at WARNING or below meanwhile, so the warnings reach the summary even where
-    the user (or a script) has silenced Drake's logger."""
-
-    def __init__(self):
-        super().__init__()
-        self.messages: list[str] = []
-
-    def filter(self, record) -> bool:
-        if record.levelno >= logging.WARNING:
-            self.messages.append(record.getMessage())
-        return False
-
-    def __enter__(self):
-        self._logger = logging.getLogger("drake")
-        self._level = drake_log_level(min(self._logger.getEffectiveLevel(), logging.WARNING))
-        self._level.__enter__()
-        self._logger.addFilter(self)
-        return self
-
-    def __exit__(self, *exc):
-        self._logger.removeFilter(self)
-        self._level.__exit__(*exc)
-
-
-
-
 # ----------------------------------------------------------------------------- the plant
 
 
@@ -263,7 +232,7 @@ class ParsedModel:
 def parse_model(plant: MultibodyPlant, url: str, options: LoadOptions, parser: Parser) -> ParsedModel:
     """Resolve, check and parse ``url`` into ``plant`` (one model instance); ValueError names
     what is wrong, whatever Drake raised."""
-    with _CollectDrakeWarnings() as captured:
+    with collected_drake_warnings() as captured:
         path = model_path(url, parser.package_map(), options.packages or {})
         files = ModelFiles(parser.package_map(), path)
         constraints_before = set(plant.GetConstraintIds())
@@ -276,7 +245,7 @@ def parse_model(plant: MultibodyPlant, url: str, options: LoadOptions, parser: P
     if len(parsed.models) != 1:
         raise ValueError(f"arm model {url!r} defines {len(parsed.models)} models; expected one")
     constraints = [c for c in plant.GetConstraintIds() if c not in constraints_before]
-    return ParsedModel(parsed.models[0], path, files, parsed, constraints, captured.messages)
+    return ParsedModel(parsed.models[0], path, files, parsed, constraints, captured)
 
 
 def load_model(plant: MultibodyPlant, url: str, options: LoadOptions | None = None,

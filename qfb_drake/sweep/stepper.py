@@ -41,6 +41,7 @@ from qfb_drake.core import formulas as f
 from qfb_drake.core.inverse import TELEMETRY
 from qfb_drake.core.limits import LIMIT_TELEMETRY
 from qfb_drake.robot.arms import FREE_HAND, resolve_arm
+from qfb_drake.run.config_checks import discrete_gain_problems
 from qfb_drake.run.health_signals import HealthPeaks, TickSignals, fold_health, health_record
 from qfb_drake.sweep.batch_arm import ArmRuns
 from qfb_drake.sweep.batch_free_hand import FreeHandRuns
@@ -76,12 +77,13 @@ def make_runs(configs):
 class _Stops:
     """Which runs are still running, and how the others ended."""
 
-    def __init__(self, n: int, duration: float, hc: float, stride: int):
+    def __init__(self, n: int, duration: float, hc: float, stride: int, unstable: list):
         self.alive = np.ones(n, dtype=bool)
         self.samples = np.full(n, -1)
         self.stop_time = np.full(n, duration)
         self.messages = ["completed"] * n
         self.hc, self.stride = hc, stride
+        self.unstable = unstable  # per run, its allowed unstable gains (simulate's stop text)
 
     def stop(self, failures: dict, k: int) -> None:
         """Stop the live runs of ``failures`` (run → message) at tick k: logs before t_k kept."""
@@ -90,6 +92,8 @@ class _Stops:
                 self.alive[j] = False
                 self.samples[j] = -(-k // self.stride)
                 self.stop_time[j] = k * self.hc
+                if self.unstable[j]:
+                    message = f"{'; '.join(self.unstable[j])}; what stopped it: {message}"
                 self.messages[j] = f"stopped at t = {k * self.hc:.6g} s: {message}"
 
 
@@ -101,7 +105,8 @@ class _Health:
         joints = runs.num_joints
         self.peaks = HealthPeaks.start(n, joints if self.inputs.limits is not None else 0,
                                        self.inputs.reference)
-        width = 3 + 1 + 1 + (2 * joints + len(TELEMETRY) if joints else 0)
+        limited = getattr(runs, "bounds", None) is not None
+        width = 3 + 1 + 1 + (2 * joints + len(TELEMETRY) if joints else 0) + (len(LIMIT_TELEMETRY) if limited else 0)
         self.chunk = int(min(1024, max(8, HEALTH_BUFFER_BYTES // (8 * width * n))))
         self.t, self.rows = np.empty(self.chunk), 0
         self.e_p, self.phi = np.empty((self.chunk, n, 3)), np.empty((self.chunk, n))
@@ -110,7 +115,7 @@ class _Health:
         if joints:
             self.joints = [np.empty((self.chunk, n, joints)), np.empty((self.chunk, n, joints)),
                            np.empty((self.chunk, n, len(TELEMETRY)))]
-        if getattr(runs, "bounds", None) is not None:
+        if limited:
             self.limits = np.empty((self.chunk, n, len(LIMIT_TELEMETRY)))
 
     def add(self, t, e_p, phi, alive, runs) -> None:
@@ -175,7 +180,8 @@ class _Loop:
         self.n_samples = len(self.t_log)
         self.memory = needs_sign_memory(self.policy, False)
         self.hysteresis = per_run([c.hysteresis for c in configs])
-        self.stops = _Stops(self.n, first.duration, self.hc, self.stride)
+        self.unstable = [discrete_gain_problems(c) for c in configs]  # allowed by allow_unstable_gains
+        self.stops = _Stops(self.n, first.duration, self.hc, self.stride, self.unstable)
         self.health = _Health(runs, self.n)
         self.logs = {}
         self.zeros = np.zeros(self.n)
@@ -271,7 +277,8 @@ def simulate_batch(configs: list, keep=None) -> BatchResult:
     completed = stops.alive.copy()
     samples = np.where(stops.samples < 0, loop.n_samples, stops.samples)
     health = [health_record(loop.health.peaks, j, loop.health.inputs, bool(completed[j]), stops.messages[j],
-                            c.health, float(stops.stop_time[j]), loading_warnings=runs.loading_warnings)
+                            c.health, float(stops.stop_time[j]), loading_warnings=runs.loading_warnings,
+                            gain_warnings=loop.unstable[j])
               for j, c in enumerate(configs)]
     return BatchResult(t=loop.t_log, columns=loop.logs, completed=completed, messages=stops.messages,
                        samples=samples, wall_time=time.perf_counter() - start, configs=list(configs),
