@@ -2,8 +2,9 @@ r"""Run health: one record per run (:class:`RunHealth`) and the documented rules
 
 A run can finish its simulated time and still be wrong: the hand metres off its path, joint
 rates of 10⁴ rad/s, joints past their limits, a singularity stepped over between two control
-ticks. :class:`~qfb_drake.run.health_monitor.HealthMonitor` measures, at every control tick
-(not from the decimated log), what is needed to tell; :class:`RunHealth` holds the result, the
+ticks. What is needed to tell is logged at every control tick (not from the decimated log) by
+:mod:`qfb_drake.run.health_log` and folded by :func:`qfb_drake.run.health_signals.fold_health`
+(the batch stepper and the live view fold the same way); :class:`RunHealth` holds the result, the
 rules below turn it into warnings, and :meth:`RunHealth.status` into one of
 
 * ``completed`` — the run reached its duration and no rule fired;
