@@ -32,7 +32,7 @@ import numpy as np
 from qfb_drake.output.analysis import acceleration_law_angle, write_table
 from qfb_drake.core.choices import HeldSignal
 from qfb_drake.run.config import SimulationConfig
-from qfb_drake.run.health import physical_angle
+from qfb_drake.core.quaternion import physical_angle
 from qfb_drake.output.plots import save_figure
 from qfb_drake.run.simulate import simulate
 

@@ -55,7 +55,7 @@ from qfb_drake.output.plots import save_figure
 from qfb_drake.output.report import write_experiment_report
 from qfb_drake.robot.drake_log import drake_log_level
 from qfb_drake.run.diffik import diffik_run
-from qfb_drake.run.reference import physical_angle
+from qfb_drake.core.quaternion import physical_angle
 
 FORMS = (FeedbackForm.QUATERNION, FeedbackForm.EULER_ROTATION, FeedbackForm.LOGARITHM)
 LOG_SLOW = "log, K0 = 0.5/π"  # the log form at δq's peak rate (rate law)

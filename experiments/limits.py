@@ -49,7 +49,7 @@ from qfb_drake.output.plots import save_figure
 from qfb_drake.robot.arms import load_arm, resolve_arm
 from qfb_drake.run.config import CircleConfig, JointLimitsConfig, SimulationConfig
 from qfb_drake.run.health import JointLimits
-from qfb_drake.run.reference import physical_angle
+from qfb_drake.core.quaternion import physical_angle
 from qfb_drake.run.simulate import simulate
 from qfb_drake.systems import DesiredTrajectory
 from qfb_drake.task.placement import place_task

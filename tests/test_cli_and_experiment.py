@@ -91,3 +91,21 @@ def test_section_v_short_mode(tmp_path):
     # The two figures differ as eqs. 29 and 32 predict: Euler feedback converges faster near 0.
     fig4, fig5 = load_csv(out / "fig4_quaternion.csv"), load_csv(out / "fig5_euler.csv")
     assert fig5["dq_norm"][-1] < 0.6 * fig4["dq_norm"][-1]
+
+
+def _experiment_names():
+    from qfb_drake.apps.cli import experiments
+
+    return sorted(experiments())
+
+
+@pytest.mark.parametrize("name", _experiment_names())
+def test_every_experiment_imports_and_answers_help(name, capsys):
+    """`qfb experiment NAME --help` for every shipped experiment: its imports resolve (one of
+    them imported a name that had moved) and its argument parser builds."""
+    from qfb_drake.apps.cli import main
+
+    with pytest.raises(SystemExit) as stop:
+        main(["experiment", name, "--help"])
+    assert stop.value.code == 0
+    assert "usage" in capsys.readouterr().out

@@ -293,9 +293,17 @@ def experiments() -> dict[str, object]:
 
 
 def _load_experiment(path: Path):
-    spec = importlib.util.spec_from_file_location(f"qfb_drake.experiments.{path.stem}", path)
+    """The experiment script at ``path`` as a module, registered in ``sys.modules`` before it
+    runs (as an import would: a dataclass defined in it looks its module up there)."""
+    name = f"qfb_drake.experiments.{path.stem}"
+    spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    sys.modules[name] = module
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        del sys.modules[name]
+        raise
     return module
 
 

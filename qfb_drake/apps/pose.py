@@ -68,11 +68,12 @@ WONT_CONVERGE = ("whatever the placement; give a longer duration or a larger gai
 def check_convergence(config) -> None:
     """Refuse a task that cannot converge in its duration whatever its placement, where eq.
     22's closed form tells (rate law, constant desired orientation, isotropic K0)."""
+    from qfb_drake.core.quaternion import physical_angle
     from qfb_drake.run.reference import fixed_axis_angle
 
     T, tolerance = config.duration, config.health.final_angle_tolerance_deg
     phi = fixed_axis_angle(config, np.array([0.0, T]), sampled=True)
-    if phi is not None and np.degrees(min(phi[-1], 2 * np.pi - phi[-1])) > tolerance:
+    if phi is not None and np.degrees(physical_angle(phi[-1])) > tolerance:
         raise ValueError(f"the task does not converge in its duration: eq. 22 gives φ "
                          f"{np.degrees(phi[-1]):.3g}° at {T:g} s (allowed {tolerance:g}°) "
                          + WONT_CONVERGE)

@@ -173,6 +173,13 @@ def error_angle(deta, dq):
     return 2.0 * np.arctan2(np.sqrt(dq[0] * dq[0] + dq[1] * dq[1] + dq[2] * dq[2]), deta)
 
 
+def physical_angle(phi):
+    """min(φ, 2π − φ): the rotation angle, whatever the sign of the quaternion pair (float or
+    array)."""
+    phi = np.abs(phi) % (2.0 * math.pi)
+    return np.minimum(phi, 2.0 * math.pi - phi)[()]
+
+
 def lyapunov_function(deta: float) -> float:
     """Eq. 25, ``V = (η − η_d)² + (q − q_d)ᵀ(q − q_d) = 2 (1 − δη)`` for unit quaternions."""
     return 2.0 * (1.0 - deta)

@@ -42,7 +42,8 @@ from qfb_drake.run.health import (
     HELD_SCALE, JacobianTick, JointLimits, RunHealth, limit_excess, singularity_between_ticks,
     speed_ratio,
 )
-from qfb_drake.run.reference import ClosedFormReference, physical_angle
+from qfb_drake.core.quaternion import physical_angle
+from qfb_drake.run.reference import ClosedFormReference
 
 _TEL = {name: i for i, name in enumerate(TELEMETRY)}
 _LIM = {name: i for i, name in enumerate(LIMIT_TELEMETRY)}

@@ -4,13 +4,13 @@ Used by the run-health record (rule 2, :mod:`qfb_drake.run.health`) and by the f
 (the dashed closed-form curve of :func:`qfb_drake.output.plots.plot_orientation_response`).
 """
 
-import math
 
 import numpy as np
 
 from qfb_drake.core.choices import FeedbackForm, JointLevel, Law, SignPolicy
 from qfb_drake.core.closed_form import error_angle as closed_form_error_angle
 from qfb_drake.core.closed_form import sampled_error_angle, sampled_steps
+from qfb_drake.core.quaternion import physical_angle
 
 
 def initial_error_angle(config) -> float:
@@ -34,7 +34,7 @@ def initial_error_angle(config) -> float:
     phi = 2.0 * np.arctan2(abs(np.sin(half)), deta)
     if config.sign_policy == SignPolicy.CONTINUOUS and config.feedback != FeedbackForm.EULER_ROTATION:
         return float(phi)
-    return float(min(phi, 2.0 * np.pi - phi))
+    return float(physical_angle(phi))
 
 
 def fixed_axis_parameters(config):
@@ -128,10 +128,3 @@ def closed_form_reference(config) -> ClosedFormReference | None:
     phi0, k = parameters
     sampled = config.joint_level == JointLevel.KINEMATIC and config.control_period > 0.0
     return ClosedFormReference(phi0, k, config.feedback, config.control_period or 1e-3, sampled)
-
-
-def physical_angle(phi):
-    """min(φ, 2π − φ): the rotation angle, whatever the sign of the quaternion pair (float or
-    array)."""
-    phi = np.abs(phi) % (2.0 * math.pi)
-    return np.minimum(phi, 2.0 * math.pi - phi)[()]
