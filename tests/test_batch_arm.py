@@ -88,7 +88,7 @@ def run_both(base: dict, runs=RUNS):
 @pytest.mark.parametrize("feedback", ["quaternion", "euler", "log"])
 @pytest.mark.parametrize("policy", ["continuous", "shortest", "hybrid"])
 def test_t3_batch_equals_the_diagram(law, feedback, policy):
-    runs = RUNS + ([dict(K0=[0.3, 0.2, 0.25])] if law == "rate" else [])
+    runs = RUNS + ([dict(K0=[0.2, 0.3, 0.25])] if law == "rate" else [])  # λ_max not the first entry
     run_both(dict(arm="t3_776", law=law, feedback=feedback, sign_policy=policy, duration=0.4,
                   log_period=0.01), runs)
 

@@ -45,12 +45,14 @@ def inverse_settings(config: SimulationConfig) -> InverseSettings:
                            damping_max=config.damping_max)
 
 
-def joint_ranges(config: SimulationConfig, hand: Hand):
-    """Joint ranges for Liégeois's null-space term (rate law, n > 6, a null-space gain)."""
-    if config.law != Law.RATE or config.nullspace_gain <= 0.0 or hand.nv <= 6 or hand.plant is None:
+def joint_ranges(config: SimulationConfig, plant):
+    """Joint ranges for Liégeois's null-space term (rate law, n > 6, a null-space gain) of the
+    arm's ``plant`` (None for the free hand)."""
+    if (config.law != Law.RATE or config.nullspace_gain <= 0.0 or plant is None
+            or plant.num_velocities() <= 6):
         return None
-    return JointRanges(np.asarray(hand.plant.GetPositionLowerLimits()),
-                       np.asarray(hand.plant.GetPositionUpperLimits()))
+    return JointRanges(np.asarray(plant.GetPositionLowerLimits()),
+                       np.asarray(plant.GetPositionUpperLimits()))
 
 
 def track_switches(config: SimulationConfig) -> bool:
@@ -110,7 +112,7 @@ def _add_modular(builder, config, hand: Hand, needs_velocity: bool):
     gains = law_gains(config, hand.nv)
     common = dict(inverse=inverse_settings(config), update_period=period)
     if config.law == Law.RATE:
-        law = ResolvedRateController(hand.nv, gains, joint_ranges=joint_ranges(config, hand),
+        law = ResolvedRateController(hand.nv, gains, joint_ranges=joint_ranges(config, hand.plant),
                                      limits=hand.bounds, feedforward=needs_velocity, **common)
         law.set_name("resolved_rate")
     else:
@@ -165,7 +167,7 @@ def add_fused_law(builder, config, hand: Hand, needs_velocity: bool, path, q_WD)
     if config.law == Law.RATE:
         law = FusedResolvedRate(hand.model, needs_velocity, gains,
                                 Kv_joint=config.Kv_joint if dynamic else None,
-                                joint_ranges=joint_ranges(config, hand), **common)
+                                joint_ranges=joint_ranges(config, hand.plant), **common)
         law.set_name("fused_resolved_rate")
     else:
         law = FusedResolvedAcceleration(hand.model, gains, **common)

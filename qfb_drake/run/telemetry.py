@@ -88,6 +88,14 @@ def run_signals(error, law, kinematics, trajectory, q_WD_source, state_port, sta
     return signals
 
 
+def largest_gain(K0) -> np.ndarray:
+    """λ_max of the symmetric part of 3×3 gains given by their row-major entries (..., 9): the
+    ``K0_used`` column (the gain itself for the paper's isotropic gains)."""
+    K = np.asarray(K0, dtype=float)
+    K = K.reshape(*K.shape[:-1], 3, 3)
+    return np.linalg.eigvalsh(0.5 * (K + np.swapaxes(K, -1, -2)))[..., -1]
+
+
 def derived_columns(columns: dict[str, np.ndarray], config) -> dict[str, np.ndarray]:
     """Columns computed from the raw log of a run of ``config`` (all in W; angles in rad).
 
@@ -111,13 +119,13 @@ def derived_columns(columns: dict[str, np.ndarray], config) -> dict[str, np.ndar
         R_err_W = quat.to_rotation_matrix(q_WE[k]) @ quat.to_rotation_matrix(q_WD[k]).T
         rpy[k] = quat.roll_pitch_yaw(R_err_W)
     dq = np.stack([columns[f"dq_W_{c}"] for c in XYZ], axis=1)
-    K0 = np.stack([columns[f"K0_{i}"] for i in range(9)], axis=1).reshape(n, 3, 3)
+    K0 = np.stack([columns[f"K0_{i}"] for i in range(9)], axis=1)
     derived = {
         "dq_norm": np.linalg.norm(dq, axis=1),
         "roll_err": rpy[:, 0],
         "pitch_err": rpy[:, 1],
         "yaw_err": rpy[:, 2],
-        "K0_used": np.linalg.eigvalsh(0.5 * (K0 + K0.transpose(0, 2, 1)))[:, -1],
+        "K0_used": largest_gain(K0),
     }
     if config.law == Law.ACCELERATION:  # the measured twist is logged: the law reads it
         k0 = float(np.ravel(config.resolved_K0())[0])  # a scalar for this law (config.validate)

@@ -36,16 +36,16 @@ from pydrake.multibody.plant import MultibodyPlant
 
 from qfb_drake.core import laws
 from qfb_drake.core import limits as joint_limits
-from qfb_drake.core.choices import InverseKind, Law
+from qfb_drake.core.choices import Law
 from qfb_drake.core.errors import SingularJacobianError
-from qfb_drake.core.inverse import BatchInverse, InverseSettings, JointRanges, crossed_singularity, stack_matvec
+from qfb_drake.core.inverse import BatchInverse, crossed_singularity, stack_matvec
 from qfb_drake.core.quaternion import from_rotation_matrix_components
 from qfb_drake.robot.arms import load_arm, resolve_arm
 from qfb_drake.robot.batch_kinematics import BatchKinematics
-from qfb_drake.robot.joint_positions import configured_q0
 from qfb_drake.robot.loading import LoadOptions
 from qfb_drake.robot.zero_reference import from_plant
-from qfb_drake.run.health import JointLimits
+from qfb_drake.run.controller import inverse_settings, joint_ranges
+from qfb_drake.run.hand_side import resolve_q0
 from qfb_drake.run.joint_bounds import arm_limits, check_start, law_bounds
 from qfb_drake.sweep.batch_setup import BatchGains, health_inputs, task_components
 from qfb_drake.systems.resolved_motion import check_crossing
@@ -57,7 +57,7 @@ _ARMS: dict = {}  # per process: (url, load options) → LoadedModel
 
 class LoadedModel(SimpleNamespace):
     """An arm loaded for the batch: ``plant``, ``loaded`` (LoadedArm), ``frame_E``,
-    ``kinematics`` (BatchKinematics), ``limits`` (JointLimits)."""
+    ``kinematics`` (BatchKinematics)."""
 
 
 def arm_model(config) -> LoadedModel:
@@ -74,34 +74,21 @@ def arm_model(config) -> LoadedModel:
         frame_E = plant.GetFrameByName(loaded.ee_frame, loaded.model)
         description = from_plant(plant, frame_E, arm.name)
         _ARMS[key] = LoadedModel(arm=arm, plant=plant, loaded=loaded, frame_E=frame_E,
-                                 kinematics=BatchKinematics(description),
-                                 limits=JointLimits.from_plant(plant))
+                                 kinematics=BatchKinematics(description))
     return _ARMS[key]
 
 
 def start_poses(model: LoadedModel, configs) -> np.ndarray:
-    """q(0) of every run (N, n), as the diagram resolves it: the configured or registered
-    start (:func:`qfb_drake.robot.joint_positions.configured_q0`), else the start-pose search
-    (one per distinct ``q0``)."""
-    from qfb_drake.task.fit import start_pose_for
-
+    """q(0) of every run (N, n), as the diagram resolves it
+    (:func:`qfb_drake.run.hand_side.resolve_q0`, once per distinct ``q0``)."""
     found: dict = {}
     rows = []
     for c in configs:
         key = repr(c.q0)
         if key not in found:
-            q0 = configured_q0(model.plant, c.q0, model.arm, model.loaded)
-            found[key] = q0 if q0 is not None else np.asarray(
-                start_pose_for(c, model.plant, model.frame_E), dtype=float)
+            found[key] = resolve_q0(model.plant, c, model.arm, model.loaded)
         rows.append(found[key])
     return np.array(rows, dtype=float)
-
-
-def inverse_settings(config) -> InverseSettings:
-    """As :func:`qfb_drake.run.diagram.inverse_settings`."""
-    return InverseSettings(damped=config.inverse == InverseKind.DAMPED,
-                           singular_tolerance=config.singular_tolerance,
-                           damping_threshold=config.damping_threshold, damping_max=config.damping_max)
 
 
 class ArmRuns:
@@ -121,11 +108,7 @@ class ArmRuns:
         self.limits = arm_limits(first, model.plant)  # the shared `limits:` over the model's
         self.bounds = law_bounds(first, model.plant, self.limits)
         self.health_inputs = health_inputs(configs, self.limits)
-        self.ranges = None
-        if not self.acceleration and first.nullspace_gain > 0.0 and n > 6:
-            plant = model.plant
-            self.ranges = JointRanges(np.asarray(plant.GetPositionLowerLimits()),
-                                      np.asarray(plant.GetPositionUpperLimits()))
+        self.ranges = joint_ranges(first, model.plant)
         self.check_crossing = not self.settings.damped and n == 6
         self.q = start_poses(model, configs)
         self.v = np.zeros_like(self.q) if self.acceleration else None  # rate: the held command
@@ -161,7 +144,7 @@ class ArmRuns:
         return from_rotation_matrix_components(s.R_WE), s.p_WE_W, {}
 
     def law(self, t, V_d, A_d, e0, e_p, deta, det_before, alive):
-        """The joint command (N, n), the scalar K0 applied, the failures (run → message) and
+        """The joint command (N, n), the acceleration law's scalar K0 (None for eq. 20), the failures (run → message) and
         the tick's inverse, as the fused law computes them."""
         s = self._sample
         inverse = BatchInverse(s.J, self.settings)
@@ -184,7 +167,7 @@ class ArmRuns:
                 command, self.limit_telemetry = limited.command, joint_limits.telemetry(limited, steering)
             self.telemetry = inverse.telemetry(s.V_WE_W)
         else:
-            k0_now = self.gains.K0[0]
+            k0_now = None  # eq. 20 applies the matrix K0 (the stepper logs its λ_max)
             if bounds is None:
                 command = laws.rate_command(inverse, V_d, e0, e_p, self.gains, self.q, self.ranges)
             else:

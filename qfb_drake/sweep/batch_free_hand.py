@@ -61,13 +61,13 @@ class FreeHandRuns:
         return q, p, {int(j): NONFINITE_STATE for j in np.flatnonzero(bad)}
 
     def law(self, t, V_d, A_d, e0, e_p, deta, det_before, alive):
-        """The command, the scalar K0 applied and the failures (none: J = I)."""
+        """The command, the acceleration law's scalar K0 (None for eq. 20) and the failures (none: J = I)."""
         g = self.gains
         if self.acceleration:
             k0_now = f.k0_used(g.feedback, g.k0, deta, g.deta_min)
             command = f.acceleration_twist(A_d, (*self.w, *self.v), V_d, e0, e_p, k0_now, g.Kw, g.Kv, g.Kp)
         else:
-            k0_now = g.K0[0]
+            k0_now = None  # eq. 20 applies the matrix K0 (the stepper logs its λ_max)
             command = f.rate_twist(V_d, e0, e_p, g.K0, g.Kp)
         return command, k0_now, {}
 

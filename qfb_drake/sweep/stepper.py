@@ -42,6 +42,7 @@ from qfb_drake.core.inverse import TELEMETRY
 from qfb_drake.core.limits import LIMIT_TELEMETRY
 from qfb_drake.robot.arms import FREE_HAND, resolve_arm
 from qfb_drake.run.config_checks import discrete_gain_problems
+from qfb_drake.run.telemetry import largest_gain
 from qfb_drake.run.health_signals import HealthPeaks, TickSignals, fold_health, health_record
 from qfb_drake.sweep.batch_arm import ArmRuns
 from qfb_drake.sweep.batch_free_hand import FreeHandRuns
@@ -180,7 +181,10 @@ class _Loop:
         self.n_samples = len(self.t_log)
         self.memory = needs_sign_memory(self.policy, False)
         self.hysteresis = per_run([c.hysteresis for c in configs])
-        self.unstable = [discrete_gain_problems(c) for c in configs]  # allowed by allow_unstable_gains
+        # the allowed unstable gains of each run (without allow_unstable_gains validation refused them)
+        self.unstable = ([discrete_gain_problems(c) for c in configs] if first.allow_unstable_gains
+                         else [[] for _ in configs])
+        self._rate_K0_used = None
         self.stops = _Stops(self.n, first.duration, self.hc, self.stride, self.unstable)
         self.health = _Health(runs, self.n)
         self.logs = {}
@@ -238,6 +242,16 @@ class _Loop:
             self.log(row, self.evaluate(self.t_log[row]))
         runs.integrate(now.command, stops.alive)
 
+    def K0_used(self, k0_now):
+        """The logged ``K0_used``: the acceleration law's scalar K0 of the tick, the rate law's
+        λ_max of each run's K0 (:func:`qfb_drake.run.telemetry.largest_gain`, as the diagram's
+        derived column; fixed per run)."""
+        if self.runs.acceleration:
+            return k0_now
+        if self._rate_K0_used is None:
+            self._rate_K0_used = largest_gain(np.stack(np.broadcast_arrays(*self.runs.gains.K0), axis=-1))
+        return self._rate_K0_used
+
     def K0(self, k0_now) -> tuple:
         """The 3×3 gain applied to e0, row-major (the diagram's ``K0_used`` port)."""
         if self.runs.acceleration:
@@ -249,7 +263,7 @@ class _Loop:
         signals = dict(
             deta=ev.deta, dq_D=ev.dq_D, dq_W=ev.dq_W, e0_W=ev.e0, phi=ev.phi, V=f.lyapunov_function(ev.deta),
             h=ev.h, switch_count=self.switches if self.memory else 0.0, q_WE=ev.q, q_WD=runs.q_WD,
-            e_p=ev.e_p, p_WE=ev.p, K0_used=ev.k0_now, K0=self.K0(ev.k0_now), w_WD_W=ev.V_d[:3],
+            e_p=ev.e_p, p_WE=ev.p, K0_used=self.K0_used(ev.k0_now), K0=self.K0(ev.k0_now), w_WD_W=ev.V_d[:3],
             v_WD_W=ev.V_d[3:], **(dict(zip(TELEMETRY, runs.telemetry)) if runs.num_joints else {}),
             **runs.signals())
         _write_log(self.logs, self.keep, row, self.n_samples, self.n, signals)
