@@ -129,3 +129,21 @@ def test_sweep_store_csv_arrays_and_cli(tmp_path, capsys):
     assert "another sweep spec" in capsys.readouterr().err
     assert cli.run(parser.parse_args(["status", str(tmp_path / "missing.sqlite")])) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_a_model_found_through_the_environment_is_hashed_not_missing(tmp_path, monkeypatch):
+    """The spec identity hashes the model file a run loads, found as loading finds it: a
+    ``package://`` URL whose package only ROS_PACKAGE_PATH names gets its file's SHA-256 (it was
+    hashed as "missing", so an edit to it went unnoticed on resume)."""
+    from test_vendor_models import arm_urdf, package_xml, write
+
+    from qfb_drake.output.files import file_sha256
+    from qfb_drake.sweep.identity import MISSING, model_hashes
+
+    package = tmp_path / "env" / "envarm_description"
+    package_xml(package, "envarm_description")
+    urdf = write(package / "urdf" / "arm.urdf", arm_urdf())
+    monkeypatch.setenv("ROS_PACKAGE_PATH", str(tmp_path / "env"))
+    url = "package://envarm_description/urdf/arm.urdf"
+    assert model_hashes(url, {}) == {url: file_sha256(urdf)}
+    assert model_hashes("package://no_such_package/arm.urdf", {}) == {"package://no_such_package/arm.urdf": MISSING}

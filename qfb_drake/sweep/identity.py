@@ -19,10 +19,10 @@ from __future__ import annotations
 
 import hashlib
 from pathlib import Path
-from urllib.parse import unquote, urlparse
 
 import qfb_drake
 from qfb_drake.output.files import file_sha256
+from qfb_drake.robot.loading import model_path
 from qfb_drake.robot.xacro_files import is_xacro
 from qfb_drake.robot.arms import ARMS, FREE_HAND, models_dir, resolve_arm
 from qfb_drake.run import config as cfg
@@ -39,23 +39,15 @@ def _tree_hash(folder: Path, pattern: str) -> str:
 
 
 def _model_path(url: str, packages: dict) -> Path | None:
-    """The file a model URL or path names (None when it cannot be resolved now)."""
-    parsed = urlparse(url)
-    if parsed.scheme == "package":
-        from pydrake.multibody.parsing import PackageMap
+    """The file a model URL or path names, found as loading finds it
+    (:func:`qfb_drake.robot.loading.model_path`: the given packages, the model's own, the
+    environment's); None when it cannot be resolved now."""
+    from pydrake.multibody.parsing import PackageMap
 
-        package_map = PackageMap()
-        package_map.AddPackageXml(str(models_dir() / "package.xml"))
-        for name, folder in (packages or {}).items():
-            if not package_map.Contains(name):
-                package_map.Add(name, str(folder))
-        try:
-            return Path(package_map.ResolveUrl(url))
-        except RuntimeError:
-            return None
-    if parsed.scheme == "file":
-        return Path(unquote(parsed.path))
-    return Path(url).expanduser()
+    try:
+        return model_path(url, PackageMap(), packages or {})
+    except ValueError:
+        return None
 
 
 def model_hashes(arm: str, packages: dict) -> dict[str, str]:
