@@ -24,7 +24,7 @@ from pathlib import Path
 
 from pydrake.geometry import Meshcat, MeshcatParams
 
-from qfb_drake.robot.drake_log import drake_log_level
+from qfb_drake.robot.drake_log import collected_drake_warnings
 
 
 def start_meshcat(host: str = "localhost", port: int | None = None) -> Meshcat:
@@ -81,8 +81,13 @@ _thread_pool = threading.local()  # .idle: this thread's idle recorders
 
 
 def _new_recorder() -> Meshcat:
-    with drake_log_level(logging.WARNING):  # no "Meshcat listening at ..." for a recorder
-        return start_meshcat("127.0.0.1", 0)
+    """A loopback Meshcat without its "listening at ..." line: what Drake logs in this thread
+    while it starts is collected (safe beside model loads in other threads), its warnings told."""
+    with collected_drake_warnings() as warnings:
+        meshcat = start_meshcat("127.0.0.1", 0)
+    for message in warnings:
+        logging.getLogger("drake").warning(message)
+    return meshcat
 
 
 @contextlib.contextmanager

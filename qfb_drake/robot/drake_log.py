@@ -12,7 +12,8 @@ import threading
 @contextlib.contextmanager
 def drake_log_level(level: int):
     """Drake's logger at ``level`` inside the block (a process-wide setting; pydrake syncs its
-    C++ threshold to it), its own level restored after. Not for blocks that overlap in threads:
+    C++ threshold to it), its own level restored after: for a single-threaded script (an
+    experiment). Not for blocks that overlap in threads, nor in the library:
     :func:`collected_drake_warnings` is."""
     logger = logging.getLogger("drake")
     before = logger.level
