@@ -35,7 +35,7 @@ from pydrake.multibody.plant import MultibodyPlant
 
 from qfb_drake.core.choices import TaskFrame
 from qfb_drake.task.start_pose import (
-    DEFAULT_COND_BOUND, DEFAULT_REACH_FRACTION, DEFAULT_SEEDS, DEFAULT_TOOL_DIRECTION, NO_START,
+    DEFAULT_COND_BOUND, DEFAULT_REACH_FRACTION, DEFAULT_SEEDS, DEFAULT_TOOL_DIRECTION, NoStartPose,
     ArmKinematics, StartPose, find_start_pose, plant_for, shoulder_reach, start_position,
     validate_search,
 )
@@ -148,9 +148,9 @@ def placed_config(config, p: Placement, forward: np.ndarray):
                                           first_direction=[float(x) for x in first]))
 
 
-def _start_and_direction(config, kin, p: Placement, options: dict):
-    """``(start, tool_direction)`` for :func:`find_start_pose` under placement ``p``."""
-    shoulder, reach, forward = shoulder_reach(kin)
+def _start_and_direction(config, kin, p: Placement, options: dict, shoulder, reach, forward):
+    """``(start, tool_direction)`` for :func:`find_start_pose` under placement ``p`` (the arm's
+    :func:`shoulder_reach` given)."""
     start = None
     if p.reach_fraction is not None:
         point = shoulder + p.reach_fraction * reach * forward + p.height * reach * np.array([0.0, 0.0, 1.0])
@@ -178,15 +178,14 @@ def fit_task(config, plant=None, frame_E=None, *, fixed=(), verify=None,
     if options.get("start_position_W") is not None:
         fixed = {*fixed, "start_position"}
     fit = Fit(None, None)
+    arm_reach = shoulder_reach(kin)  # of the arm, not of a placement
     for p in placements(config, fixed):
-        placed = placed_config(config, p, shoulder_reach(kin)[2])
-        start, direction = _start_and_direction(placed, kin, p, options)
+        placed = placed_config(config, p, arm_reach[2])
+        start, direction = _start_and_direction(placed, kin, p, options, *arm_reach)
         try:
             found = find_start_pose(placed, kin=kin, start=start, joint_margin=joint_margin,
                                     **{**options, "tool_direction": direction})
-        except ValueError as e:
-            if not str(e).startswith(NO_START):
-                raise  # bad input, not this placement
+        except NoStartPose as e:  # this placement does not fit; any other error is bad input
             fit.tried.append((p.label(), str(e).split(";")[0]))
             continue
         if not found.feasible:

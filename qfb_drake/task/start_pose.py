@@ -89,7 +89,11 @@ FINE_STEPS = (0.02, 2.5)  # m, deg between samples: the reported check
 SCREEN_STEPS = (0.05, 6.0)  # m, deg: screening the seeds
 POSE_TOLERANCE = 1e-9  # m and rad: IK residual accepted at a sample
 _TIE = 1e-3
-NO_START = "no start pose: "  # how find_start_pose's "no seed reaches the start" begins
+
+
+class NoStartPose(ValueError):
+    """No IK seed reaches the task's start within the joint limits: this task placement does
+    not fit the arm (as opposed to bad input, a plain ValueError)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -551,8 +555,8 @@ def find_start_pose(config, plant=None, frame_E=None, *,
         if kin.margins(q).min() >= 0.0 and all(np.linalg.norm(kin.wrap(q - s)) > 1e-3 for s in starts):
             starts.append(q)
     if not starts:
-        raise ValueError(
-            f"{NO_START}none of {seeds} seeds reaches p_WE = {np.round(p_WE0, 4).tolist()} m "
+        raise NoStartPose(
+            f"no start pose: none of {seeds} seeds reaches p_WE = {np.round(p_WE0, 4).tolist()} m "
             f"({how}) with the tool axis {axis_E.tolist()} (in E) along {direction_W.tolist()} (in W) "
             "within the joint limits; give another start position, circle.centre or tool direction")
     limits = (cond_bound, max_joint_step, joint_margin)
