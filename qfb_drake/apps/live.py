@@ -39,7 +39,7 @@ from qfb_drake.core.choices import FEEDBACK_FORMS as FORMS
 from qfb_drake.core.choices import FeedbackForm
 from qfb_drake.core.errors import ControlFailure
 from qfb_drake.run.config import SimulationConfig, validate
-from qfb_drake.run.health import RunHealth
+from qfb_drake.run.health import RunHealth, stop_message
 from qfb_drake.run.health_signals import HealthPeaks, fold_health, health_record
 
 ROLL, PITCH, YAW = "roll (deg)", "pitch (deg)", "yaw (deg)"
@@ -147,7 +147,7 @@ class LiveView:
         try:
             self.simulator.AdvanceTo(self.context.get_time() + dt)
         except (ControlFailure, RuntimeError) as e:
-            self.message = f"stopped at t = {self.context.get_time():.6g} s: {e}"
+            self.message = stop_message(self.context.get_time(), str(e))
             return False
         finally:  # the ticks so far, folded as simulate folds them (bounded memory)
             self._peaks = fold_health(self._peaks, self.built.health_log.read(self.context), self._inputs)

@@ -230,6 +230,14 @@ class JointLimits:
         )
 
 
+def stop_message(t: float, detail: str, unstable=()) -> str:
+    """A stopped run's message, ``stopped at t = …: detail``, naming first the unstable gains
+    the run was allowed (``allow_unstable_gains``) as the likely cause."""
+    if unstable:
+        detail = f"{'; '.join(unstable)}; what stopped it: {detail}"
+    return f"stopped at t = {t:.6g} s: {detail}"
+
+
 def speed_ratio(v: np.ndarray, inverse_lower: np.ndarray, inverse_upper: np.ndarray) -> np.ndarray:
     """θ̇_i over its velocity limit in the direction it moves, from the reciprocals of the limits
     (``1/lower ≤ 0 ≤ 1/upper``; an infinite limit has reciprocal 0 and is never approached)."""

@@ -270,8 +270,7 @@ def _fold_joints(peaks: HealthPeaks, s: TickSignals, alive, inputs: HealthInputs
     new["excess_peak"] = np.where(grew, chunk_peak, peaks.excess_peak)
     new["excess_t"] = np.where(grew, s.t[worst], peaks.excess_t)
     past = excess > 0.0
-    new["breach_t"] = np.where(np.isnan(peaks.breach_t) & past.any(axis=0),
-                               s.t[past.argmax(axis=0)], peaks.breach_t)
+    new["breach_t"] = _first_time(peaks.breach_t, past, s.t)
     if s.tau is not None:
         tau = np.abs(s.tau[..., index])
         chunk_tau = np.where(joint_ok, tau, -np.inf).max(axis=0)

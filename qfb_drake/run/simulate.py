@@ -21,7 +21,7 @@ from qfb_drake.core.errors import ControlFailure
 from qfb_drake.core.errors import is_simulation_failure
 from qfb_drake.run.controller import inverse_settings
 from qfb_drake.run.diagram import BuiltDiagram, build_diagram
-from qfb_drake.run.health import RunHealth, integrator_statistics
+from qfb_drake.run.health import RunHealth, integrator_statistics, stop_message
 from qfb_drake.run.health_signals import HealthPeaks, fold_health, health_record
 from qfb_drake.core import limits
 from qfb_drake.core.inverse import solve_resolved
@@ -208,9 +208,7 @@ def _advance(simulator, built: BuiltDiagram, config: SimulationConfig, inputs, r
         if not is_simulation_failure(e):
             raise
         detail = str(e) if isinstance(e, ControlFailure) else f"{type(e).__name__}: {e}"
-        if unstable:
-            detail = f"{'; '.join(unstable)}; what stopped it: {detail}"
-        completed, message = False, f"stopped at t = {context.get_time():.6g} s: {detail}"
+        completed, message = False, stop_message(context.get_time(), detail, unstable)
     peaks = fold_health(peaks, built.health_log.read(context), inputs)  # ticks before a stop
     return completed, message, peaks
 

@@ -42,6 +42,7 @@ from qfb_drake.core.inverse import TELEMETRY
 from qfb_drake.core.limits import LIMIT_TELEMETRY
 from qfb_drake.robot.arms import FREE_HAND, resolve_arm
 from qfb_drake.run.config_checks import discrete_gain_problems
+from qfb_drake.run.health import stop_message
 from qfb_drake.run.telemetry import largest_gain
 from qfb_drake.run.health_signals import HealthPeaks, TickSignals, fold_health, health_record
 from qfb_drake.sweep.batch_arm import ArmRuns
@@ -93,9 +94,7 @@ class _Stops:
                 self.alive[j] = False
                 self.samples[j] = -(-k // self.stride)
                 self.stop_time[j] = k * self.hc
-                if self.unstable[j]:
-                    message = f"{'; '.join(self.unstable[j])}; what stopped it: {message}"
-                self.messages[j] = f"stopped at t = {k * self.hc:.6g} s: {message}"
+                self.messages[j] = stop_message(k * self.hc, message, self.unstable[j])
 
 
 class _Health:

@@ -62,10 +62,6 @@ class LawSystem(LeafSystem):
         context.get_mutable_numeric_parameter(self._gains).SetFromVector(gains.to_vector())
         return gains
 
-    def feedback(self, context=None):
-        """The feedback form the law assumes (for ė0 and eq. 44's gain) in ``context``."""
-        return self.gains(context if context is not None else self.CreateDefaultContext()).feedback
-
     def set_feedback(self, context, form) -> None:
         """Switch the feedback form in ``context`` (a modular diagram's QuaternionError, which
         computes e0, is switched by :meth:`qfb_drake.run.diagram.BuiltDiagram.set_feedback`)."""
