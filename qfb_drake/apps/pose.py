@@ -20,7 +20,7 @@ import numpy as np
 import yaml
 
 from qfb_drake.robot.arms import resolve_arm
-from qfb_drake.apps.cli import add_config_arguments, config_from_args, config_layers
+from qfb_drake.apps.cli import add_config_arguments, config_layers
 from qfb_drake.run import config as cfg
 from qfb_drake.task.fit import DEFAULT_JOINT_MARGIN, Fit, fit_task
 from qfb_drake.task.start_pose import (
@@ -92,15 +92,16 @@ def verify_run(config, found: StartPose) -> tuple[bool, str]:
     return health.completed and not warnings, health.status
 
 
-def fixed_by_user(args) -> set[str]:
+def fixed_by_user(args, layers=None) -> set[str]:
     """The placement choices (:data:`qfb_drake.task.fit.FREE`) the user gave: a start
-    position or reach fraction, a tool direction, the circle's plane (in any layer)."""
+    position or reach fraction, a tool direction, the circle's plane (in any of ``layers``,
+    :func:`~qfb_drake.apps.cli.config_layers` of ``args`` if None)."""
     fixed = set()
     if args.start_position is not None or args.reach_fraction is not None:
         fixed.add("start_position")
     if args.tool_direction is not None:
         fixed.add("tool_direction")
-    circles = [data.get("circle") or {} for _, data in config_layers(args)]
+    circles = [data.get("circle") or {} for _, data in (layers if layers is not None else config_layers(args))]
     if any(isinstance(c, dict) and ({"normal", "first_direction"} & set(c)) for c in circles):
         fixed.add("circle.normal")
     return fixed
@@ -146,9 +147,9 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="search even if q0 is given or registered (the registry is not changed)")
 
 
-def _search(config, args) -> Fit:
+def _search(config, args, layers) -> Fit:
     return fit_task(
-        replace(config, q0=[]), fixed=fixed_by_user(args),
+        replace(config, q0=[]), fixed=fixed_by_user(args, layers),
         verify=None if args.no_verify else verify_run, joint_margin=args.joint_margin,
         tool_axis=args.tool_axis, tool_direction=args.tool_direction or DEFAULT_TOOL_DIRECTION,
         start_position_W=args.start_position,
@@ -161,13 +162,14 @@ def run(args) -> int:
     0 if one did, 1 if none (nothing written), 2 for bad input."""
     fit = None
     try:
-        config = config_from_args(args)
+        layers = config_layers(args)  # the --config file read once
+        config = cfg.from_layers(layers)
         has_q0 = bool(len(config.q0)) or bool(resolve_arm(config.arm).q0)
         if has_q0 and not args.search:
             found = check_start_pose(config, cond_bound=args.cond_bound)
         else:
             check_convergence(config)
-            fit = _search(config, args)
+            fit = _search(config, args, layers)
             found = fit.found
     except ValueError as e:
         print(f"qfb pose: {e}", file=sys.stderr)
