@@ -20,12 +20,13 @@ Benchmarks never assert speed.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from bench_output import machine, write_result
 
 ARMS = ("t3_776", "srs7")
 VARIANTS = ("health", "no_health")
@@ -108,7 +109,7 @@ def main(argv=None) -> int:
         run(arm, variant, float(duration))
         return 0
     result = {"timings": timings(args.duration, args.repeats), "duration_s": args.duration,
-              "repeats": args.repeats}
+              "repeats": args.repeats, "machine": machine()}
     for arm, row in result["timings"].items():
         for clock, values in row.items():
             text = ", ".join(f"{k} {m:.1f} ({lo:.1f}–{hi:.1f})" for k, (m, lo, hi) in values.items())
@@ -119,10 +120,7 @@ def main(argv=None) -> int:
             print(f"{arm} instructions/tick: health {c['health']:.0f}, no_health {c['no_health']:.0f}, "
                   f"cost {c['health'] - c['no_health']:.0f}")
         result["instructions"] = counts
-    out = HERE / "results" / "health_cost.json"
-    out.parent.mkdir(exist_ok=True)
-    out.write_text(json.dumps(result, indent=1))
-    print(f"wrote {out}")
+    write_result(HERE / "results" / "health_cost.json", result)
     return 0
 
 

@@ -184,6 +184,12 @@ def velocity_bounds(q, b: JointBounds):
     return lower, upper
 
 
+def start_velocity(v, q, b: JointBounds):
+    """A run's initial joint velocity ``v`` at ``q`` scaled into what the limits allow there
+    (:func:`velocity_bounds`, direction kept: :func:`scaled_into`)."""
+    return scaled_into(v, *velocity_bounds(q, b))
+
+
 def scaled_into(v, lower, upper):
     """``s v`` with the largest s ∈ [0, 1] that puts it inside ``[lower, upper]`` (which holds 0)."""
     return largest_step(np.zeros_like(v), v, lower, upper)[0][..., None] * v

@@ -146,7 +146,7 @@ def initialize(built: BuiltDiagram, context) -> None:
             V_d = trajectory.GetOutputPort("V_WE_desired").Eval(trajectory.GetMyContextFromRoot(context))
             v0 = solve_resolved(J, V_d, inverse_settings(config))
             if built.joint_bounds is not None:  # start inside the limits: v(0) scaled into them
-                v0 = limits.scaled_into(v0, *limits.velocity_bounds(built.q0, built.joint_bounds))
+                v0 = limits.start_velocity(v0, built.q0, built.joint_bounds)
         set_state(built.q0, v0)
     law.hold_current_command(law.GetMyMutableContextFromRoot(context))
     if built.zoh is not None:

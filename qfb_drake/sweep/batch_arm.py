@@ -124,7 +124,7 @@ class ArmRuns:
             zeros = np.zeros(len(configs))
             self.v = inverse.solve(np.array([zeros, zeros, zeros, *(zeros + x for x in v_d)]))
             if self.bounds is not None:  # start inside the limits: v(0) scaled into them
-                self.v = joint_limits.scaled_into(self.v, *joint_limits.velocity_bounds(self.q, self.bounds))
+                self.v = joint_limits.start_velocity(self.v, self.q, self.bounds)
             self.initial_failures = inverse.failures
         for j, q0 in enumerate(self.q):
             try:
