@@ -35,6 +35,7 @@ import numpy as np
 from qfb_drake.core import quaternion as quat
 from qfb_drake.core import formulas
 from qfb_drake.core.choices import FeedbackForm
+from qfb_drake.core.closed_form import rate_function
 from qfb_drake.core.gains import gain_matrix
 
 EPS = np.finfo(float).eps
@@ -142,14 +143,15 @@ def time_to_leave(t: np.ndarray, x: np.ndarray, level: float) -> float:
 # ----------------------------------------------------------------------------- references
 
 
-def acceleration_feedback_magnitude(phi, k0: float, form: FeedbackForm, deta_min: float):
-    """``|K0 e0|`` of eq. 36 for an error angle φ ∈ [0, π] (module docstring)."""
-    phi = np.asarray(phi, dtype=float)
-    if FeedbackForm(form) is FeedbackForm.QUATERNION:
-        return k0 * np.sin(0.5 * phi)
-    if FeedbackForm(form) is FeedbackForm.LOGARITHM:
-        return k0 * phi
-    return formulas.k0_used(FeedbackForm.EULER_ROTATION, k0, np.cos(0.5 * phi), deta_min) * np.sin(phi)
+def acceleration_feedback_magnitude(phi, k0: float, form: FeedbackForm, deta_min: float,
+                                    sin=np.sin, cos=np.cos):
+    """``|K0 e0|`` of eq. 36 for an error angle φ ∈ [0, π] (module docstring): eq. 40/44's gain
+    (:func:`qfb_drake.core.formulas.k0_used`) times ‖e0‖ (:func:`qfb_drake.core.closed_form.rate_function`).
+    ``sin``, ``cos``: ``math``'s for a float."""
+    form = FeedbackForm(form)
+    if sin is np.sin:
+        phi = np.asarray(phi, dtype=float)
+    return formulas.k0_used(form, k0, cos(0.5 * phi), deta_min) * rate_function(phi, form, sin)
 
 
 def acceleration_law_angle(t, phi0: float, k0: float, Kw: float, form: FeedbackForm,
@@ -165,15 +167,9 @@ def acceleration_law_angle(t, phi0: float, k0: float, Kw: float, form: FeedbackF
 
     form = FeedbackForm(form)
 
-    def feedback(phi: float) -> float:  # acceleration_feedback_magnitude, scalar and fast
-        if form is FeedbackForm.QUATERNION:
-            return k0 * math.sin(0.5 * phi)
-        if form is FeedbackForm.LOGARITHM:
-            return k0 * phi
-        return formulas.k0_used(FeedbackForm.EULER_ROTATION, k0, math.cos(0.5 * phi), deta_min) * math.sin(phi)
-
     def f(x):
-        return np.array([x[1], -Kw * x[1] - feedback(x[0])])
+        feedback = acceleration_feedback_magnitude(float(x[0]), k0, form, deta_min, math.sin, math.cos)
+        return np.array([x[1], -Kw * x[1] - feedback])
 
     xs = np.empty((n + 1, 2))
     xs[0] = (phi0, 0.0)
