@@ -73,6 +73,7 @@ from pydrake.solvers import SnoptSolver, SolverOptions
 from qfb_drake.robot.arms import ARMS, FREE_HAND, load_arm, resolve_arm
 from qfb_drake.robot.chain import chain_to_world
 from qfb_drake.robot.hand_models import PlantHand
+from qfb_drake.robot.inverse_kinematics import wrap
 from qfb_drake.robot.joint_positions import configured_q0
 from qfb_drake.core.choices import TaskFrame
 from qfb_drake.task.placement import PlacedTask, TaskSamples, place_task, sample_task
@@ -164,7 +165,7 @@ class ArmKinematics:
         """Continuous (unlimited) joints into (−π, π]."""
         q = np.array(q, float)
         free = np.isinf(self.lower) & np.isinf(self.upper)
-        q[free] = -((-q[free] + math.pi) % (2.0 * math.pi) - math.pi)
+        q[free] = wrap(q[free])
         return q
 
     def solve(self, q_guess: np.ndarray, X_WT: RigidTransform | None = None,
