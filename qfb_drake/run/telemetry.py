@@ -16,6 +16,7 @@ from qfb_drake.core import quaternion as quat
 from qfb_drake.core.choices import Law
 from qfb_drake.core.inverse import TELEMETRY
 from qfb_drake.core.limits import LIMIT_TELEMETRY
+from qfb_drake.systems.quaternion_error import ERROR_TELEMETRY
 
 XYZ = ("x", "y", "z")
 WXYZ = ("w", "x", "y", "z")
@@ -58,10 +59,12 @@ def add_logger(builder, signals: list[Signal], period: float):
     return logger, columns
 
 
-#: The columns of the error's ``error_telemetry`` port, in the order of
-#: :data:`qfb_drake.systems.quaternion_error.ERROR_TELEMETRY`.
-ERROR_COLUMNS = ("deta", *named("dq_D", XYZ), *named("dq_W", XYZ), *named("e0_W", XYZ), "phi", "V", "h",
-                 "switch_count", *named("q_WE", WXYZ))
+#: The columns of the error's ``error_telemetry`` port, read off its layout
+#: (:data:`qfb_drake.systems.quaternion_error.ERROR_TELEMETRY`): a scalar keeps its name, a
+#: 3-vector gets _x, _y, _z, the measured quaternion is logged as q_WE_w … q_WE_z.
+ERROR_COLUMNS = tuple(
+    column for name, size in ERROR_TELEMETRY
+    for column in ((name,) if size == 1 else named(name, XYZ) if size == 3 else named("q_WE", WXYZ)))
 
 
 def run_signals(error, law, kinematics, trajectory, q_WD_source, state_port, state_columns,
