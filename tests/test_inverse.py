@@ -167,3 +167,59 @@ def test_settings_are_checked():
         InverseSettings(singular_tolerance=1.5)
     with pytest.raises(ValueError, match="damping_max"):
         InverseSettings(damping_max=-1.0)
+
+
+def _stack_of_conditionings(rng, n, ratios, scale=1.0):
+    """J's whose σ_min/σ_max are ``ratios`` (σ_max = ``scale``), singular values spread between."""
+    return np.array([with_singular_values(rng, scale * np.geomspace(1.0, r, 6), n) for r in ratios])
+
+
+@pytest.mark.parametrize("damped", [False, True])
+@pytest.mark.parametrize("n", [6, 7])
+def test_batch_inverse_equals_one_run_inverses_on_both_routes(n, damped):
+    """BatchInverse takes J Jᵀ for well-conditioned J's and the SVD for the others (near
+    FACTOR_GUARD, the damping threshold ε or the exact inverse's tolerance): every run's σ's,
+    λ², sign det J, J⁺V, N z, telemetry and failure must be those of a ResolvedInverse of that
+    J alone, to the rounding the cheap route allows (≲ κ² ε with κ = σ_max/σ_min ≤ 100)."""
+    from qfb_drake.core.inverse import FACTOR_GUARD, BatchInverse
+
+    rng = np.random.default_rng(10 * n + damped)
+    settings = InverseSettings(damped=damped, singular_tolerance=2e-3, damping_threshold=0.05, damping_max=0.05)
+    ratios = [0.9, 0.3, 0.05, 1.0001 * FACTOR_GUARD, 0.9999 * FACTOR_GUARD, 3e-3, 2.0001e-3, 1.9999e-3, 1e-5]
+    J = _stack_of_conditionings(rng, n, ratios)
+    # damping threshold ε straddled: σ_min just above and just below 0.05 at a ratio above the guard
+    J = np.concatenate((J, _stack_of_conditionings(rng, n, [0.05 * 1.0000001, 0.05 * 0.9999999, 0.2], scale=1.0),
+                        np.zeros((1, 6, n)), np.full((1, 6, n), np.nan)))
+    batch = BatchInverse(J, settings)
+    V = rng.normal(size=(6, len(J)))
+    z = rng.normal(size=(len(J), n))
+    rates = rng.normal(size=(len(J), n))
+    x, projected, telemetry = batch.solve(V), batch.project(z), batch.telemetry(rates)
+    R = batch.row_space
+    for j in range(len(J)):
+        try:
+            one = ResolvedInverse(J[j], settings)
+        except (SingularJacobianError, NonFiniteSignalError) as e:
+            assert batch.failures.get(j) == str(e), j
+            continue
+        assert j not in batch.failures, j
+        kappa = one.sigma_max / one.sigma_min if one.sigma_min > 0 else np.inf
+        tol = 50 * min(kappa, 1e8) ** 2 * np.finfo(float).eps
+        for name, got, want in (("sigma_min", batch.sigma_min[j], one.sigma_min),
+                                ("sigma_max", batch.sigma_max[j], one.sigma_max),
+                                ("damping", batch.damping[j], one.damping), ("det", batch.det_sign[j], one.det_sign)):
+            assert got == pytest.approx(want, rel=tol, abs=1e-300), (j, name)
+        want = one.solve(V[:, j])
+        np.testing.assert_allclose(x[j], want, rtol=0, atol=tol * np.abs(want).max(), err_msg=str(j))
+        want = one.project(z[j])
+        np.testing.assert_allclose(projected[j], want, rtol=0, atol=tol * np.abs(z[j]).max(), err_msg=str(j))
+        want = one.telemetry(rates[j])
+        np.testing.assert_allclose([t[j] for t in telemetry], want, rtol=tol, atol=1e-300, err_msg=str(j))
+        # the row space: orthonormal rows whose projector is the SVD's
+        np.testing.assert_allclose(R[j] @ R[j].T, np.eye(6), rtol=0, atol=tol)
+        np.testing.assert_allclose(R[j].T @ R[j], one.row_space.T @ one.row_space, rtol=0, atol=tol)
+    # the routes really differ: the cheap one for the well-conditioned undamped runs only
+    svd_runs = set(batch._svd_runs.tolist())
+    cheap = {j for j in range(len(J)) if j not in svd_runs}
+    assert {0, 1, 11} <= cheap and {4, 5, 6, 7, 8, len(J) - 2, len(J) - 1} <= svd_runs
+    assert all((j in cheap) != damped for j in (2, 3, 9, 10))  # σ_min at or below ε: the SVD when damped

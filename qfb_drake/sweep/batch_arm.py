@@ -10,8 +10,9 @@ over runs:
   zero-reference description (:class:`qfb_drake.robot.batch_kinematics.BatchKinematics`), the
   measured quaternion by Shepperd's method on components
   (:func:`qfb_drake.core.quaternion.from_rotation_matrix_components`);
-* J⁺ from one SVD of the stack of J's (:class:`qfb_drake.core.inverse.BatchInverse`: exact or
-  damped), the law by :func:`qfb_drake.core.laws.rate_command` /
+* J⁺ of the stack of J's (:class:`qfb_drake.core.inverse.BatchInverse`: exact or damped; the
+  eigenvalues of J Jᵀ and an LU of J for a well-conditioned undamped run, the SVD for the
+  others), the law by :func:`qfb_drake.core.laws.rate_command` /
   :func:`~qfb_drake.core.laws.acceleration_command` themselves, null-space terms included;
   with the exact inverse on a 6-joint arm a sign change of det J since the last tick stops the
   run (:func:`qfb_drake.core.inverse.crossed_singularity`); with ``limits.enabled`` the
@@ -165,7 +166,7 @@ class ArmRuns:
                     inverse, A_d, s.V_WE_W, V_d, e0, e_p, deta, s.AsBias_WE_W, self.gains, self.q,
                     self.v, bounds)
                 command, self.limit_telemetry = limited.command, joint_limits.telemetry(limited, steering)
-            self.telemetry = inverse.telemetry(s.V_WE_W)
+            self.telemetry = inverse.telemetry(self.v)  # θ̇ measured, as the diagram
         else:
             k0_now = None  # eq. 20 applies the matrix K0 (the stepper logs its λ_max)
             if bounds is None:
@@ -176,7 +177,7 @@ class ArmRuns:
                 command, self.limit_telemetry = limited.command, joint_limits.telemetry(limited, steering)
             if self.v is None:
                 self.v = command  # the held command at t = 0 (simulate's hold_current_command)
-            self.telemetry = inverse.telemetry(stack_matvec(s.J, command).T)
+            self.telemetry = inverse.telemetry(command)  # θ̇_C, as the diagram
         self.det_sign = inverse.det_sign
         return command, k0_now, failures
 
