@@ -39,7 +39,7 @@ from qfb_drake.core import laws
 from qfb_drake.core import limits as joint_limits
 from qfb_drake.core.choices import Law
 from qfb_drake.core.errors import SingularJacobianError
-from qfb_drake.core.inverse import BatchInverse, crossed_singularity, stack_matvec
+from qfb_drake.core.inverse import BatchInverse, crossed_singularity
 from qfb_drake.core.quaternion import from_rotation_matrix_components
 from qfb_drake.robot.arms import load_arm, resolve_arm
 from qfb_drake.robot.batch_kinematics import BatchKinematics
