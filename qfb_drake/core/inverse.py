@@ -81,6 +81,14 @@ def singular_message(ratio: float, tolerance: float, singular_values) -> str:
             "damped inverse (inverse: damped) passes through singularities")
 
 
+def crossing_message(time: float, sigma_ratio: float) -> str:
+    """Why the exact inverse stops when det J changed sign between two ticks
+    (:func:`crossed_singularity`; the text of its SingularJacobianError)."""
+    return (f"det J changed sign between the last control update and t = {time:.6g} s: the arm "
+            f"passed through a singular configuration between two ticks (sigma_min/sigma_max now "
+            f"{sigma_ratio:.3g}); the damped inverse (inverse: damped) passes through singularities")
+
+
 def nonfinite_command_message(twist) -> str:
     """The text of the NonFiniteSignalError of a non-finite J⁺ V."""
     return ("non-finite value in the resolved-motion inputs: commanded twist/acceleration = "

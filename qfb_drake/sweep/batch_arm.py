@@ -38,8 +38,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from qfb_drake.core import laws
 from qfb_drake.core import limits as joint_limits
 from qfb_drake.core.choices import Law
-from qfb_drake.core.errors import SingularJacobianError
-from qfb_drake.core.inverse import BatchInverse, crossed_singularity
+from qfb_drake.core.inverse import BatchInverse, crossed_singularity, crossing_message
 from qfb_drake.core.quaternion import from_rotation_matrix_components
 from qfb_drake.robot.arms import load_arm, resolve_arm
 from qfb_drake.robot.batch_kinematics import BatchKinematics
@@ -49,7 +48,6 @@ from qfb_drake.run.controller import inverse_settings, joint_ranges
 from qfb_drake.run.hand_side import resolve_q0
 from qfb_drake.run.joint_bounds import arm_limits, check_start, law_bounds
 from qfb_drake.sweep.batch_setup import BatchGains, health_inputs, task_components
-from qfb_drake.systems.resolved_motion import check_crossing
 from qfb_drake.task.paths import circle_components
 from qfb_drake.task.placement import place_task
 
@@ -152,7 +150,7 @@ class ArmRuns:
         failures = inverse.failures
         if self.check_crossing:
             for j in np.flatnonzero(crossed_singularity(det_before, inverse.det_sign) & alive):
-                failures.setdefault(int(j), _crossing_message(det_before[j], inverse, j, t))
+                failures.setdefault(int(j), crossing_message(t, float(inverse.sigma_ratio[j])))
         V_d = _as_arrays(V_d, len(self.q))
         bounds = self.bounds
         if self.acceleration:
@@ -218,16 +216,6 @@ def _as_arrays(V, n: int) -> tuple:
 def _pose(sample, j: int) -> RigidTransform:
     R = np.array([x[j] for x in sample.R_WE]).reshape(3, 3)
     return RigidTransform(RotationMatrix(R), np.array([x[j] for x in sample.p_WE_W]))
-
-
-def _crossing_message(det_before: float, inverse: BatchInverse, j: int, t: float) -> str:
-    """The text of the fused law's error for run ``j`` (:func:`qfb_drake.systems.resolved_motion.check_crossing`)."""
-    try:
-        check_crossing(det_before, SimpleNamespace(det_sign=inverse.det_sign[j],
-                                                   sigma_ratio=float(inverse.sigma_ratio[j])), t)
-    except SingularJacobianError as e:
-        return str(e)
-    raise AssertionError("det J did not change sign")
 
 
 __all__ = ["ArmRuns", "LoadedModel", "arm_model", "start_poses"]

@@ -36,7 +36,7 @@ from qfb_drake.core import formulas as f
 from qfb_drake.core.gains import LawGains
 from qfb_drake.core.errors import SingularJacobianError
 from qfb_drake.core.gains import check_law_arguments
-from qfb_drake.core.inverse import TELEMETRY, InverseSettings, ResolvedInverse, crossed_singularity
+from qfb_drake.core.inverse import TELEMETRY, InverseSettings, ResolvedInverse, crossed_singularity, crossing_message
 from qfb_drake.core.limits import LIMIT_TELEMETRY
 from qfb_drake.core.limits import telemetry as limit_telemetry
 from qfb_drake.systems.law_base import LawSystem
@@ -61,10 +61,7 @@ def declare_crossing_memory(system: LeafSystem, update_period: float, current_si
 def check_crossing(det_sign_before: float, inverse: ResolvedInverse, time: float) -> None:
     """Raise :class:`SingularJacobianError` when det J changed sign since the last update."""
     if crossed_singularity(det_sign_before, inverse.det_sign):
-        raise SingularJacobianError(
-            f"det J changed sign between the last control update and t = {time:.6g} s: the arm "
-            f"passed through a singular configuration between two ticks (sigma_min/sigma_max now "
-            f"{inverse.sigma_ratio:.3g}); the damped inverse (inverse: damped) passes through singularities")
+        raise SingularJacobianError(crossing_message(time, inverse.sigma_ratio))
 
 
 class ResolvedMotionLaw(LawSystem):
