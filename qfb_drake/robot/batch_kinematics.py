@@ -14,8 +14,8 @@ Python (no per-tick bookkeeping of which terms vanish). Then, as in :func:`qfb_d
 * current axes ``u'_i = R_1⋯R_{i−1} u_i``, points ``r'_{i+1} = r'_i + R_1⋯R_i (r_{i+1} − r_i)``;
 * ``R_WE = R_1⋯R_n [n, a × n, a]``, ``p_WE = r'_n + R_1⋯R_n (p − r_n)``;
 * J column i ``[u'_i; u'_i × (p − r'_i)]`` (Yuan's eq. 18, Drake's [rotation; translation]);
-* ``J̇ v`` (eq. 33, Drake's ``AsBias_WE_W``) by the module docstring of
-  :mod:`~qfb_drake.robot.zero_reference`, vectorised over the joints as well.
+* ``J̇ v`` (eq. 33, Drake's ``AsBias_WE_W``) by :func:`qfb_drake.robot.zero_reference.chain_bias`
+  itself, on the runs axis.
 
 :func:`from_arm` reads the description off the arm's MultibodyPlant;
 tests/test_batch_kinematics.py checks every output against the plant on random states of
@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from qfb_drake.core.inverse import stack_matvec
-from qfb_drake.robot.zero_reference import ZeroReferenceDescription, from_plant
+from qfb_drake.robot.zero_reference import ZeroReferenceDescription, chain_bias, cross, from_plant
 
 class _Program:
     """Straight-line Python for one arm's product of exponentials, written once (a compiled
@@ -146,48 +146,13 @@ class BatchKinematics:
         arm = p[:, None, :] - P  # p − r'_i, (3, n, N)
         J = np.empty((N, 6, n))
         J[:, :3, :] = U.transpose(2, 0, 1)
-        J[:, 3:, :] = _cross(U, arm).transpose(2, 0, 1)
+        J[:, 3:, :] = cross(U, arm).transpose(2, 0, 1)
         sample = BatchSample(R_WE, tuple(p), J)
         if v is not None:
             vt = np.ascontiguousarray(v.T)  # (n, N)
             sample.V_WE_W = stack_matvec(J, v).T
-            sample.AsBias_WE_W = _bias(U, P, p, arm, vt)
+            sample.AsBias_WE_W = chain_bias(U, P, p, vt)
         return sample
-
-
-def _cross(a, b):
-    """``a × b`` along axis 0 of (3, ...) arrays."""
-    return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]))
-
-
-def _shifted(x):
-    """The running sums before each joint: zeros, then x[:, :-1] (along axis 1)."""
-    out = np.zeros_like(x)
-    out[:, 1:] = x[:, :-1]
-    return out
-
-
-def _bias(U, P, p, arm, v):
-    """``J̇ v`` (6, N) with the formula of :mod:`qfb_drake.robot.zero_reference`, over joints
-    (axis 1) and states (axis 2) at once."""
-    w = U * v  # w_i = u'_i v_i
-    omega = np.cumsum(w, axis=1)  # ω of link i
-    v_origin = -np.cumsum(_cross(w, P), axis=1)  # velocity at W's origin of a point of link i
-    omega_before, v_origin_before = _shifted(omega), _shifted(v_origin)
-    points_dot = v_origin_before + _cross(omega_before, P)
-    p_dot = v_origin[:, -1] + _cross(omega[:, -1], p)
-    axes_dot = _cross(omega_before, U)
-    translational = _cross(axes_dot, arm) + _cross(U, p_dot[:, None, :] - points_dot)
-    return np.concatenate((_joint_sum(axes_dot, v), _joint_sum(translational, v)))
-
-
-def _joint_sum(x, v):
-    """``Σ_i x[:, i] v_i`` (3, N), in joint order (element by element, as
-    :func:`qfb_drake.core.inverse.stack_matvec`)."""
-    out = x[:, 0] * v[0]
-    for i in range(1, x.shape[1]):
-        out = out + x[:, i] * v[i]
-    return out
 
 
 def from_arm(plant, frame_E, name: str = "") -> BatchKinematics:

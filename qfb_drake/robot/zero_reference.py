@@ -149,8 +149,9 @@ def _rotation(u: tuple[float, float, float], angle: float) -> np.ndarray:
     ])
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a × b`` for (3,) or (3, n) arrays, column by column (np.cross is slow on small arrays)."""
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` along axis 0 of (3, ...) arrays, column by column (np.cross is slow on small
+    arrays)."""
     return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]))
 
 
@@ -187,7 +188,7 @@ def forward_kinematics(desc: ZeroReferenceDescription, q):
 
 
 def _jacobian(U: np.ndarray, P: np.ndarray, p: np.ndarray) -> np.ndarray:
-    return np.vstack((U, _cross(U, p[:, None] - P)))
+    return np.vstack((U, cross(U, p[:, None] - P)))
 
 
 def jacobian(desc: ZeroReferenceDescription, q) -> np.ndarray:
@@ -196,27 +197,49 @@ def jacobian(desc: ZeroReferenceDescription, q) -> np.ndarray:
     return _jacobian(U, P, p)
 
 
-def _bias(U: np.ndarray, P: np.ndarray, p: np.ndarray, v: np.ndarray) -> np.ndarray:
-    w = U * v  # columns w_i = u'_i v_i
-    # ω_{<i}, and the velocity at the world origin of a point of link i − 1,
-    # v_O = −Σ_{j<i} w_j × r'_j; then ṙ'_i = v_O + ω_{<i} × r'_i.
+def chain_bias(U: np.ndarray, P: np.ndarray, p: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``J̇ v`` (6, …) from the current axes U and points P (3 × n), the hand point p (3,) and the
+    joint rates v (n,) of one state; or of N states along a trailing axis (U, P (3, n, N), p
+    (3, N), v (n, N): :mod:`qfb_drake.robot.batch_kinematics`), the same formula.
+
+    With w_i = u'_i v_i: ω of link i is Σ_{j≤i} w_j; the velocity at W's origin of a point of link
+    i − 1 is v_O = −Σ_{j<i} w_j × r'_j, so ṙ'_i = v_O + ω_{<i} × r'_i and ṗ likewise; u̇'_i =
+    ω_{<i} × u'_i; then J̇ v = Σ_i [u̇'_i; u̇'_i × (p − r'_i) + u'_i × (ṗ − ṙ'_i)] v_i.
+    """
+    w = U * v
     omega = np.cumsum(w, axis=1)
-    v_origin = -np.cumsum(_cross(w, P), axis=1)
-    omega_before = np.hstack((np.zeros((3, 1)), omega[:, :-1]))
-    v_origin_before = np.hstack((np.zeros((3, 1)), v_origin[:, :-1]))
-    points_dot = v_origin_before + _cross(omega_before, P)
-    p_dot = v_origin[:, -1] + _cross(omega[:, -1], p)
-    axes_dot = _cross(omega_before, U)  # d/dt u'_i
-    angular = axes_dot @ v
-    translational = (_cross(axes_dot, p[:, None] - P) + _cross(U, p_dot[:, None] - points_dot)) @ v
-    return np.concatenate((angular, translational))
+    v_origin = -np.cumsum(cross(w, P), axis=1)
+    omega_before, v_origin_before = _before(omega), _before(v_origin)
+    points_dot = v_origin_before + cross(omega_before, P)
+    p_dot = v_origin[:, -1] + cross(omega[:, -1], p)
+    axes_dot = cross(omega_before, U)
+    translational = cross(axes_dot, p[:, None] - P) + cross(U, p_dot[:, None] - points_dot)
+    return np.concatenate((_joint_sum(axes_dot, v), _joint_sum(translational, v)))
+
+
+def _before(x: np.ndarray) -> np.ndarray:
+    """The running sums before each joint: zeros, then x[:, :-1] (along axis 1)."""
+    out = np.zeros_like(x)
+    out[:, 1:] = x[:, :-1]
+    return out
+
+
+def _joint_sum(x: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``Σ_i x[:, i] v_i``: a product for one state; for N states element by element in joint
+    order, so that a state's numbers do not depend on the others in its batch."""
+    if v.ndim == 1:
+        return x @ v
+    out = x[:, 0] * v[0]
+    for i in range(1, x.shape[1]):
+        out = out + x[:, i] * v[i]
+    return out
 
 
 def bias_acceleration(desc: ZeroReferenceDescription, q, v) -> np.ndarray:
     """``J̇ v`` (6, Drake's ``AsBias_WE_W``: [angular; translational] of E's origin, in W)."""
     v = _joint_vector(desc, v, "v")
     _, p, U, P = _chain(desc, _joint_vector(desc, q, "q"))
-    return _bias(U, P, p, v)
+    return chain_bias(U, P, p, v)
 
 
 @dataclass
@@ -237,7 +260,7 @@ def evaluate(desc: ZeroReferenceDescription, q, v=None) -> Evaluation:
     if v is None:
         return Evaluation(R, p, J)
     v = _joint_vector(desc, v, "v")
-    return Evaluation(R, p, J, J @ v, _bias(U, P, p, v))
+    return Evaluation(R, p, J, J @ v, chain_bias(U, P, p, v))
 
 
 # --------------------------------------------------------------------------------------------
