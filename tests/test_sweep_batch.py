@@ -11,7 +11,8 @@ import pytest
 from qfb_drake.run.config import SimulationConfig
 from qfb_drake.run.simulate import simulate
 from qfb_drake.sweep import from_dict, read_records, run_sweep
-from qfb_drake.sweep.batch import LOG_COLUMNS, simulate_batch, unsupported
+from qfb_drake.sweep.batch import LOG_COLUMNS, simulate_batch
+from qfb_drake.sweep.execute import plan_executors
 from qfb_drake.sweep.records import health_columns
 
 # Three runs in one batch with different initial errors (one 0.1° from 180°, one with the
@@ -116,7 +117,8 @@ def test_batch_records_equal_the_diagrams_and_unsupported_specs_go_to_the_diagra
             assert a[key] == pytest.approx(b[key], abs=1e-9), key
         assert a["t_converge"] == b["t_converge"]  # the same log sample
     noisy = from_dict({**spec, "base": {**spec["base"], "orientation_noise_deg": 1.0}})
-    assert "orientation_noise_deg" in unsupported(noisy)
+    executors, reasons = plan_executors(noisy)
+    assert set(executors) == {"diagram"} and all("orientation_noise_deg" in why for why in reasons.values())
     with pytest.raises(ValueError, match="executor 'batch' cannot run this spec.*joint_level"):
         run_sweep(from_dict({**spec, "base": {"arm": "t3_776", "joint_level": "computed_torque"},
                              "random": {}, "executor": "batch"}), tmp_path / "arm.sqlite", progress=False)

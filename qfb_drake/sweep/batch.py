@@ -39,15 +39,6 @@ LOG_COLUMNS = ("deta", "h", "switch_count", "q_WE_w", "q_WE_x", "q_WE_y", "q_WE_
 METRIC_COLUMNS = ("deta", "h", "switch_count", "q_WE_w", "q_WE_x", "q_WE_y", "q_WE_z")
 
 
-def unsupported(spec) -> str | None:
-    """Why the batch stepper cannot run every case of ``spec`` (None if it can)."""
-    for case in range(spec.n_cases):
-        reason = case_unsupported(spec, case)
-        if reason:
-            return f"case {case} ({spec.case_label(case)}): {reason}"
-    return None
-
-
 def configs_of(members: list) -> list:
     """SimulationConfigs of ``members`` ((index, config mapping) sharing all but PER_RUN): the
     first read in full, the others the first with their per-run fields."""
@@ -114,5 +105,5 @@ def run_batch(spec, indices: list[int]) -> list[dict]:
     return [records[i] for i in indices]
 
 
-__all__ = ["simulate_batch", "run_batch", "unsupported", "case_unsupported", "config_unsupported",
+__all__ = ["simulate_batch", "run_batch", "case_unsupported", "config_unsupported",
            "groups", "configs_of", "records_of", "BatchResult", "PER_RUN", "LOG_COLUMNS", "METRIC_COLUMNS"]
