@@ -21,7 +21,7 @@ eq. 34 at N = 1000 too), one core:
 
 Writes ``bench/results/batch_arm.json``.
 
-    python bench/batch_arm.py --pinocchio-site /tmp/pin     # ~15 min on 2 shared cores
+    python bench/batch_arm.py --pinocchio-site /tmp/pin     # ~1 min on a quiet machine
     python bench/batch_arm.py --quick
 """
 
