@@ -36,13 +36,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from pydrake.multibody.inverse_kinematics import (
-    DifferentialInverseKinematicsIntegrator, DifferentialInverseKinematicsParameters,
-)
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import VectorLogSink
 
 from qfb_drake.output.analysis import write_table
 from qfb_drake.output.plots import save_figure
@@ -50,9 +44,9 @@ from qfb_drake.robot.arms import load_arm, resolve_arm
 from qfb_drake.run.config import CircleConfig, JointLimitsConfig, SimulationConfig
 from qfb_drake.run.health import JointLimits
 from qfb_drake.core.quaternion import physical_angle
+from qfb_drake.output.analysis import shortest_angle
+from qfb_drake.run.diffik import diffik_parameters, diffik_run
 from qfb_drake.run.simulate import simulate
-from qfb_drake.systems import DesiredTrajectory
-from qfb_drake.task.placement import place_task
 
 H = 1e-3
 ARMS = ("t3_776", "srs7")
@@ -86,10 +80,11 @@ def converged_time(t, e_p, phi) -> float:
     return float(t[bad[-1] + 1]) if len(bad) else float(t[0])
 
 
-def limit_ratios(q, v, limits: JointLimits, acceleration) -> dict:
+def limit_ratios(q, v, lower, upper, acceleration) -> dict:
     """Worst position excess past the kept range (rad) and peak speed and acceleration over
-    their limits, from the joint motion at every tick (v[k] the rate held from tick k)."""
-    lower, upper = limits.position_lower + MARGIN, limits.position_upper - MARGIN
+    their limits, from the joint motion at every tick (v[k] the rate held from tick k);
+    ``lower``, ``upper``: the model's position limits."""
+    lower, upper = lower + MARGIN, upper - MARGIN
     excess = np.maximum(np.maximum(q - upper, lower - q), 0.0).max()
     a = np.diff(v, axis=0) / H
     return dict(range_excess_rad=float(excess), speed_ratio=float(np.abs(v).max() / VELOCITY),
@@ -112,7 +107,7 @@ def run_qfb(arm: str, task: str, law: str, duration: float, enabled: bool, limit
     e_p = np.linalg.norm(result.vectors("e_p"), axis=1)
     phi = physical_angle(result["phi"])
     name = f"eq. {20 if law == 'rate' else 34}" + (" + limits" if enabled else ", no limits")
-    ratios = limit_ratios(q, v, limits, law == "acceleration")
+    ratios = limit_ratios(q, v, limits.position_lower, limits.position_upper, law == "acceleration")
     status = result.health.limit_stop or ("completed" if result.completed else result.message)
     return row(arm, task, name, result.t, e_p, phi, ratios, status), (result.t, e_p, phi)
 
@@ -122,55 +117,35 @@ def arm_model(arm: str):
     plant = MultibodyPlant(0.0)
     load_arm(plant, spec.url)
     plant.Finalize()
-    return plant, plant.GetFrameByName(spec.ee_frame), np.asarray(spec.q0, float)
+    return plant, np.asarray(spec.q0, float)
 
 
-def diffik_joint_motion(arm: str, task: str, duration: float, acceleration: bool):
-    """Drake's DiffIK integrator on the task's desired pose, with the kept range and the same
-    limits; returns (t, q) at every tick and the placed task."""
-    plant, frame_E, q0 = arm_model(arm)
-    n = plant.num_positions()
-    context = plant.CreateDefaultContext()
-    plant.SetPositions(context, q0)
-    X_WE0 = plant.CalcRelativeTransform(context, plant.world_frame(), frame_E)
-    placed = place_task(X_WE0, qfb_config(arm, task, "rate", duration))
-    params = DifferentialInverseKinematicsParameters(n, n)
-    params.set_nominal_joint_position(q0)
-    limits = JointLimits.from_plant(plant)
-    params.set_joint_position_limits((limits.position_lower + MARGIN, limits.position_upper - MARGIN))
-    params.set_joint_velocity_limits((-np.full(n, VELOCITY), np.full(n, VELOCITY)))
-    if acceleration:
-        params.set_joint_acceleration_limits((-np.full(n, ACCELERATION), np.full(n, ACCELERATION)))
-    builder = DiagramBuilder()
-    ik = builder.AddSystem(DifferentialInverseKinematicsIntegrator(
-        plant, plant.world_frame(), frame_E, H, params))
-    trajectory = builder.AddSystem(DesiredTrajectory(placed.circle, placed.q_WD0))
-    builder.Connect(trajectory.GetOutputPort("X_WE_desired"), ik.GetInputPort("X_AE_desired"))
-    logger = builder.AddSystem(VectorLogSink(n, H))
-    builder.Connect(ik.GetOutputPort("joint_positions"), logger.get_input_port())
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
-    root = simulator.get_mutable_context()
-    ik.SetPositions(ik.GetMyMutableContextFromRoot(root), q0)
-    simulator.Initialize()
-    simulator.AdvanceTo(duration)
-    log = logger.FindLog(root)
-    return log.sample_times(), log.data().T, placed, (plant, frame_E, context, limits)
+def diffik_limits(acceleration: bool):
+    """DiffIK's parameters with this experiment's limits (``parameters`` of
+    :func:`qfb_drake.run.diffik.diffik_run`): the kept range, the velocity limit and, with
+    ``acceleration``, the acceleration limit; q0 the nominal posture."""
+    def parameters(plant, q0):
+        params = diffik_parameters(plant, q0)
+        n = plant.num_velocities()
+        params.set_joint_position_limits((plant.GetPositionLowerLimits() + MARGIN,
+                                          plant.GetPositionUpperLimits() - MARGIN))
+        params.set_joint_velocity_limits((-np.full(n, VELOCITY), np.full(n, VELOCITY)))
+        if acceleration:
+            params.set_joint_acceleration_limits((-np.full(n, ACCELERATION), np.full(n, ACCELERATION)))
+        return params
+    return parameters
 
 
 def run_diffik(arm: str, task: str, duration: float, acceleration: bool):
-    t, q, placed, (plant, frame_E, context, limits) = diffik_joint_motion(arm, task, duration, acceleration)
-    e_p, phi = np.empty(len(t)), np.empty(len(t))
-    for k, (tk, qk) in enumerate(zip(t, q)):
-        plant.SetPositions(context, qk)
-        X_WE = plant.CalcRelativeTransform(context, plant.world_frame(), frame_E)
-        X_WD = placed.desired_pose(tk)
-        e_p[k] = np.linalg.norm(X_WE.translation() - X_WD.translation())
-        phi[k] = X_WD.rotation().InvertAndCompose(X_WE.rotation()).ToAngleAxis().angle()
-    v = np.diff(q, axis=0) / H  # DiffIK's command: q advances by h v each tick
-    ratios = limit_ratios(q, v, limits, acceleration)
+    """Drake's DiffIK integrator (:func:`qfb_drake.run.diffik.diffik_run`) on the task's desired
+    pose with the same limits, its joint motion logged at every tick."""
+    run = diffik_run(qfb_config(arm, task, "rate", duration), diffik_limits(acceleration))
+    e_p = np.linalg.norm(run.p_WE - run.p_WD, axis=1)
+    phi = shortest_angle(run.q_WD, run.q_WE)
+    v = np.diff(run.q, axis=0) / H  # DiffIK's command: q advances by h v each tick
+    ratios = limit_ratios(run.q, v, run.lower, run.upper, acceleration)
     name = "DiffIK, position + velocity" + (" + acceleration" if acceleration else "")
-    return row(arm, task, name, t, e_p, phi, ratios, "completed"), (t, e_p, phi)
+    return row(arm, task, name, run.t, e_p, phi, ratios, "completed"), (run.t, e_p, phi)
 
 
 def compare(durations: dict, progress: bool, arms=ARMS):
@@ -202,7 +177,7 @@ def torque_runs(duration: float, progress: bool):
     """Eq. 34 under computed torque, unsaturated and with each joint's torque limited to its
     gravity torque at the start plus 90 % and 75 % of the rest of the peak the unsaturated run
     commands (gravity alone is held; the transient's torque is cut)."""
-    plant, _, q0 = arm_model("t3_776")
+    plant, q0 = arm_model("t3_776")
     context = plant.CreateDefaultContext()
     plant.SetPositions(context, q0)
     gravity = np.abs(plant.CalcGravityGeneralizedForces(context))

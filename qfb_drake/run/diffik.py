@@ -10,7 +10,7 @@ where a limit binds (the direction kept, the speed scaled), φ ∈ [0, π] (it a
 short way; at exactly 180° Eigen's AngleAxis picks an axis). It integrates its own joint
 positions (ideal position servos), a kinematic loop like ``joint_level: kinematic``.
 
-:func:`diffik_run` drives the configuration's arm (the same cut, :func:`qfb_drake.robot.arms.load_arm`)
+:func:`diffik_run` drives the configuration's arm (the plant :func:`qfb_drake.run.diagram.build_diagram` loaded)
 from the same q0 along the same task (:func:`qfb_drake.task.placement.place_task`: q_WD(0), the
 circle, ω_d through eq. 23 in :class:`~qfb_drake.systems.DesiredTrajectory`), with the arm's
 joint position and velocity limits and q0 as nominal posture. Measurement noise: the
@@ -35,7 +35,6 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Multiplexer, VectorLogSink
 
 from qfb_drake.core import quaternion as quat
-from qfb_drake.robot.arms import load_arm
 from qfb_drake.run.diagram import build_diagram
 from qfb_drake.systems.desired_trajectory import (
     DesiredTrajectory,
@@ -82,31 +81,32 @@ def diffik_parameters(plant: MultibodyPlant, q0: np.ndarray) -> DifferentialInve
 
 
 def _arm_and_task(config):
-    """The run's plant (kinematics only), hand frame, q0 and placed task, as build_diagram has them."""
+    """The run's diagram (kept: it owns the plant), plant, hand frame, q0, placed task and
+    joint names, as build_diagram has them; DiffIK reads the plant's kinematics only."""
     built = build_diagram(config)
     if built.plant is None:
         raise ValueError("DiffIK needs an arm; the free hand has no joints")
-    plant = MultibodyPlant(0.0)
-    loaded = load_arm(plant, built.arm.url, config)
-    plant.Finalize()
+    plant = built.plant
     if plant.num_positions() != len(built.q0):
         raise ValueError(f"DiffIK reference: the arm has {plant.num_positions()} positions, the "
                          f"run {len(built.q0)} controlled joints (locked joints are not supported)")
-    frame_E = plant.GetFrameByName(loaded.ee_frame, loaded.model)
-    return plant, frame_E, np.asarray(built.q0, float), place_task(built.X_WE0, config), \
+    frame_E = plant.GetFrameByName(built.loaded_arm.ee_frame, built.loaded_arm.model)
+    return built, plant, frame_E, np.asarray(built.q0, float), place_task(built.X_WE0, config), \
         tuple(built.joint_names)
 
 
-def diffik_run(config) -> DiffIKRun:
-    """DiffIK on ``config``'s task, every ``control_period`` for ``duration`` (module docstring)."""
+def diffik_run(config, parameters=diffik_parameters) -> DiffIKRun:
+    """DiffIK on ``config``'s task, every ``control_period`` for ``duration`` (module docstring);
+    ``parameters(plant, q0)`` makes its DifferentialInverseKinematicsParameters (default
+    :func:`diffik_parameters`: the arm's own limits)."""
     h = config.control_period
     if not h > 0.0:
         raise ValueError("DiffIK reference: control_period must be > 0 (DiffIK is a discrete system)")
-    plant, frame_E, q0, task, names = _arm_and_task(config)
+    built, plant, frame_E, q0, task, names = _arm_and_task(config)
     n = plant.num_positions()
     builder = DiagramBuilder()
     ik = builder.AddSystem(DifferentialInverseKinematicsIntegrator(
-        plant, frame_E, h, diffik_parameters(plant, q0)))
+        plant, frame_E, h, parameters(plant, q0)))
     w_d = np.asarray(task.w_WD_W, float)
     trajectory = builder.AddSystem(DesiredTrajectory(
         task.circle, task.q_WD0, constant_angular_velocity(w_d) if np.any(w_d) else None, period=h))
@@ -128,7 +128,9 @@ def diffik_run(config) -> DiffIKRun:
     simulator.Initialize()
     simulator.AdvanceTo(config.duration)
     log = logger.FindLog(context)
-    return _trace(plant, frame_E, task, log.sample_times(), log.data().T, names)
+    run = _trace(plant, frame_E, task, log.sample_times(), log.data().T, names)
+    del built  # the plant lived as long as DiffIK needed it
+    return run
 
 
 def _trace(plant, frame_E, task, t, data, names: tuple) -> DiffIKRun:
