@@ -36,7 +36,6 @@ closed-loop logs ``<arm>_<task>_<inverse>.npz/.csv/.yaml/.png``, and ``summary.j
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import sys
@@ -49,6 +48,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 from qfb_drake.experiments.continuous_roll_wrist import spin_config, wrist_turns
 
+from qfb_drake.output.analysis import write_table
 from qfb_drake.output.plots import plt, save_figure
 from qfb_drake.output.run_folder import run_to_folder
 from qfb_drake.robot import zero_reference as zr
@@ -86,6 +86,7 @@ class Arm:
     lower: np.ndarray
     upper: np.ndarray
     velocity: np.ndarray
+    context: object  # the plant's, reused by plant_pose
 
     @staticmethod
     def load(name: str) -> Arm:
@@ -95,10 +96,10 @@ class Arm:
         plant.Finalize()
         return Arm(name, desc, ArmInverse(desc), plant, plant.GetFrameByName(ARMS[name].ee_frame, model),
                    plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits(),
-                   plant.GetVelocityUpperLimits())
+                   plant.GetVelocityUpperLimits(), plant.CreateDefaultContext())
 
     def plant_pose(self, q) -> RigidTransform:
-        context = self.plant.CreateDefaultContext()
+        context = self.context
         self.plant.SetPositions(context, q)
         return self.plant.CalcRelativeTransform(context, self.plant.world_frame(), self.hand)
 
@@ -384,20 +385,6 @@ def plot_tracking(arm: Arm, task: str, results: dict, log, branch: Branch, path:
         ax.legend(fontsize=7, loc="best")
     axes[0].set_title(f"{arm.name}, {task}: task space vs joint space (red: a branch switch is needed)")
     save_figure(fig, path)
-
-
-def write_table(rows: list[dict], out: Path, stem: str) -> str:
-    columns = list(dict.fromkeys(k for r in rows for k in r))
-    with open(out / f"{stem}.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=columns)
-        writer.writeheader()
-        writer.writerows(rows)
-    cell = lambda x: f"{x:.3g}" if isinstance(x, float) else str(x)
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    lines += ["| " + " | ".join(cell(r.get(c, "")) for c in columns) + " |" for r in rows]
-    text = "\n".join(lines) + "\n"
-    (out / f"{stem}.md").write_text(text)
-    return text
 
 
 # ----------------------------------------------------------------------------- main

@@ -327,8 +327,9 @@ def format_value(value, spec: str = ".4g") -> str:
 def write_table(rows: list[dict], folder, stem: str, formats: dict | None = None) -> str:
     """Write ``stem.csv`` (full precision) and ``stem.md`` (formatted) into ``folder``.
 
-    ``formats`` maps a column to a format spec for the markdown (default ``.4g``). Returns the
-    markdown text, which the experiment scripts also print.
+    The columns are every key of any row, in order of appearance (a row without one leaves
+    its cell empty). ``formats`` maps a column to a format spec for the markdown (default
+    ``.4g``). Returns the markdown text, which the experiment scripts also print.
     """
     import csv
     from pathlib import Path
@@ -336,14 +337,14 @@ def write_table(rows: list[dict], folder, stem: str, formats: dict | None = None
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     formats = formats or {}
-    names = list(rows[0]) if rows else []
+    names = list(dict.fromkeys(name for row in rows for name in row))
     with open(folder / f"{stem}.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=names)
         writer.writeheader()
         writer.writerows(rows)
     lines = ["| " + " | ".join(names) + " |", "|" + "---|" * len(names)]
     for row in rows:
-        lines.append("| " + " | ".join(format_value(row[n], formats.get(n, ".4g")) for n in names) + " |")
+        lines.append("| " + " | ".join(format_value(row.get(n, ""), formats.get(n, ".4g")) for n in names) + " |")
     text = "\n".join(lines) + "\n"
     (folder / f"{stem}.md").write_text(text)
     return text
