@@ -74,14 +74,9 @@ def add_arm(builder, config: SimulationConfig, arm: ArmSpec, needs_velocity: boo
         scene_graph = builder.AddSystem(SceneGraph())
         plant = MultibodyPlant(time_step=0.0)
         plant.RegisterAsSourceForSceneGraph(scene_graph)
-    loaded = load_arm(plant, arm.url, LoadOptions.from_config(config, arm.ee_frame))
-    plant.Finalize()
     plant.set_name("plant")
-    loaded.check_finalized(plant)
-    nq, nv = plant.num_positions(), plant.num_velocities()
-    if nq != nv:
-        raise ValueError(f"arm {arm.url}: only revolute/prismatic chains are supported (nq == nv); got nq={nq}, nv={nv}")
-    frame_E = plant.GetFrameByName(loaded.ee_frame, loaded.model)
+    loaded, frame_E = load_arm_into(plant, config, arm)
+    nv = plant.num_velocities()
     q0 = resolve_q0(plant, config, arm, loaded)
     limits = arm_limits(config, plant)
     bounds = law_bounds(config, plant, limits)
@@ -89,6 +84,19 @@ def add_arm(builder, config: SimulationConfig, arm: ArmSpec, needs_velocity: boo
     return Hand(hand_model(config, plant, frame_E, arm), nv, hand_pose(plant, frame_E, q0), plant,
                 scene_graph, q0, loaded.joint_names, frame_E, loaded=loaded, limits=limits,
                 bounds=bounds)
+
+
+def load_arm_into(plant, config: SimulationConfig, arm: ArmSpec):
+    """``(LoadedArm, frame_E)``: ``arm`` loaded into the empty ``plant`` as ``config`` asks
+    (:class:`~qfb_drake.robot.loading.LoadOptions`), the plant finalized and checked (a chain of
+    1-DOF joints, nq == nv); the diagram's arm and the batch stepper's are loaded by this."""
+    loaded = load_arm(plant, arm.url, LoadOptions.from_config(config, arm.ee_frame))
+    plant.Finalize()
+    loaded.check_finalized(plant)
+    nq, nv = plant.num_positions(), plant.num_velocities()
+    if nq != nv:
+        raise ValueError(f"arm {arm.url}: only revolute/prismatic chains are supported (nq == nv); got nq={nq}, nv={nv}")
+    return loaded, plant.GetFrameByName(loaded.ee_frame, loaded.model)
 
 
 def hand_model(config: SimulationConfig, plant, frame_E, arm: ArmSpec):

@@ -3,7 +3,7 @@ r"""N runs of one arm at the kinematic joint level, for the batch stepper (:mod:
 What the diagram builds for ``joint_level: kinematic`` (:mod:`qfb_drake.run.diagram`), on arrays
 over runs:
 
-* the arm is loaded as the diagram loads it (:func:`qfb_drake.robot.arms.load_arm`, the plant
+* the arm is loaded as the diagram loads it (:func:`qfb_drake.run.hand_side.load_arm_into`, the plant
   only a kinematic model), its start poses resolved as the diagram resolves them, the task
   placed at each run's hand pose (:func:`qfb_drake.task.placement.place_task`);
 * the hand pose, J and J̇v of all runs from one vectorised evaluation of the arm's
@@ -40,12 +40,12 @@ from qfb_drake.core import limits as joint_limits
 from qfb_drake.core.choices import Law
 from qfb_drake.core.inverse import BatchInverse, crossed_singularity, crossing_message
 from qfb_drake.core.quaternion import from_rotation_matrix_components
-from qfb_drake.robot.arms import load_arm, resolve_arm
+from qfb_drake.robot.arms import resolve_arm
 from qfb_drake.robot.batch_kinematics import BatchKinematics
 from qfb_drake.robot.loading import LoadOptions
 from qfb_drake.robot.zero_reference import from_plant
 from qfb_drake.run.controller import inverse_settings, joint_ranges
-from qfb_drake.run.hand_side import resolve_q0
+from qfb_drake.run.hand_side import load_arm_into, resolve_q0
 from qfb_drake.run.joint_bounds import arm_limits, check_start, law_bounds
 from qfb_drake.sweep.batch_setup import BatchGains, health_inputs, task_components
 from qfb_drake.task.paths import circle_components
@@ -67,10 +67,7 @@ def arm_model(config) -> LoadedModel:
     key = (arm.url, repr(options))
     if key not in _ARMS:
         plant = MultibodyPlant(time_step=0.0)
-        loaded = load_arm(plant, arm.url, options)
-        plant.Finalize()
-        loaded.check_finalized(plant)
-        frame_E = plant.GetFrameByName(loaded.ee_frame, loaded.model)
+        loaded, frame_E = load_arm_into(plant, config, arm)
         description = from_plant(plant, frame_E, arm.name)
         _ARMS[key] = LoadedModel(arm=arm, plant=plant, loaded=loaded, frame_E=frame_E,
                                  kinematics=BatchKinematics(description))
