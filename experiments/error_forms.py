@@ -206,10 +206,7 @@ def reference_time(case: Case) -> float:
     if c.law == "rate":
         return closed_form.travel_time(phi0, math.radians(CONVERGED_DEG), k, form) if phi0 > 0 else 0.0
     t = np.arange(0.0, 4.0 * c.duration, 1e-3)
-    if form == FeedbackForm.LOGARITHM:
-        phi = closed_form.acceleration_log_angle(t, phi0, k, KW)
-    else:
-        phi = an.acceleration_law_angle(t, phi0, k, KW, form, c.deta_min)
+    phi = an.acceleration_law_angle(t, phi0, k, KW, form, c.deta_min)
     return an.time_to_leave(t, np.degrees(physical_angle(phi)), CONVERGED_DEG)
 
 

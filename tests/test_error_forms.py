@@ -169,8 +169,8 @@ def test_log_closed_forms_solve_their_odes():
     for k0, kw in ((0.5, 2.0), (1.0, 2.0), (4.0, 1.0)):
         expected = rk4(lambda x: np.array([x[1], -kw * x[1] - k0 * x[0]]), [2.5, 0.0], 4.0)[0]
         assert closed_form.acceleration_log_angle(4.0, 2.5, k0, kw) == pytest.approx(expected, abs=1e-11)
-        rk = an.acceleration_law_angle([4.0], 2.5, k0, kw, LOG)[0]  # the experiments' reference
-        assert rk == pytest.approx(expected, abs=1e-11)
+        reference = an.acceleration_law_angle([4.0], 2.5, k0, kw, LOG)[0]  # the experiments' reference
+        assert reference == pytest.approx(expected, abs=1e-11)
     with pytest.raises(ValueError, match="log form"):
         closed_form.error_angle(1.0, 7.0, 1.0, LOG)
 

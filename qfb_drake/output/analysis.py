@@ -35,7 +35,7 @@ import numpy as np
 from qfb_drake.core import quaternion as quat
 from qfb_drake.core import formulas
 from qfb_drake.core.choices import FeedbackForm
-from qfb_drake.core.closed_form import rate_function
+from qfb_drake.core.closed_form import acceleration_log_angle, rate_function
 from qfb_drake.core.gains import gain_matrix
 
 EPS = np.finfo(float).eps
@@ -156,16 +156,19 @@ def acceleration_feedback_magnitude(phi, k0: float, form: FeedbackForm, deta_min
 
 def acceleration_law_angle(t, phi0: float, k0: float, Kw: float, form: FeedbackForm,
                            deta_min: float = 1e-3, step: float = 1e-3) -> np.ndarray:
-    """φ(t) of the fixed-axis resolved-acceleration law from rest (φ̇(0) = 0), by RK4.
+    """φ(t) of the fixed-axis resolved-acceleration law from rest (φ̇(0) = 0).
 
-    ``φ̈ = −Kω φ̇ − |K0 e0|(φ)`` (module docstring); RK4 with ``step`` has a global error
-    O(step⁴) ≈ 1e-12 here. Returns φ at the times ``t`` (linear interpolation of the steps).
+    ``φ̈ = −Kω φ̇ − |K0 e0|(φ)`` (module docstring). The log form's is linear and solved in closed
+    form (:func:`qfb_drake.core.closed_form.acceleration_log_angle`); the others by RK4 with
+    ``step``, a global error O(step⁴) ≈ 1e-12 here, φ at the times ``t`` by linear
+    interpolation of the steps.
     """
     t = np.asarray(t, dtype=float)
+    form = FeedbackForm(form)
+    if form == FeedbackForm.LOGARITHM:
+        return acceleration_log_angle(t, phi0, k0, Kw)
     n = int(np.ceil(t.max() / step)) + 1
     grid = np.arange(n + 1) * step
-
-    form = FeedbackForm(form)
 
     def f(x):
         feedback = acceleration_feedback_magnitude(float(x[0]), k0, form, deta_min, math.sin, math.cos)
