@@ -173,6 +173,15 @@ def test_log_closed_forms_solve_their_odes():
         assert reference == pytest.approx(expected, abs=1e-11)
     with pytest.raises(ValueError, match="log form"):
         closed_form.error_angle(1.0, 7.0, 1.0, LOG)
+    # over-damped and long: no overflow of cosh/sinh (β t ≫ 710); the slow mode e^((β − a) t)
+    # alone remains, so φ(t + 1)/φ(t) = e^(β − a); and the cosh/sinh form where it is finite
+    k0, kw = 0.01, 6.0
+    a, b = kw / 2, math.sqrt(kw * kw / 4 - k0)
+    late = closed_form.acceleration_log_angle(np.array([999.0, 1000.0]), 2.5, k0, kw)
+    assert np.isfinite(late).all() and late[1] / late[0] == pytest.approx(math.exp(b - a), rel=1e-12)
+    t = np.linspace(0.0, 100.0, 101)
+    direct = 2.5 * np.exp(-a * t) * (np.cosh(b * t) + a * np.sinh(b * t) / b)
+    np.testing.assert_allclose(closed_form.acceleration_log_angle(t, 2.5, k0, kw), direct, rtol=1e-12)
 
 
 def test_the_reference_starts_the_log_form_the_long_way_only_under_continuous():

@@ -174,52 +174,87 @@ def _stack_of_conditionings(rng, n, ratios, scale=1.0):
     return np.array([with_singular_values(rng, scale * np.geomspace(1.0, r, 6), n) for r in ratios])
 
 
-@pytest.mark.parametrize("damped", [False, True])
-@pytest.mark.parametrize("n", [6, 7])
-def test_batch_inverse_equals_one_run_inverses_on_both_routes(n, damped):
-    """BatchInverse takes J Jᵀ for well-conditioned J's and the SVD for the others (near
-    FACTOR_GUARD, the damping threshold ε or the exact inverse's tolerance): every run's σ's,
-    λ², sign det J, J⁺V, N z, telemetry and failure must be those of a ResolvedInverse of that
-    J alone, to the rounding the cheap route allows (≲ κ² ε with κ = σ_max/σ_min ≤ 100)."""
-    from qfb_drake.core.inverse import FACTOR_GUARD, BatchInverse
+def _compare_with_one_run_inverses(J, settings, rng, exact_ratios=()):
+    """Every run of a BatchInverse of the stack J against a ResolvedInverse of its J alone: σ's,
+    σ ratio, λ², sign det J, J⁺, J⁺V (before and after J⁺ is formed), N z, the telemetry, the
+    row space's projector and the failures. Tolerances: the SVD route is the same LAPACK SVD
+    (σ's to 1e-14, products of its factors to ~κ ε); the cheap route loses ≲ κ² ε (κ =
+    σ_max/σ_min ≤ 100 there). Returns the batch inverse."""
+    from qfb_drake.core.inverse import BatchInverse
 
-    rng = np.random.default_rng(10 * n + damped)
-    settings = InverseSettings(damped=damped, singular_tolerance=2e-3, damping_threshold=0.05, damping_max=0.05)
-    ratios = [0.9, 0.3, 0.05, 1.0001 * FACTOR_GUARD, 0.9999 * FACTOR_GUARD, 3e-3, 2.0001e-3, 1.9999e-3, 1e-5]
-    J = _stack_of_conditionings(rng, n, ratios)
-    # damping threshold ε straddled: σ_min just above and just below 0.05 at a ratio above the guard
-    J = np.concatenate((J, _stack_of_conditionings(rng, n, [0.05 * 1.0000001, 0.05 * 0.9999999, 0.2], scale=1.0),
-                        np.zeros((1, 6, n)), np.full((1, 6, n), np.nan)))
-    batch = BatchInverse(J, settings)
+    batch = BatchInverse(J, settings, exact_ratios)
+    n = J.shape[2]
     V = rng.normal(size=(6, len(J)))
     z = rng.normal(size=(len(J), n))
     rates = rng.normal(size=(len(J), n))
-    x, projected, telemetry = batch.solve(V), batch.project(z), batch.telemetry(rates)
-    R = batch.row_space
+    x = batch.solve(V)
+    projected, telemetry, R = batch.project(z), batch.telemetry(rates), batch.row_space
+    x_again = batch.solve(V)  # J⁺ formed by now: the other branch of solve
+    eps = np.finfo(float).eps
+    svd_runs = set(batch._svd_runs.tolist())
     for j in range(len(J)):
         try:
             one = ResolvedInverse(J[j], settings)
         except (SingularJacobianError, NonFiniteSignalError) as e:
             assert batch.failures.get(j) == str(e), j
             continue
-        assert j not in batch.failures, j
-        kappa = one.sigma_max / one.sigma_min if one.sigma_min > 0 else np.inf
-        tol = 50 * min(kappa, 1e8) ** 2 * np.finfo(float).eps
+        kappa = min(one.sigma_max / one.sigma_min if one.sigma_min > 0 else np.inf, 1e8)
+        cheap = j not in svd_runs
+        tol = 50 * (kappa ** 2 if cheap else kappa) * eps
+        sigma_tol = tol if cheap else 1e-14
         for name, got, want in (("sigma_min", batch.sigma_min[j], one.sigma_min),
                                 ("sigma_max", batch.sigma_max[j], one.sigma_max),
+                                ("sigma_ratio", batch.sigma_ratio[j], one.sigma_ratio),
                                 ("damping", batch.damping[j], one.damping), ("det", batch.det_sign[j], one.det_sign)):
-            assert got == pytest.approx(want, rel=tol, abs=1e-300), (j, name)
+            assert got == pytest.approx(want, rel=sigma_tol, abs=1e-300), (j, name)
+        if j in batch.failures:  # a non-finite command: ResolvedInverse.solve raises the same
+            with pytest.raises(NonFiniteSignalError) as e:
+                one.solve(V[:, j])
+            assert batch.failures[j] == str(e.value), j
+            continue
+        scale = lambda a: tol * max(np.abs(a).max(), 1e-300)  # noqa: E731
         want = one.solve(V[:, j])
-        np.testing.assert_allclose(x[j], want, rtol=0, atol=tol * np.abs(want).max(), err_msg=str(j))
-        want = one.project(z[j])
-        np.testing.assert_allclose(projected[j], want, rtol=0, atol=tol * np.abs(z[j]).max(), err_msg=str(j))
-        want = one.telemetry(rates[j])
-        np.testing.assert_allclose([t[j] for t in telemetry], want, rtol=tol, atol=1e-300, err_msg=str(j))
+        np.testing.assert_allclose(x[j], want, rtol=0, atol=scale(want), err_msg=str(j))
+        np.testing.assert_allclose(x_again[j], want, rtol=0, atol=scale(want), err_msg=str(j))
+        np.testing.assert_allclose(batch.J_plus[j], one.J_plus, rtol=0, atol=scale(one.J_plus), err_msg=str(j))
+        np.testing.assert_allclose(projected[j], one.project(z[j]), rtol=0, atol=scale(z[j]), err_msg=str(j))
+        np.testing.assert_allclose([t[j] for t in telemetry], one.telemetry(rates[j]), rtol=tol, atol=1e-300,
+                                   err_msg=str(j))
         # the row space: orthonormal rows whose projector is the SVD's
-        np.testing.assert_allclose(R[j] @ R[j].T, np.eye(6), rtol=0, atol=tol)
-        np.testing.assert_allclose(R[j].T @ R[j], one.row_space.T @ one.row_space, rtol=0, atol=tol)
+        np.testing.assert_allclose(R[j] @ R[j].T, np.eye(6), rtol=0, atol=tol + 1e-14)
+        np.testing.assert_allclose(R[j].T @ R[j], one.row_space.T @ one.row_space, rtol=0, atol=tol + 1e-14)
+    return batch
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered")  # the 1e155 and 1e-155 J's, on purpose
+@pytest.mark.parametrize("damped", [False, True])
+@pytest.mark.parametrize("n", [6, 7, 12])
+def test_batch_inverse_equals_one_run_inverses_on_both_routes(n, damped):
+    """BatchInverse takes J Jᵀ for well-conditioned J's and the SVD for the others (near
+    FACTOR_GUARD, the damping threshold ε, the exact inverse's tolerance or a health threshold
+    in ``exact_ratios``; a zero, non-finite or overflowing J): every run's numbers and failure
+    must be those of a ResolvedInverse of that J alone (:func:`_compare_with_one_run_inverses`)."""
+    from qfb_drake.core.inverse import FACTOR_GUARD
+
+    rng = np.random.default_rng(10 * n + damped)
+    settings = InverseSettings(damped=damped, singular_tolerance=2e-3, damping_threshold=0.05, damping_max=0.05)
+    ratios = [0.9, 0.3, 0.05, 1.0001 * FACTOR_GUARD, 0.9999 * FACTOR_GUARD, 3e-3, 2.0001e-3, 1.9999e-3, 1e-5]
+    health = 0.6  # a health record's σ-ratio threshold: within 1e-6 of it the SVD decides
+    J = np.concatenate((
+        _stack_of_conditionings(rng, n, ratios),
+        # damping threshold ε straddled: σ_min just above and just below 0.05 above the guard
+        _stack_of_conditionings(rng, n, [0.05 * 1.0000001, 0.05 * 0.9999999, 0.2]),
+        _stack_of_conditionings(rng, n, [health * (1 + 1e-7), health * (1 - 1e-7), health * (1 + 1e-4)]),
+        np.zeros((1, 6, n)), np.full((1, 6, n), np.nan),
+        _stack_of_conditionings(rng, n, [0.5], scale=1e155),   # J Jᵀ overflows: the SVD
+        _stack_of_conditionings(rng, n, [0.5], scale=1e-155)))  # ‖J⁺V‖² overflows: a failure
+    batch = _compare_with_one_run_inverses(J, settings, rng, exact_ratios=(health,))
     # the routes really differ: the cheap one for the well-conditioned undamped runs only
     svd_runs = set(batch._svd_runs.tolist())
-    cheap = {j for j in range(len(J)) if j not in svd_runs}
-    assert {0, 1, 11} <= cheap and {4, 5, 6, 7, 8, len(J) - 2, len(J) - 1} <= svd_runs
+    cheap = set(range(len(J))) - svd_runs
+    assert {0, 1, 11, 14} <= cheap and {4, 5, 6, 7, 8, 12, 13, 15, 16, 17} <= svd_runs
     assert all((j in cheap) != damped for j in (2, 3, 9, 10))  # σ_min at or below ε: the SVD when damped
+    assert (len(J) - 1 in batch.failures) != damped  # exact: ‖J⁺V‖² overflows; damped: λ keeps it small
+    # a stack of well-conditioned runs alone: the cheap route with no SVD at all
+    alone = _compare_with_one_run_inverses(J[[0, 1, 11]], settings, rng)
+    assert alone._svd is None

@@ -92,10 +92,14 @@ def acceleration_log_angle(t, phi0: float, k0: float, kw: float) -> np.ndarray:
     t = np.asarray(t, dtype=float)
     a = 0.5 * kw
     b2 = a * a - k0
-    if b2 > 0.0:
-        b = math.sqrt(b2)
-        C, S = np.cosh(b * t), np.sinh(b * t) / b
-    elif b2 < 0.0:
+    if b2 > 0.0:  # e^(−at) cosh βt, e^(−at) sinh(βt)/β from decaying exponentials (0 < β < a): no
+        b = math.sqrt(b2)  # overflow of cosh at large βt; sinh itself where βt < 1 (no cancellation)
+        slow, fast = np.exp((b - a) * t), np.exp(-(a + b) * t)
+        with np.errstate(over="ignore", invalid="ignore"):
+            sinh_part = np.where(b * t < 1.0, np.exp(-a * t) * np.sinh(np.minimum(b * t, 1.0)) / b,
+                                 (slow - fast) / (2.0 * b))
+        return phi0 * (0.5 * (slow + fast) + a * sinh_part)
+    if b2 < 0.0:
         b = math.sqrt(-b2)
         C, S = np.cos(b * t), np.sin(b * t) / b
     else:

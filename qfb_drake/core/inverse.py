@@ -25,7 +25,7 @@ The SVD is formed once per tick (never ``(J Jᵀ)⁻¹`` explicitly near a singu
 condition number is the square of J's) and applied to every right-hand side of the tick. The
 batch of runs (:class:`BatchInverse`) takes ``J Jᵀ`` only where it is safe: for a J with
 σ_min/σ_max ≥ 1e-2 and no damping, J⁺ = Jᵀ (J Jᵀ)⁻¹ and the σ's from the eigenvalues of
-J Jᵀ agree with the SVD's to 1e-12; every other run gets the SVD.
+J Jᵀ agree with the SVD's to ≲ 3e-12 relative (κ² ε at κ = 100); every other run gets the SVD.
 
 Redundancy (n > 6), with ``N = I − J⁺J`` the null-space projector:
 
@@ -219,11 +219,12 @@ class BatchInverse:
     eigenvalues of ``M = J Jᵀ`` (``eigvalsh``, a third of the SVD's cost) and, λ being 0,
     ``J⁺ = Jᵀ M⁻¹`` (for n = 6 ``J⁻¹``, applied by an LU of J). Rounding: an eigenvalue of M is off by
     ~ε σ_max², so σ_min by ~ε σ_max² / σ_min, and ``M⁻¹`` loses cond(J)² ε; with σ_min/σ_max ≥
-    :data:`FACTOR_GUARD` (1e-2) both stay below 1e-12 relative. Every other run — σ_min/σ_max
-    under the guard, within 1e-6 of the exact inverse's ``singular_tolerance`` or of the
-    damping threshold ε, a zero or non-finite J — takes the SVD of :class:`ResolvedInverse`, so
-    every decision at a threshold (stop, damping on or off) is made on the SVD's σ's exactly
-    as one run's inverse makes it. tests/test_inverse.py checks both routes against
+    :data:`FACTOR_GUARD` (1e-2) both stay below κ² ε ≈ 3e-12 relative (measured: 2.7e-12 at the
+    guard; the LU of J for n = 6 loses only κ ε). Every other run — σ_min/σ_max under the
+    guard, within 1e-6 of the exact inverse's ``singular_tolerance``, of the damping threshold
+    ε or of a ratio in ``exact_ratios`` (the health record's thresholds), a zero or non-finite J,
+    one whose J Jᵀ overflows or nears underflow (σ_max < 1e-140) — takes the SVD of :class:`ResolvedInverse`, so every decision at a threshold (stop,
+    damping on or off, a health rule) is made on the SVD's σ's as one run's inverse makes it. tests/test_inverse.py checks both routes against
     :class:`ResolvedInverse` matrix by matrix.
 
     Nothing raises: the runs the exact law would stop are flagged instead, with the message of
@@ -231,9 +232,10 @@ class BatchInverse:
     each run: a non-finite J, then a singular J, then a non-finite command).
     """
 
-    def __init__(self, J: np.ndarray, settings: InverseSettings):
+    def __init__(self, J: np.ndarray, settings: InverseSettings, exact_ratios=()):
         N, _, n = J.shape
-        M = J @ J.transpose(0, 2, 1)
+        with np.errstate(over="ignore", invalid="ignore"):
+            M = J @ J.transpose(0, 2, 1)
         self.failures: dict[int, str] = {}
         if not np.isfinite(M.sum()):  # a non-finite J (flagged), or one whose squares overflow
             finite = np.isfinite(J).all(axis=(1, 2))
@@ -246,9 +248,11 @@ class BatchInverse:
             sigma_max, sigma_min = np.sqrt(eig[:, -1]), np.sqrt(np.maximum(eig[:, 0], 0.0))
             ratio = sigma_min / sigma_max
         guard = max(FACTOR_GUARD, (1.0 + 1e-6) * settings.singular_tolerance)
-        by_svd = ~(ratio >= guard)  # NaN and 0/0 included
+        by_svd = ~(ratio >= guard) | ~(sigma_max >= 1e-140)  # NaN, 0/0, and a J Jᵀ near underflow
         if settings.damped:
             by_svd |= ~(sigma_min >= (1.0 + 1e-6) * settings.damping_threshold)
+        for threshold in exact_ratios:
+            by_svd |= ~(np.abs(ratio - threshold) > 1e-6 * threshold)
         self._svd_runs = svd_runs = np.flatnonzero(by_svd)
         self._cheap = ~by_svd
         self.sigma_min, self.sigma_max, self.sigma_ratio = sigma_min, sigma_max, ratio
@@ -256,7 +260,8 @@ class BatchInverse:
         self._M, self._J_plus, self._svd, self._row_space = M, None, None, None
         if len(svd_runs):
             self._svd = self._by_svd(J[svd_runs], settings, svd_runs)
-        self.det_sign = np.sign(np.linalg.det(J)) if n == 6 else np.zeros(N)
+        with np.errstate(over="ignore", under="ignore"):  # only its sign is kept
+            self.det_sign = np.sign(np.linalg.det(J)) if n == 6 else np.zeros(N)
 
     def _by_svd(self, J, settings, runs):
         """The SVD route for the runs ``runs`` (J their matrices): σ's, λ², J⁺ and the
@@ -271,7 +276,9 @@ class BatchInverse:
                 lam2 = np.zeros_like(sigma_min)
                 for i in np.flatnonzero(~(ratio >= settings.singular_tolerance)):
                     self.failures.setdefault(int(runs[i]), singular_message(ratio[i], settings.singular_tolerance, s[i]))
-            J_plus = (Vt.transpose(0, 2, 1) * (s / (s * s + lam2[:, None]))[:, None, :]) @ U.transpose(0, 2, 1)
+            with np.errstate(over="ignore"):
+                w = np.where(lam2[:, None] > 0.0, s / (s * s + lam2[:, None]), 1.0 / s)  # as ResolvedInverse
+            J_plus = (Vt.transpose(0, 2, 1) * w[:, None, :]) @ U.transpose(0, 2, 1)
         self.sigma_min[runs], self.sigma_max[runs], self.sigma_ratio[runs] = sigma_min, sigma_max, ratio
         self.damping[runs] = lam2
         return SimpleNamespace(U=U, s=s, Vt=Vt, J_plus=J_plus)
@@ -333,7 +340,8 @@ class BatchInverse:
                     x[self._svd_runs] = stack_matvec(self._svd.J_plus, V.T[self._svd_runs])
             else:
                 x = stack_matvec(self.J_plus, V.T)
-        bad = ~np.isfinite(x).all(axis=1)
+        with np.errstate(over="ignore", invalid="ignore"):
+            bad = ~np.isfinite((x * x).sum(axis=1))  # ResolvedInverse.solve's test, x·x
         for j in np.flatnonzero(bad):
             self.failures.setdefault(int(j), nonfinite_command_message(V[:, j]))
         return x

@@ -314,9 +314,12 @@ def lyapunov_discrepancy(result, formula: str, stride: int = 1, integration: flo
 
 
 def format_value(value, spec: str = ".4g") -> str:
-    """A table cell: numbers with ``spec``, ±inf as '∞'/'−∞', NaN as '—', others as str."""
+    """A table cell: numbers with ``spec`` (integers whole under a ``g`` spec), ±inf as
+    '∞'/'−∞', NaN as '—', others as str."""
     if isinstance(value, (bool, np.bool_)):
         return "yes" if value else "no"
+    if isinstance(value, (int, np.integer)) and spec.endswith("g"):
+        return str(int(value))
     if isinstance(value, (int, float, np.integer, np.floating)):
         x = float(value)
         if math.isnan(x):

@@ -102,7 +102,7 @@ def diffik_run(config, parameters=diffik_parameters) -> DiffIKRun:
     h = config.control_period
     if not h > 0.0:
         raise ValueError("DiffIK reference: control_period must be > 0 (DiffIK is a discrete system)")
-    built, plant, frame_E, q0, task, names = _arm_and_task(config)
+    _, plant, frame_E, q0, task, names = _arm_and_task(config)
     n = plant.num_positions()
     builder = DiagramBuilder()
     ik = builder.AddSystem(DifferentialInverseKinematicsIntegrator(
@@ -128,9 +128,7 @@ def diffik_run(config, parameters=diffik_parameters) -> DiffIKRun:
     simulator.Initialize()
     simulator.AdvanceTo(config.duration)
     log = logger.FindLog(context)
-    run = _trace(plant, frame_E, task, log.sample_times(), log.data().T, names)
-    del built  # the plant lived as long as DiffIK needed it
-    return run
+    return _trace(plant, frame_E, task, log.sample_times(), log.data().T, names)
 
 
 def _trace(plant, frame_E, task, t, data, names: tuple) -> DiffIKRun:

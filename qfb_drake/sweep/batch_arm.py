@@ -104,6 +104,7 @@ class ArmRuns:
         self.limits = arm_limits(first, model.plant)  # the shared `limits:` over the model's
         self.bounds = law_bounds(first, model.plant, self.limits)
         self.health_inputs = health_inputs(configs, self.limits)
+        self.exact_ratios = (self.health_inputs.small_ratio,)  # the health rules' σ ratio: the SVD decides near it
         self.ranges = joint_ranges(first, model.plant)
         self.check_crossing = not self.settings.damped and n == 6
         self.q = start_poses(model, configs)
@@ -115,7 +116,7 @@ class ArmRuns:
         self._circle_args = (c0.radius, c0.speed / c0.radius, c0.start_phase)
         self.initial_failures = {}
         if self.acceleration and not first.start_at_rest:  # J⁺ V_d(0), as simulate's initialize
-            inverse = BatchInverse(start.J, self.settings)
+            inverse = BatchInverse(start.J, self.settings, self.exact_ratios)
             _, v_d, _ = self.desired(0.0)
             zeros = np.zeros(len(configs))
             self.v = inverse.solve(np.array([zeros, zeros, zeros, *(zeros + x for x in v_d)]))
@@ -143,7 +144,7 @@ class ArmRuns:
         """The joint command (N, n), the acceleration law's scalar K0 (None for eq. 20), the failures (run → message) and
         the tick's inverse, as the fused law computes them."""
         s = self._sample
-        inverse = BatchInverse(s.J, self.settings)
+        inverse = BatchInverse(s.J, self.settings, self.exact_ratios)
         failures = inverse.failures
         if self.check_crossing:
             for j in np.flatnonzero(crossed_singularity(det_before, inverse.det_sign) & alive):
