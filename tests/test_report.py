@@ -193,3 +193,19 @@ def test_run_page_shows_the_configuration_as_a_user_writes_it(tmp_path):
     shown = yaml.safe_load(block)
     assert shown["q0"] == {"joint1": 0.1, "joint3": -0.4}
     assert from_dict(shown).q0 == config.q0 and from_dict(shown).duration == config.duration
+
+
+def test_write_table_takes_every_column_and_prints_whole_numbers_whole(tmp_path):
+    """output.analysis.write_table: the columns of every row (a missing cell empty, in the CSV
+    and the markdown), integers whole under the default ``.4g`` (10080, not 1.008e+04), floats
+    with it, bools as yes/no, NaN as —."""
+    import csv
+
+    from qfb_drake.output.analysis import write_table
+
+    text = write_table([dict(runs=10080, angle=3.14159265), dict(runs=5, kept=True, angle=float("nan"))],
+                       tmp_path, "t")
+    assert text.splitlines()[0] == "| runs | angle | kept |"
+    assert text.splitlines()[2:] == ["| 10080 | 3.142 |  |", "| 5 | — | yes |"]
+    rows = list(csv.DictReader(open(tmp_path / "t.csv")))
+    assert rows[0] == {"runs": "10080", "angle": "3.14159265", "kept": ""} and rows[1]["kept"] == "True"
