@@ -222,10 +222,11 @@ class BatchInverse:
     :data:`FACTOR_GUARD` (1e-2) both stay below κ² ε ≈ 3e-12 relative (measured: 2.7e-12 at the
     guard; the LU of J for n = 6 loses only κ ε). Every other run — σ_min/σ_max under the
     guard, within 1e-6 of the exact inverse's ``singular_tolerance``, of the damping threshold
-    ε or of a ratio in ``exact_ratios`` (the health record's thresholds), a zero or non-finite J,
-    one whose J Jᵀ overflows or nears underflow (σ_max < 1e-140) — takes the SVD of :class:`ResolvedInverse`, so every decision at a threshold (stop,
-    damping on or off, a health rule) is made on the SVD's σ's as one run's inverse makes it. tests/test_inverse.py checks both routes against
-    :class:`ResolvedInverse` matrix by matrix.
+    ε or of a ratio in ``exact_ratios`` (the health record's thresholds), a zero or non-finite
+    J, one whose J Jᵀ overflows or nears underflow (σ_max < 1e-140) — takes the SVD of
+    :class:`ResolvedInverse`, so every decision at a threshold (stop, damping on or off, a
+    health rule) is made on the SVD's σ's as one run's inverse makes it. tests/test_inverse.py
+    checks both routes against :class:`ResolvedInverse` matrix by matrix.
 
     Nothing raises: the runs the exact law would stop are flagged instead, with the message of
     the error one run would raise, in :attr:`failures` (run → message; the first failure of
