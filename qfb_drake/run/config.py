@@ -55,6 +55,18 @@ __all__ = [
 ]
 
 
+def same_value(a, b) -> bool:
+    """Equality of two values of a configuration field: numpy arrays (gains, vectors) by shape
+    and entries, Drake's structs (SimulatorConfig, which has no ``==``) by their fields."""
+    if a is b:
+        return True
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.shape(a) == np.shape(b) and bool(np.array_equal(a, b))
+    if type(a).__module__.startswith("pydrake"):
+        return repr(a) == repr(b)
+    return a == b
+
+
 def setting(default=dataclasses.MISSING, help: str = "", *, factory=None, **rules):
     """A schema field with its help text and rules (``choices``, ``above``, ``at_least``,
     ``below``, ``vector``, ``nonzero``, ``positive_entries``; :mod:`qfb_drake.run.config_checks`)

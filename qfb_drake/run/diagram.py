@@ -67,7 +67,7 @@ from qfb_drake.robot.loading import LoadedArm
 from qfb_drake.task.placement import place_task
 from qfb_drake.core.choices import JointLevel, Law
 from qfb_drake.core.errors import WiringError
-from qfb_drake.run.config import SimulationConfig, validate
+from qfb_drake.run.config import SimulationConfig, same_value, validate
 from qfb_drake.run.controller import add_controller, law_gains
 from qfb_drake.run.hand_side import add_arm, add_free_hand
 from qfb_drake.run.joint_level import add_joint_level
@@ -143,7 +143,7 @@ class BuiltDiagram:
         context_fields = CONTEXT_FIELDS | {"nullspace_gain", "nullspace_damping"}
         built_for = self.config
         for name in built_for.__dataclass_fields__:
-            if name not in context_fields and not _same(getattr(config, name), getattr(built_for, name)):
+            if name not in context_fields and not same_value(getattr(config, name), getattr(built_for, name)):
                 raise ValueError(
                     f"config field '{name}' differs from the built diagram's ({getattr(config, name)!r} "
                     f"vs {getattr(built_for, name)!r}); build a new diagram for it")
@@ -186,13 +186,6 @@ def structure_of(config: SimulationConfig) -> SimulationConfig:
     independent of which run a reused diagram served before.)"""
     defaults = SimulationConfig()
     return dataclasses.replace(config, **{name: getattr(defaults, name) for name in CONTEXT_FIELDS})
-
-
-def _same(a, b) -> bool:
-    """Field equality that also holds for numpy arrays (gains, vectors)."""
-    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-        return np.shape(a) == np.shape(b) and bool(np.array_equal(a, b))
-    return a == b
 
 
 def check_wiring(builder) -> None:

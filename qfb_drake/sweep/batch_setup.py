@@ -111,16 +111,6 @@ def value_key(value):
     return value
 
 
-def _same(a, b) -> bool:
-    if a is b:
-        return True
-    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-        return np.shape(a) == np.shape(b) and bool(np.array_equal(a, b))
-    if type(a).__module__.startswith("pydrake"):  # Drake's structs (SimulatorConfig): by their fields
-        return repr(a) == repr(b)
-    return a == b
-
-
 def check_shared(configs) -> None:
     """Validate the configurations and check that they differ only in :data:`PER_RUN` (field
     by field, no YAML round trip); ValueError names the first field that differs. The first is
@@ -132,7 +122,7 @@ def check_shared(configs) -> None:
     seen = {name: {value_key(getattr(first, name))} for name in PER_RUN}
     for c in configs[1:]:
         for name in names:
-            if not _same(getattr(c, name), getattr(first, name)):
+            if not cfg.same_value(getattr(c, name), getattr(first, name)):
                 raise ValueError(f"batch stepper: the runs of one batch may differ only in "
                                  f"{', '.join(PER_RUN)}; field '{name}' differs")
         for name in PER_RUN:
