@@ -83,7 +83,9 @@ def k0_used(gains: LawGains, deta) -> float:
     return f.k0_used(gains.feedback, gains.k0, deta, gains.deta_min)
 
 
-def _acceleration_bracket(A_d, V_WE, V_d, e0, e_p, deta, gains: LawGains) -> np.ndarray:
+def acceleration_bracket(A_d, V_WE, V_d, e0, e_p, deta, gains: LawGains) -> np.ndarray:
+    """The bracket of eq. 34, the hand's commanded spatial acceleration (eqs. 35–36), with the
+    scalar K0 of :func:`k0_used`."""
     return np.array(f.acceleration_twist(A_d, V_WE, V_d, e0, e_p, k0_used(gains, deta),
                                          gains.Kw, gains.Kv, gains.Kp))
 
@@ -99,7 +101,7 @@ def acceleration_command(inverse: ResolvedInverse, A_d, V_WE, V_d, e0, e_p, deta
                          gains: LawGains, v=None) -> np.ndarray:
     """Eq. 34: ``θ̈_C = J⁺ ([ω̇_d − Kw Δω − K0 e0 ; p̈_d − Kv Δṗ − Kp e_p] − J̇θ̇)``
     (− ``N K_n θ̇`` with a null-space damping)."""
-    A = _acceleration_bracket(A_d, V_WE, V_d, e0, e_p, deta, gains)
+    A = acceleration_bracket(A_d, V_WE, V_d, e0, e_p, deta, gains)
     return _acceleration_from(inverse, A, AsBias, gains, v)
 
 
@@ -109,7 +111,7 @@ def limited_acceleration_command(inverse: ResolvedInverse, A_d, V_WE, V_d, e0, e
     (:mod:`qfb_drake.core.limits`): ``(LimitedCommand, ‖steering‖)``. With β = 1 the hand's
     acceleration J θ̈ + J̇θ̇ is α times eq. 34's bracket; the stop is the per-joint brake."""
     v = np.asarray(v)
-    A = _acceleration_bracket(A_d, V_WE, V_d, e0, e_p, deta, gains)
+    A = acceleration_bracket(A_d, V_WE, V_d, e0, e_p, deta, gains)
     command = _acceleration_from(inverse, A, AsBias, gains, v)
     command, steering = _steered(inverse, command, q, bounds,
                                  lambda depth: limits.acceleration_goal(depth, v, bounds))

@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from qfb_drake.core import formulas as f
 from qfb_drake.core import laws
 from qfb_drake.core.gains import LawGains
 from qfb_drake.core.inverse import InverseSettings
@@ -101,11 +100,10 @@ class ResolvedAccelerationController(ResolvedMotionLaw):
 
     def commanded_acceleration(self, context) -> np.ndarray:
         """The bracket of eq. 34: the hand spatial acceleration commanded (eqs. 35–36)."""
-        g = self.gains(context)
-        return np.array(f.acceleration_twist(
+        return laws.acceleration_bracket(
             self._A_desired.Eval(context), self._V_WE.Eval(context), self._V_desired.Eval(context),
-            self._e0.Eval(context), self.position_error(context), self.k0_used(context),
-            g.Kw, g.Kv, g.Kp))
+            self._e0.Eval(context), self.position_error(context), self._deta.Eval(context)[0],
+            self.gains(context))
 
     def desired_acceleration(self, context) -> np.ndarray:
         """θ̈_C of eq. 34 (kept inside the limits, with limits)."""
