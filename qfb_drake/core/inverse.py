@@ -74,6 +74,13 @@ def damping(sigma_min, threshold: float, damping_max: float):
     return select(sigma_min >= threshold, 0.0 * r, (1.0 - r * r) * damping_max * damping_max)
 
 
+def inverse_weights(s, lam2):
+    """``wᵢ = σᵢ/(σᵢ² + λ²)`` of ``J⁺ = Σ wᵢ vᵢ uᵢᵀ``, and ``1/σᵢ`` where λ = 0 (not through
+    σ², which may overflow): ``s`` one run's σ's with a float λ², or (N, 6) with λ² (N, 1)."""
+    with np.errstate(over="ignore", divide="ignore"):
+        return np.where(lam2 > 0.0, s / (s * s + lam2), 1.0 / s)
+
+
 def singular_message(ratio: float, tolerance: float, singular_values) -> str:
     """Why the exact inverse stops at a singular J (the text of its SingularJacobianError)."""
     return (f"hand Jacobian is singular: sigma_min/sigma_max = {ratio:.3g} < {tolerance:.3g} "
@@ -130,7 +137,7 @@ class ResolvedInverse:
                 raise SingularJacobianError(singular_message(ratio, settings.singular_tolerance, s))
             lam2 = 0.0
         self.damping = lam2
-        self._w = s / (s * s + lam2) if lam2 > 0.0 else 1.0 / s
+        self._w = inverse_weights(s, lam2)
         self.row_space = Vt  # orthonormal rows spanning J's row space (rank 6)
         self.det_sign = float(np.sign(np.linalg.det(J))) if J.shape[1] == 6 else 0.0
 
@@ -277,9 +284,7 @@ class BatchInverse:
                 lam2 = np.zeros_like(sigma_min)
                 for i in np.flatnonzero(~(ratio >= settings.singular_tolerance)):
                     self.failures.setdefault(int(runs[i]), singular_message(ratio[i], settings.singular_tolerance, s[i]))
-            with np.errstate(over="ignore"):
-                w = np.where(lam2[:, None] > 0.0, s / (s * s + lam2[:, None]), 1.0 / s)  # as ResolvedInverse
-            J_plus = (Vt.transpose(0, 2, 1) * w[:, None, :]) @ U.transpose(0, 2, 1)
+            J_plus = (Vt.transpose(0, 2, 1) * inverse_weights(s, lam2[:, None])[:, None, :]) @ U.transpose(0, 2, 1)
         self.sigma_min[runs], self.sigma_max[runs], self.sigma_ratio[runs] = sigma_min, sigma_max, ratio
         self.damping[runs] = lam2
         return SimpleNamespace(U=U, s=s, Vt=Vt, J_plus=J_plus)
