@@ -59,11 +59,11 @@ def law_bounds(config, plant, limits: JointLimits) -> JointBounds | None:
     margin = spec.position_margin
     lower = _in_q_order(limits, limits.position_lower + margin, n, -np.inf)
     upper = _in_q_order(limits, limits.position_upper - margin, n, np.inf)
-    for i, name in zip(limits.index, limits.names):
+    for j, (i, name) in enumerate(zip(limits.index, limits.names)):
         if not lower[i] < upper[i]:
             raise ValueError(f"config field 'limits.position_margin': {margin:g} rad leaves no range "
-                             f"for joint {name} ({limits.position_lower[limits.names.index(name)]:g} .. "
-                             f"{limits.position_upper[limits.names.index(name)]:g} rad)")
+                             f"for joint {name} ({limits.position_lower[j]:g} .. "
+                             f"{limits.position_upper[j]:g} rad)")
     acceleration = per_joint(spec.acceleration, limits.names, "acceleration",
                              np.asarray(plant.GetAccelerationUpperLimits(), dtype=float))
     acc_lower = -acceleration if spec.acceleration else np.asarray(plant.GetAccelerationLowerLimits(), float)
