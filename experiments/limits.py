@@ -36,17 +36,16 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from pydrake.multibody.plant import MultibodyPlant
 
-from qfb_drake.output.analysis import write_table
+from qfb_drake.output.analysis import shortest_angle, write_table
 from qfb_drake.output.plots import save_figure
-from qfb_drake.robot.arms import load_arm, resolve_arm
+from qfb_drake.robot.arms import resolve_arm
 from qfb_drake.run.config import CircleConfig, JointLimitsConfig, SimulationConfig
 from qfb_drake.run.health import JointLimits
 from qfb_drake.core.quaternion import physical_angle
-from qfb_drake.output.analysis import shortest_angle
 from qfb_drake.run.diffik import diffik_parameters, diffik_run
 from qfb_drake.run.simulate import simulate
+from qfb_drake.sweep.batch_arm import arm_model as loaded_arm_model
 
 H = 1e-3
 ARMS = ("t3_776", "srs7")
@@ -113,11 +112,9 @@ def run_qfb(arm: str, task: str, law: str, duration: float, enabled: bool, limit
 
 
 def arm_model(arm: str):
-    spec = resolve_arm(arm)
-    plant = MultibodyPlant(0.0)
-    load_arm(plant, spec.url)
-    plant.Finalize()
-    return plant, np.asarray(spec.q0, float)
+    """The arm's plant as the diagram loads it (:func:`qfb_drake.sweep.batch_arm.arm_model`,
+    cached) and its registered start pose."""
+    return loaded_arm_model(SimulationConfig(arm=arm)).plant, np.asarray(resolve_arm(arm).q0, float)
 
 
 def diffik_limits(acceleration: bool):
