@@ -3,6 +3,8 @@ the singularity checks (at a tick and between ticks), and the null-space terms."
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -258,3 +260,39 @@ def test_batch_inverse_equals_one_run_inverses_on_both_routes(n, damped):
     # a stack of well-conditioned runs alone: the cheap route with no SVD at all
     alone = _compare_with_one_run_inverses(J[[0, 1, 11]], settings, rng)
     assert alone._svd is None
+
+
+def test_sign_of_det_j_is_carried_over_only_where_it_cannot_have_changed():
+    """BatchInverse(previous=…) carries sign det J over where ‖J − J₀‖_F < σ_min(J₀)/2 (Weyl: no
+    singular matrix between them) and computes it elsewhere: every run's sign must be
+    ``np.linalg.det``'s, for steps small and large, through a singular pose (a σ passing
+    through 0 between the two ticks, the wrist flip), from a near-singular J₀ and from a NaN one."""
+    from qfb_drake.core.inverse import BatchInverse
+
+    rng = np.random.default_rng(7)
+    U, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    W, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    before, after = [], []
+    for s0, s1 in ((0.3, 0.29), (0.3, -0.29), (0.05, -0.02), (1e-9, -1e-9), (1e-12, 2e-12)):
+        # one σ moving from s0 to s1 (through 0 when the signs differ): det changes sign with it
+        before.append(U @ np.diag([1.0, 0.8, 0.6, 0.5, 0.4, s0]) @ W.T)
+        after.append(U @ np.diag([1.0, 0.8, 0.6, 0.5, 0.4, s1]) @ W.T)
+    for _ in range(40):  # random steps of every size around random J's
+        J0 = with_singular_values(rng, np.geomspace(1.0, 10 ** rng.uniform(-4, 0), 6))
+        before.append(J0)
+        after.append(J0 + 10 ** rng.uniform(-6, 0.5) * rng.normal(size=(6, 6)))
+    before.append(np.full((6, 6), np.nan))
+    after.append(U @ W.T)
+    before, after = np.array(before), np.array(after)
+    settings = InverseSettings(damped=True)  # no run stops: every sign is computed or carried
+    first = BatchInverse(before, settings)
+    second = BatchInverse(after, settings, previous=first)
+    np.testing.assert_array_equal(second.det_sign, np.sign(np.linalg.det(after)))
+    assert second.det_sign[1] == -second.det_sign[0]  # the crossing is seen
+    # and a sign really is carried over where the step is small (not computed every time)
+    drift = np.linalg.norm(after - before, axis=(1, 2))
+    small = drift < 0.5 * first.sigma_min
+    assert small.sum() >= 5
+    assert BatchInverse(after, settings, previous=SimpleNamespace(
+        J=before, sigma_min=first.sigma_min, sigma_ratio=first.sigma_ratio,
+        det_sign=np.where(small, 7.0, first.det_sign))).det_sign[small].tolist() == [7.0] * int(small.sum())

@@ -238,9 +238,12 @@ class BatchInverse:
     Nothing raises: the runs the exact law would stop are flagged instead, with the message of
     the error one run would raise, in :attr:`failures` (run → message; the first failure of
     each run: a non-finite J, then a singular J, then a non-finite command).
+
+    ``previous``, the last tick's inverse of the same runs, lets sign det J be carried over
+    instead of computed (:func:`carried_det_sign`).
     """
 
-    def __init__(self, J: np.ndarray, settings: InverseSettings, exact_ratios=()):
+    def __init__(self, J: np.ndarray, settings: InverseSettings, exact_ratios=(), previous=None):
         N, _, n = J.shape
         with np.errstate(over="ignore", invalid="ignore"):
             M = J @ J.transpose(0, 2, 1)
@@ -268,8 +271,7 @@ class BatchInverse:
         self._M, self._J_plus, self._svd, self._row_space = M, None, None, None
         if len(svd_runs):
             self._svd = self._by_svd(J[svd_runs], settings, svd_runs)
-        with np.errstate(over="ignore", under="ignore"):  # only its sign is kept
-            self.det_sign = np.sign(np.linalg.det(J)) if n == 6 else np.zeros(N)
+        self.det_sign = carried_det_sign(J, previous) if n == 6 else np.zeros(N)
 
     def _by_svd(self, J, settings, runs):
         """The SVD route for the runs ``runs`` (J their matrices): σ's, λ², J⁺ and the
@@ -362,6 +364,34 @@ class BatchInverse:
             zr = z[runs]
             out[runs] = zr - stack_matvec(Vr.transpose(0, 2, 1), stack_matvec(Vr, zr))
         return out
+
+
+def carried_det_sign(J: np.ndarray, previous: BatchInverse | None) -> np.ndarray:
+    """sign det J of a stack of 6 × 6 J's (N, 6, 6), LAPACK's sign (``np.linalg.det``) for each
+    run, taken from ``previous`` (the same runs' inverse one tick before) where it is certain to
+    be the same, computed for the others.
+
+    Certain: along the segment from the previous J₀ to J, σ_min ≥ σ_min(J₀) − ‖J − J₀‖₂ (Weyl's
+    inequality for singular values), so ‖J − J₀‖_F < σ_min(J₀)/2 keeps every matrix between them
+    invertible and det J of the sign of det J₀, with σ_min(J) ≥ σ_min(J₀)/2. σ_min(J₀) is known
+    to ≪ 1e-6 relative (both routes of :class:`BatchInverse`); σ_min/σ_max ≥ 1e-8 at J₀ keeps
+    LAPACK's sign, whose LU is backward stable to ~6 ε ‖J‖, the exact sign at J₀ and at J."""
+    sign = None
+    if previous is not None and previous.J.shape == J.shape:
+        with np.errstate(over="ignore", invalid="ignore"):
+            d = J - previous.J
+            drift = np.sqrt((d * d).sum(axis=(1, 2)))  # ‖ΔJ‖_F ≥ ‖ΔJ‖₂
+            kept = ((drift < 0.5 * previous.sigma_min) & (previous.sigma_ratio >= 1e-8)
+                    & (previous.det_sign != 0.0))
+        if kept.all():
+            return previous.det_sign
+        sign = previous.det_sign.copy()
+        fresh = np.flatnonzero(~kept)
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):  # only its sign is kept
+        if sign is None:
+            return np.sign(np.linalg.det(J))
+        sign[fresh] = np.sign(np.linalg.det(J[fresh]))
+    return sign
 
 
 def solve_resolved(J: np.ndarray, V, settings: InverseSettings) -> np.ndarray:

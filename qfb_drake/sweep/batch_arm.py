@@ -129,6 +129,7 @@ class ArmRuns:
             except ValueError as e:
                 self.initial_failures.setdefault(j, str(e))
         self._sample = self.telemetry = self.det_sign = self.limit_telemetry = None
+        self._inverse = None  # the last tick's, for its sign det J (BatchInverse's ``previous``)
 
     def desired(self, t: float):
         """``(p_d, ṗ_d, p̈_d)`` of every run at ``t`` (3-tuples of components)."""
@@ -144,7 +145,7 @@ class ArmRuns:
         """The joint command (N, n), the acceleration law's scalar K0 (None for eq. 20), the failures (run → message) and
         the tick's inverse, as the fused law computes them."""
         s = self._sample
-        inverse = BatchInverse(s.J, self.settings, self.exact_ratios)
+        self._inverse = inverse = BatchInverse(s.J, self.settings, self.exact_ratios, previous=self._inverse)
         failures = inverse.failures
         if self.check_crossing:
             for j in np.flatnonzero(crossed_singularity(det_before, inverse.det_sign) & alive):
