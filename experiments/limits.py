@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from qfb_drake.output.analysis import shortest_angle, write_table
+from qfb_drake.output.analysis import settled_time, shortest_angle, write_table
 from qfb_drake.output.plots import save_figure
 from qfb_drake.robot.arms import resolve_arm
 from qfb_drake.run.config import CircleConfig, JointLimitsConfig, SimulationConfig
@@ -72,11 +72,7 @@ def qfb_config(arm: str, task: str, law: str, duration: float, enabled: bool = T
 
 def converged_time(t, e_p, phi) -> float:
     """The first time after which ‖e_p‖ < 1 mm and φ < 1° for the rest of the run (NaN: never)."""
-    ok = (e_p < CONVERGED_M) & (np.degrees(phi) < CONVERGED_DEG)
-    if not ok[-1]:
-        return math.nan
-    bad = np.flatnonzero(~ok)
-    return float(t[bad[-1] + 1]) if len(bad) else float(t[0])
+    return settled_time(t, (e_p < CONVERGED_M) & (np.degrees(phi) < CONVERGED_DEG))
 
 
 def limit_ratios(q, v, lower, upper, acceleration) -> dict:

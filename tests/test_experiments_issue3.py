@@ -192,3 +192,8 @@ def test_reference_solutions_agree_with_each_other():
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
     assert an.time_to_leave([0, 1, 2, 3], [5, 1, 5, 1], 2.0) == pytest.approx(2.75)
     assert an.first_time_below([0, 1, 2, 3], [5, 1, 5, 1], 2.0) == pytest.approx(0.75)
+    # settled on samples: after the last failing one; from t[0] if none fails; NaN if the last does
+    t = [0.5, 1.0, 1.5, 2.0]
+    assert an.settled_time(t, [False, True, False, True]) == 2.0
+    assert an.settled_time(t, [True] * 4) == 0.5
+    assert np.isnan(an.settled_time(t, [True, True, True, False]))

@@ -126,6 +126,17 @@ def first_time_below(t: np.ndarray, x: np.ndarray, level: float) -> float:
     return float(t[k - 1] + (t[k] - t[k - 1]) * (x[k - 1] - level) / (x[k - 1] - x[k]))
 
 
+def settled_time(t: np.ndarray, ok: np.ndarray) -> float:
+    """The first logged time from which ``ok`` holds to the end of the log: the sample after
+    the last one where it fails, ``t[0]`` if it never fails, NaN if it fails at the last sample
+    (not settled). On samples, no interpolation (:func:`time_to_leave` interpolates)."""
+    ok = np.asarray(ok, dtype=bool)
+    if not ok[-1]:
+        return math.nan
+    bad = np.flatnonzero(~ok)
+    return float(t[bad[-1] + 1]) if len(bad) else float(t[0])
+
+
 def time_to_leave(t: np.ndarray, x: np.ndarray, level: float) -> float:
     """Time after which x(t) stays ≤ level for the rest of the log (the last exit from
     ``x > level``), linearly interpolated; ``t[0]`` if x never exceeds it, ``inf`` if the log

@@ -2,7 +2,8 @@
 
 * ``converged``: the run completed and the physical error angle φ = 2 acos|δη| is below the
   tolerance at T;
-* ``t_converge``: the last time φ was at or above the tolerance (the next log sample), NaN
+* ``t_converge``: the sample after the last one with φ at or above the tolerance
+  (:func:`qfb_drake.output.analysis.settled_time`), NaN
   when not converged;
 * ``total_rotation_deg``: the rotation the hand travelled (:func:`qfb_drake.output.analysis.total_rotation`);
 * ``final_angle_deg``: φ(T); ``switches``: sign switches of the policy; ``deta0``: δη(0) before
@@ -15,7 +16,7 @@ import math
 
 import numpy as np
 
-from qfb_drake.output.analysis import total_rotation
+from qfb_drake.output.analysis import settled_time, total_rotation
 
 #: Metric columns of every record, in order.
 METRICS = ("converged", "t_converge", "total_rotation_deg", "final_angle_deg", "switches", "deta0")
@@ -27,12 +28,8 @@ def measure(t, deta, h, switch_count, q_WE, completed: bool, tolerance_deg: floa
     t, deta = np.asarray(t, float), np.asarray(deta, float)
     phi = 2.0 * np.arccos(np.clip(np.abs(deta), 0.0, 1.0))
     tolerance = math.radians(tolerance_deg)
-    above = np.nonzero(phi >= tolerance)[0]
     converged = bool(completed and phi[-1] < tolerance)
-    if converged:
-        t_converge = float(t[above[-1] + 1]) if len(above) else 0.0
-    else:
-        t_converge = float("nan")
+    t_converge = settled_time(t, phi < tolerance) if converged else math.nan
     return {
         "converged": converged, "t_converge": t_converge,
         "total_rotation_deg": math.degrees(total_rotation(q_WE)),
