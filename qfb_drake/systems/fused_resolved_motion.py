@@ -77,7 +77,7 @@ class _Tick:
     """The ``tick`` cache entry (module docstring); the model's workspace lives here."""
 
     __slots__ = ("workspace", "x", "sample", "V_d", "A_d", "q_WE", "q_WD", "h", "switches", "sign", "deta",
-                 "dq_D", "dq_W", "e0", "e_p", "gains", "inverse", "commands")
+                 "dq_D", "dq_W", "e0", "e_p", "gains", "inverse", "commands", "phi", "telemetry")
 
     def __init__(self, workspace):
         self.workspace = workspace
@@ -186,14 +186,14 @@ class FusedResolvedMotion(LawSystem):
             ("dq_D", 3, lambda t: t.dq_D),
             ("dq_W", 3, lambda t: t.dq_W),
             ("e0_W", 3, lambda t: t.e0),
-            ("phi", 1, lambda t: (f.error_angle(t.deta, t.dq_D),)),
+            ("phi", 1, lambda t: (t.phi,)),
             ("V", 1, lambda t: (f.lyapunov_function(t.deta),)),
             ("e_p_W", 3, lambda t: t.e_p),
             ("h", 1, lambda t: (t.h,)),
             ("switch_count", 1, lambda t: (self._switches(t),)),
             ("inverse_telemetry", len(TELEMETRY), self._telemetry),
             ("health_signals", 4 + len(TELEMETRY),
-             lambda t: (*t.e_p, f.error_angle(t.deta, t.dq_D), *self._telemetry(t))),
+             lambda t: (*t.e_p, t.phi, *self._telemetry(t))),
         ]
         if self._with_velocity:
             outputs += [("V_WE_W", 6, lambda t: t.sample.V_WE_W),
@@ -208,7 +208,11 @@ class FusedResolvedMotion(LawSystem):
             self._declare_command("limit_telemetry", len(LIMIT_TELEMETRY))
 
     def _telemetry(self, t: _Tick) -> tuple:
-        return t.inverse.telemetry(self._telemetry_rates(t))
+        """The tick's inverse telemetry, computed once per tick for the ports that read it
+        (``inverse_telemetry``, logged, and ``health_signals``, every tick)."""
+        if t.telemetry is None:
+            t.telemetry = t.inverse.telemetry(self._telemetry_rates(t))
+        return t.telemetry
 
     # -- for subclasses -------------------------------------------------------------------------
 
@@ -247,7 +251,7 @@ class FusedResolvedMotion(LawSystem):
     def _calc_error_telemetry(self, context, out) -> None:
         t = self._tick.Eval(context)
         out.SetFromVector((
-            t.deta, *t.dq_D, *t.dq_W, *t.e0, f.error_angle(t.deta, t.dq_D),
+            t.deta, *t.dq_D, *t.dq_W, *t.e0, t.phi,
             f.lyapunov_function(t.deta), t.h, self._switches(t), *t.q_WE))
 
     def _tick_output(self, get):
@@ -352,6 +356,8 @@ class FusedResolvedMotion(LawSystem):
         if self._memory is None:
             t.h = t.sign  # without memory, h is the sign applied now (as QuaternionError)
         t.e0 = f.feedback(gains.feedback, t.deta, t.dq_W)
+        t.phi = f.error_angle(t.deta, t.dq_D)
+        t.telemetry = None  # formed on request (_telemetry)
         t.e_p = f.position_error(sample.X_WE.translation().tolist(), p_d)  # eq. 2
         t.inverse = ResolvedInverse(sample.Jv_V_WE_W, self._settings)
         if self._det is not None:
