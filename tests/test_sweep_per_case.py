@@ -50,3 +50,27 @@ def test_auto_batches_every_case_it_can_and_says_why_not_for_the_rest(tmp_path, 
 def test_a_spec_forcing_the_batch_stepper_names_the_case_it_cannot_take(tmp_path):
     with pytest.raises(ValueError, match=r"executor 'batch' cannot run this spec: case 4 .*computed_torque"):
         run_sweep(from_dict({**SPEC, "executor": "batch"}), tmp_path / "b.sqlite", progress=False)
+
+
+def test_a_start_outside_the_kept_range_fails_its_run_alike_on_both_paths(tmp_path):
+    """With the limits enabled, a run whose q0 lies outside the range they keep is refused
+    before it starts (bad input, as ``build_diagram`` refuses it): on the batch path too it is a
+    ``failed`` record with the diagram's error, and its batch mates run on, equal on both paths."""
+    spec = {"name": "starts", "seed": 1, "draws": 1,
+            "base": {"arm": "t3_776", "joint_level": "kinematic", "duration": 0.05, "log_period": 0.01,
+                     "limits": {"enabled": True}},
+            "grid": {"q0": [[0.0, 1.8, 0.0, 0.0, 0.0, 0.0], [0.1, 0.4, 0.6, 0.2, 0.9, 0.0]]}}
+    records = {}
+    for executor in ("batch", "diagram"):
+        state = run_sweep(from_dict({**spec, "executor": executor}), tmp_path / f"{executor}.sqlite",
+                          progress=False)
+        assert state["done"] == 1 and state["failed"] == 1, executor
+        records[executor] = read_records(tmp_path / f"{executor}.sqlite")
+    for a, b in zip(records["batch"], records["diagram"], strict=True):
+        assert a["status"] == b["status"] and a["error"] == b["error"], a["idx"]
+        if a["status"] == "failed":
+            assert "ValueError: config field 'q0': joint joint2 starts at 1.8 rad, outside" in a["error"]
+        else:
+            assert a["executor"] == "batch" and b["executor"] == "diagram"
+            assert a["completed"] == b["completed"] and a["health_status"] == b["health_status"]
+            assert a["final_angle_deg"] == pytest.approx(b["final_angle_deg"], abs=1e-9)

@@ -20,7 +20,8 @@ over runs:
   :func:`~qfb_drake.core.laws.limited_acceleration_command`) on the diagram's
   :class:`~qfb_drake.core.limits.JointBounds` (:func:`qfb_drake.run.joint_bounds.law_bounds`),
   their ``limit_telemetry`` logged and folded into the health record; a run that starts outside
-  the kept range stops at t = 0 with the diagram's refusal as its message;
+  the kept range is refused (:attr:`ArmRuns.refused`, the error ``build_diagram`` raises for it)
+  and its batch mates run on;
 * ideal servos, the held command stepped exactly over each control period: the rate law's
   ``q ← q + h θ̇_C`` (the diagram's Integrator of a piecewise-constant input), the acceleration
   law's ``q ← q + v h + θ̈_C h²/2``, ``v ← v + θ̈_C h``. The rate law's logged joint rates are
@@ -123,11 +124,12 @@ class ArmRuns:
             if self.bounds is not None:  # start inside the limits: v(0) scaled into them
                 self.v = joint_limits.start_velocity(self.v, self.q, self.bounds)
             self.initial_failures = inverse.failures
+        self.refused = {}  # run → why its start is refused, as build_diagram raises it (bad input)
         for j, q0 in enumerate(self.q):
             try:
                 check_start(q0, self.bounds, self.limits)
             except ValueError as e:
-                self.initial_failures.setdefault(j, str(e))
+                self.refused[j] = f"{type(e).__name__}: {e}"
         self._sample = self.telemetry = self.det_sign = self.limit_telemetry = None
         self._inverse = None  # the last tick's, for its sign det J (BatchInverse's ``previous``)
 

@@ -30,6 +30,7 @@ class FreeHandRuns:
     num_joints = 0
     joint_names: tuple = ()
     loading_warnings: tuple = ()
+    refused: dict = {}  # no start is refused (ArmRuns.refused)
 
     def __init__(self, configs: list):
         first = configs[0]

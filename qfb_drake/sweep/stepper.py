@@ -69,6 +69,9 @@ class BatchResult:
     health: list = field(default_factory=list)  # per run, its RunHealth (qfb_drake.run.health)
     joint_names: tuple = ()
     stepping_time: float = 0.0  # of wall_time, the tick loop alone (the rest: setup, health records)
+    #: run → ``Type: message`` of the error simulate() raises before such a run starts (bad
+    #: input: a start outside the limits' kept range); stopped at t = 0, nothing logged
+    refused: dict = field(default_factory=dict)
 
 
 def make_runs(configs):
@@ -194,6 +197,7 @@ class _Loop:
         self.switches = self.zeros.copy()
         self.det_before = self.zeros.copy()  # no update yet: never a crossing at t = 0
         self.stops.stop(getattr(runs, "initial_failures", {}), 0)
+        self.stops.stop(runs.refused, 0)
 
     def run(self) -> None:
         with np.errstate(all="ignore"):  # stopped runs keep computing on their last state
@@ -295,7 +299,8 @@ def simulate_batch(configs: list, keep=None) -> BatchResult:
               for j, c in enumerate(configs)]
     return BatchResult(t=loop.t_log, columns=loop.logs, completed=completed, messages=stops.messages,
                        samples=samples, wall_time=time.perf_counter() - start, configs=list(configs),
-                       health=health, joint_names=runs.joint_names, stepping_time=stepping)
+                       health=health, joint_names=runs.joint_names, stepping_time=stepping,
+                       refused=dict(runs.refused))
 
 
 class _Everything(frozenset):
