@@ -34,7 +34,7 @@ EVERY_FIELD = {
     "offset_angle_deg": 170.0, "position_offset": [0.01, 0.0, -0.02],
     "desired_angular_velocity": [0.0, 0.1, 0.0], "circle.radius": 0.25, "circle.speed": 0.05,
     "circle.normal": [0.0, 0.0, 1.0], "circle.first_direction": [0.0, 1.0, 0.0],
-    "circle.start_phase_deg": 30.0, "circle.centre": [1.5, 0.3, 0.4], "start_at_rest": True,
+    "circle.start_phase_deg": 30.0, "circle.centre": [1.5, 0.3, 0.4], "start_at_rest": True, "trust_xacro": True,
     "duration": 12.5, "log_period": 0.02, "simulator.integration_scheme": "runge_kutta2",
     "simulator.max_step_size": 0.05, "simulator.accuracy": 1e-9, "simulator.use_error_control": False,
     "simulator.target_realtime_rate": 0.5, "simulator.publish_every_time_step": True,

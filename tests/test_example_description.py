@@ -53,7 +53,7 @@ def test_the_package_is_deterministic_and_loads_with_its_traits(tmp_path, dof):
     assert len(list((package / "meshes" / "visual").glob("*.stl"))) == len(list((package / "meshes" / "collision").glob("*.stl")))
 
     plant = MultibodyPlant(0.0)
-    arm = load_arm(plant, str(top), LoadOptions(ee_frame="tool0"))
+    arm = load_arm(plant, str(top), LoadOptions(ee_frame="tool0", trust_xacro=True))
     plant.Finalize()
     notes = " | ".join(arm.summary.notes)
     for trait in ("<collision>", "STL visual mesh", "<mimic>", "finger_left = 0, finger_right = 0",
@@ -73,7 +73,7 @@ def test_pose_then_run_from_the_saved_yaml_is_healthy(tmp_path, capsys):
     top = _tool().write_description(tmp_path / "desc")
     pose_out, run_out = tmp_path / "pose", tmp_path / "run"
     # 3 s converge with K0 = 3: tan(φ/4) = tan(22.5°) e^(−4.5), φ ≈ 1° (a run must converge)
-    code = main(["pose", "--arm", str(top), "--ee-frame", "tool0", "--set", "circle.normal=[0, 0, 1]",
+    code = main(["pose", "--arm", str(top), "--trust-xacro", "--ee-frame", "tool0", "--set", "circle.normal=[0, 0, 1]",
                  "--duration", "3", "--K0", "3", "--seeds", "4", "--out", str(pose_out)])
     printed = capsys.readouterr().out
     assert code == 0, printed

@@ -281,13 +281,21 @@ def evil_xacro(marker: Path) -> str:
         </robot>""")
 
 
-def test_a_xacro_file_is_code_and_loading_it_says_so(tmp_path, capfd):
-    """This is the documented risk, not a defence: the marker file is created. What loading
-    must do is name the file, before running it, on one line, and note it in the summary."""
+def test_a_xacro_file_is_code_refused_unless_trusted(tmp_path, capfd):
+    """A xacro file is a program: without ``trust_xacro`` loading refuses it, through the
+    library and every command, and runs nothing (no marker). Trusted, it runs — the risk the
+    user took — and loading names the file, before running it, on one line, and notes it."""
     marker = tmp_path / "MARKER"
     path = write(tmp_path / "robot.urdf.xacro", evil_xacro(marker))
     assert is_xacro(path)
-    _, arm = load(path, ee_frame=None)  # the expanded model: one link, no joints
+    for disguised in (path, write(tmp_path / "robot.urdf", evil_xacro(marker))):
+        with pytest.raises(ValueError, match=r"is a xacro file: expanding it runs the Python .* "
+                                             r"pass --trust-xacro \(config field 'trust_xacro'\)"):
+            load(disguised, ee_frame=None)
+    for command in ("run", "pose", "arms"):
+        cli_refuses(command, path, tmp_path, capfd, "is a xacro file: expanding it runs the Python")
+    assert not marker.exists()
+    _, arm = load(path, ee_frame=None, trust_xacro=True)  # the expanded model: one link, no joints
     assert marker.exists()
     notices = [line for line in capfd.readouterr().err.splitlines() if "expanding xacro" in line]
     assert notices == [f"qfb: expanding xacro file {path}: xacro runs the Python in its ${{...}} "
@@ -310,7 +318,7 @@ def test_the_cli_prints_the_xacro_notice_once_per_file(tmp_path, capfd):
     package_xml(tmp_path, "xacro_pkg")
     path = write(tmp_path / "urdf" / "arm.urdf.xacro", arm_urdf().replace(
         '<robot name="vendor_arm">', '<robot name="vendor_arm" xmlns:xacro="http://www.ros.org/wiki/xacro">'))
-    assert main(["arms", str(path)]) == 0
+    assert main(["arms", "--trust-xacro", str(path)]) == 0
     err = capfd.readouterr().err
     assert err.count(f"expanding xacro file {path}") == 1, err
 

@@ -106,7 +106,7 @@ def test_the_default_command_then_the_saved_start_is_healthy_under_strict(dof, t
     one takes it as asked. Either way the saved start runs healthy under --strict."""
     acme = write_acme(tmp_path / "desc", dof)
     pose_out, run_out = tmp_path / "pose", tmp_path / "run"
-    code = main(["pose", "--arm", str(acme), "--ee-frame", "tool0", "--out", str(pose_out)])
+    code = main(["pose", "--arm", str(acme), "--trust-xacro", "--ee-frame", "tool0", "--out", str(pose_out)])
     printed = capsys.readouterr().out
     assert code == 0, printed
     if dof == 6:
@@ -132,7 +132,7 @@ def test_when_nothing_fits_nothing_is_written_and_the_tries_are_listed(acme, tmp
     """Everything fixed (start, tool direction, plane) on the infeasible vertical circle: one
     try, its reason, exit 1 and no start_pose.yaml."""
     out = tmp_path / "pose"
-    code = main(["pose", "--arm", str(acme), "--ee-frame", "tool0", "--out", str(out), "--seeds", "4",
+    code = main(["pose", "--arm", str(acme), "--trust-xacro", "--ee-frame", "tool0", "--out", str(out), "--seeds", "4",
                  "--set", "circle.normal=[0, 1, 0]", "--tool-direction", "0", "0", "-1",
                  "--start-position", "0.6697", "0.0", "0.29"])
     printed = capsys.readouterr().out

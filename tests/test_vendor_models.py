@@ -231,16 +231,16 @@ def test_xacro_with_a_property_and_a_macro_is_expanded(tmp_path):
     package_xml(tmp_path, "xacro_arm_pkg")  # $(find xacro_arm_pkg) resolves from it
     stl_meshes(tmp_path / "meshes", ["link"])
     path = write(tmp_path / "urdf" / "arm.urdf.xacro", textwrap.dedent(text))
-    plant, arm = loaded(path)
+    plant, arm = loaded(path, trust_xacro=True)
     assert "converted 1 STL visual mesh(es) to OBJ for meshcat" in arm.summary.notes
     np.testing.assert_array_equal(arm.effort_limit, np.full(6, 400.0))  # the property, expanded
     assert plant.GetBodyByName("link3").default_mass() == 4.0  # the macro, expanded
-    run(path, joint_level="computed_torque")
+    run(path, joint_level="computed_torque", trust_xacro=True)
     # Without the package.xml, $(find xacro_arm_pkg) is unknown: one plain message that says
     # which flag fixes it.
     (tmp_path / "package.xml").unlink()
     with pytest.raises(ValueError) as error:
-        loaded(path)
+        loaded(path, trust_xacro=True)
     message = str(error.value)
     assert message.count("unknown package") == 1 and "<class" not in message
     assert "--package xacro_arm_pkg=PATH" in message
@@ -558,7 +558,9 @@ def test_a_urdf_that_is_really_xacro_is_expanded_with_the_notice(tmp_path, capfd
         '<robot name="vendor_arm" xmlns:xacro="http://www.ros.org/wiki/xacro">'
         '<xacro:property name="wrist_effort" value="33"/>').replace('effort="20"', 'effort="${wrist_effort}"')
     urdf = write(tmp_path / "arm.urdf", text)
-    plant, arm = loaded(urdf)
+    with pytest.raises(ValueError, match="is a xacro file: .* pass --trust-xacro"):
+        loaded(urdf)  # xacro under a .urdf name is still xacro: refused unless trusted
+    plant, arm = loaded(urdf, trust_xacro=True)
     assert f"qfb: expanding xacro file {urdf}" in capfd.readouterr().err
     assert arm.effort_limit[5] == 33.0  # the property, expanded
     plain, _ = loaded(write(tmp_path / "plain" / "arm.urdf", arm_urdf()))

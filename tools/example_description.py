@@ -26,7 +26,7 @@ The output is deterministic (same bytes every time)::
     python tools/example_description.py                       # -> results/example_description
     python tools/example_description.py /tmp/desc --dof 7     # acme_arm7_description
     qfb pose --arm results/example_description/acme_arm_description/urdf/acme_arm.urdf.xacro \\
-        --ee-frame tool0
+        --trust-xacro --ee-frame tool0
 
 The arm is made up (no vendor's numbers); its sizes are those of a small industrial arm
 (0.4 m upper arm, 0.3 m forearm, about 20 kg).

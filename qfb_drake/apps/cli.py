@@ -4,7 +4,7 @@ Subcommands (``run`` is the default, so ``qfb --config x.yaml`` runs it)::
 
     qfb run [config flags] [--out DIR] [--meshcat] [--strict] [--print-config]
     qfb experiment --list | qfb experiment NAME [its flags]
-    qfb arms [NAME|PATH ...] [--package NAME=PATH]
+    qfb arms [NAME|PATH ...] [--package NAME=PATH] [--trust-xacro]
     qfb pose | sweep | live ...     (when those modules are installed)
     qfb --version
 
@@ -140,8 +140,8 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
         if options is None:
             continue  # nested: --set name.field=value
         bounds = bounds_text(f.metadata)
-        xacro = ("a .xacro file (or a .urdf using xacro) is a program: loading it runs the Python "
-                 "in its ${...} expressions (a notice names it)") if f.name == "arm" else ""
+        xacro = ("a .xacro file (or a .urdf using xacro) is a program: it is expanded only with "
+                 "--trust-xacro") if f.name == "arm" else ""
         help_text = "; ".join(p for p in (help_text, options.pop("help", ""),
                                           bounds and "a number " + bounds, xacro) if p)
         group.add_argument(_flag(f.name), *ALIASES.get(f.name, []), dest=f"cfg_{f.name}", default=None,
@@ -334,12 +334,12 @@ def _experiment(args) -> int:
 # ----------------------------------------------------------------------------- qfb arms
 
 
-def describe_arm(name: str, packages: dict | None = None) -> str:
+def describe_arm(name: str, packages: dict | None = None, trust_xacro: bool = False) -> str:
     """Joints (type, position and velocity limits), frames and hand frame of a registered arm
     or of any model file (:func:`qfb_drake.robot.describe.describe`)."""
     from qfb_drake.robot.describe import describe
 
-    return describe(name, packages)
+    return describe(name, packages, trust_xacro)
 
 
 def _configure_arms(p: argparse.ArgumentParser) -> None:
@@ -347,13 +347,15 @@ def _configure_arms(p: argparse.ArgumentParser) -> None:
                    help="registered arms or model files to describe (default: all registered)")
     p.add_argument("--package", action="append", default=[], metavar="NAME=PATH",
                    help="folder of package://NAME (repeatable), as for qfb run")
+    p.add_argument("--trust-xacro", action="store_true",
+                   help="expand xacro models (runs the Python in them), as for qfb run")
 
 
 def _arms(args) -> int:
     from qfb_drake.robot.arms import ARMS
 
     packages = {k: str(Path(str(v)).expanduser().resolve()) for k, v in _dotted(args.package, "--package").items()}
-    print("\n\n".join(describe_arm(n, packages) for n in (args.names or [*ARMS, "free_hand"])))
+    print("\n\n".join(describe_arm(n, packages, args.trust_xacro) for n in (args.names or [*ARMS, "free_hand"])))
     return 0
 
 

@@ -92,7 +92,7 @@ def _joint_line(joint) -> str:
             f"  |v| ≤ {np.degrees(speed):.1f} deg/s")
 
 
-def describe(name_or_url: str, packages: dict | None = None) -> str:
+def describe(name_or_url: str, packages: dict | None = None, trust_xacro: bool = False) -> str:
     """The text ``qfb arms`` prints for a registered arm or any model file (module docstring)."""
     arm = resolve_arm(name_or_url)
     registered = arm.name in ARMS
@@ -102,7 +102,7 @@ def describe(name_or_url: str, packages: dict | None = None) -> str:
     plant = MultibodyPlant(0.0)
     parser = Parser(plant)
     add_qfb_package(parser)
-    parsed = parse_model(plant, arm.url, LoadOptions(packages=dict(packages or {})), parser)
+    parsed = parse_model(plant, arm.url, LoadOptions(packages=dict(packages or {}), trust_xacro=trust_xacro), parser)
     surgery = Surgery(plant, parsed.model, arm.url, LoadOptions())
     suggestion = suggest_ee_frame(plant, parsed.model)
     ee = arm.ee_frame if registered else suggestion.frame

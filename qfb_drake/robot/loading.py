@@ -60,6 +60,7 @@ class LoadOptions:
     ee_offset: tuple = (0.0, 0.0, 0.0)
     ee_rpy_deg: tuple = (0.0, 0.0, 0.0)
     packages: dict = field(default_factory=dict)
+    trust_xacro: bool = False  # expand xacro (runs the Python in it); else a xacro model is refused
     base_frame: str | None = None
     base_position: tuple = (0.0, 0.0, 0.0)
     base_rpy_deg: tuple = (0.0, 0.0, 0.0)
@@ -74,6 +75,7 @@ class LoadOptions:
         return cls(
             ee_frame=ee_frame, ee_parent=config.ee_parent, ee_offset=tuple(config.ee_offset),
             ee_rpy_deg=tuple(config.ee_rpy_deg), packages=dict(config.packages or {}),
+            trust_xacro=bool(config.trust_xacro),
             base_frame=config.base_frame, base_position=tuple(config.base_position),
             base_rpy_deg=tuple(config.base_rpy_deg), locked_joints=tuple(config.locked_joints),
             q0=dict(config.q0) if isinstance(config.q0, dict) else None,
@@ -192,14 +194,16 @@ class _Parsed:
     structure: structure.Structure | None
 
 
-def _parse(parser: Parser, path: Path, url: str, files: ModelFiles) -> _Parsed:
-    """Add the model to the plant: the processed copy of a URDF/SDF (xacro expanded), else the
-    file itself after its file references are checked."""
+def _parse(parser: Parser, path: Path, url: str, files: ModelFiles, trust_xacro: bool) -> _Parsed:
+    """Add the model to the plant: the processed copy of a URDF/SDF (xacro expanded, if
+    trusted; refused otherwise), else the file itself after its file references are checked."""
     name = path.name.lower()
     if xacro_files.is_xacro(path) or name.endswith((".urdf", ".sdf")):
         kind = "sdf" if name.endswith(".sdf") else "urdf"
         notes = []
         if xacro_files.is_xacro(path):
+            if not trust_xacro:
+                raise ValueError(xacro_files.untrusted_message(path))
             text = xacro_files.expand(path, files)
             notes.append(f"expanded xacro file {path.name} (xacro runs the code in it)")
         else:
@@ -237,7 +241,7 @@ def parse_model(plant: MultibodyPlant, url: str, options: LoadOptions, parser: P
         files = ModelFiles(parser.package_map(), path)
         constraints_before = set(plant.GetConstraintIds())
         try:
-            parsed = _parse(parser, path, url, files)
+            parsed = _parse(parser, path, url, files, options.trust_xacro)
         except ValueError:
             raise
         except (Exception, SystemExit) as error:  # Drake: RuntimeError, or SystemExit from C++

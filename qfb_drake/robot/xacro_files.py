@@ -2,8 +2,11 @@
 
 A xacro file is a program. Its ``${...}`` expressions are Python evaluated by xacro, and they
 can reach ``os.system`` (through ``python.vars`` / ``python.type``); expanding a file runs
-them with this process's rights. So :func:`expand` prints a one-line notice naming the file
-on stderr (once per file and process) and the load summary notes it. No other model format executes anything.
+them with this process's rights (xacro's own guard, no ``__`` names, does not stop that). So a
+xacro model is expanded only when the user says it is trusted (``trust_xacro``,
+``--trust-xacro``): otherwise loading refuses it before reading it (:func:`untrusted_message`).
+When trusted, :func:`expand` prints a one-line notice naming the file on stderr (once per file
+and process) and the load summary notes it. No other model format executes anything.
 :func:`is_xacro` says whether loading a model file expands xacro (also for a ``.urdf`` whose
 XML uses xacro, as some vendors ship).
 
@@ -51,6 +54,13 @@ def is_xacro(model) -> bool:
     with path.open("rb") as file:
         head = file.read(_SNIFF_BYTES)
     return b"xmlns:xacro" in head or b"<xacro:" in head
+
+
+def untrusted_message(path: Path) -> str:
+    """Why a xacro model is refused without ``trust_xacro``, and how to allow it."""
+    return (f"arm model {path} is a xacro file: expanding it runs the Python in its ${{...}} "
+            "expressions with your rights, so it is refused unless you trust it: pass --trust-xacro "
+            "(config field 'trust_xacro')")
 
 
 def notice(path: Path) -> str:

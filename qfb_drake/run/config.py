@@ -171,6 +171,9 @@ class SimulationConfig:
     packages: dict[str, str] = setting(
         help="package:// name -> folder, besides package.xml files beside/above the model, "
              "ROS_PACKAGE_PATH and AMENT_PREFIX_PATH", factory=dict)
+    trust_xacro: bool = setting(
+        False, "expand a xacro model (.xacro, or a .urdf using xacro): xacro runs the Python in "
+               "its ${...} expressions with your rights; without it a xacro model is refused")
     base_frame: Optional[str] = setting(None, "welded to the world; none: the model's root body")
     base_position: list[float] = _vector(0.0, 0.0, 0.0, help="m, base in W")
     base_rpy_deg: list[float] = _vector(0.0, 0.0, 0.0, help="base orientation in W")
