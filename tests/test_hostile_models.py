@@ -347,3 +347,25 @@ def test_an_sdf_link_without_inertial_has_sdf_s_default_mass_for_computed_torque
     text = re.sub(r'(<link name="link6">.*?)<inertial>.*?</inertial>', r"\1", arm_sdf("meshes"))
     plant, arm = load(write(tmp_path / "arm.sdf", text), dynamics=True)
     assert arm.joint_names == JOINTS and plant.GetBodyByName("link6").default_mass() == 1.0
+
+
+def test_without_a_package_xml_an_unknown_package_is_looked_for_only_inside_the_model_folder(tmp_path):
+    """With no package.xml, ``package://NAME`` may map to a folder called NAME inside the model's
+    folder (or the model's folder itself), never to its parent or a sibling of it: those lie
+    outside what the user pointed at, and their meshes would be embedded in the replay. Such
+    a visual is not shown, and the note says which package is unknown and which flag maps it."""
+    from test_vendor_models import mesh_visual, stl_meshes
+
+    model_dir = tmp_path / "parent" / "model"
+    names = ["base_link"] + [f"link{i}" for i in range(1, 7)]
+    stl_meshes(tmp_path / "parent" / "secret", names)
+    for uri, unknown in (("package://parent/secret", "parent"),   # the model folder's parent, by its name
+                         ("package://secret", "secret")):         # a sibling of the model folder
+        _, arm = load(write(model_dir / "arm.urdf", arm_urdf(visual=mesh_visual(uri))))
+        notes = " ".join(arm.summary.notes)
+        assert notes.startswith(f"7 visual mesh(es) not shown: {uri}/base_link.stl (unknown package '{unknown}'")
+        assert f"--package {unknown}=PATH" in notes and "mapped to" not in notes
+    # inside the model's folder the convenience stays: package://NAME → model/NAME
+    stl_meshes(model_dir / "arm_meshes", names)
+    _, arm = load(write(model_dir / "arm.urdf", arm_urdf(visual=mesh_visual("package://arm_meshes"))))
+    assert any(f"package 'arm_meshes' mapped to {model_dir / 'arm_meshes'}" in n for n in arm.summary.notes)

@@ -14,8 +14,9 @@ On top of the map, :class:`ModelFiles` resolves a file reference of the model (`
 confines it to :class:`~qfb_drake.robot.file_access.Roots` (the model's folder and every
 package's folder). One thing Drake lacks is added: a ``package://NAME/...`` whose ``NAME`` no
 source knows but whose file lies in the model's own package (its ``package.xml`` says another
-``<name>``) or in a folder called ``NAME`` between the model and that package, is mapped to that
-folder, and :attr:`ModelFiles.notes` says so. A ``..`` that leaves the package is refused.
+``<name>``) or in a folder called ``NAME`` between the model and that package (with no
+``package.xml``: the model's folder, or a folder ``NAME`` in it), is mapped to that folder, and
+:attr:`ModelFiles.notes` says so. A ``..`` that leaves the package is refused.
 """
 
 from __future__ import annotations
@@ -174,11 +175,12 @@ class ModelFiles:
 
     def _fallback_folders(self, name: str) -> list[Path]:
         """The model's own package (nearest package.xml above it) and, between the model and
-        that package (or the model's parent folder if there is none), folders called ``name``
-        or holding one."""
+        that package, folders called ``name`` or holding one; with no package.xml, only the
+        model's folder itself (called ``name``, or holding a folder ``name``): never its parent
+        or a sibling, which lie outside what the user gave."""
         above = [self.model_dir, *self.model_dir.parents]
         top = next((i for i, f in enumerate(above) if (f / "package.xml").is_file()), None)
-        region = above[:top + 1] if top is not None else above[:2]
+        region = above[:top + 1] if top is not None else above[:1]
         found = []
         for folder in region:
             if folder.name == name or (top is not None and folder == above[top]):
