@@ -273,7 +273,8 @@ def test_sign_of_det_j_is_carried_over_only_where_it_cannot_have_changed():
     U, _ = np.linalg.qr(rng.normal(size=(6, 6)))
     W, _ = np.linalg.qr(rng.normal(size=(6, 6)))
     before, after = [], []
-    for s0, s1 in ((0.3, 0.29), (0.3, -0.29), (0.05, -0.02), (1e-9, -1e-9), (1e-12, 2e-12)):
+    # (0.3, −0.02): a crossing with ‖ΔJ‖_F only 1.07 σ_min(J₀), just past what Weyl allows to carry
+    for s0, s1 in ((0.3, 0.29), (0.3, -0.29), (0.3, -0.02), (0.05, -0.02), (1e-9, -1e-9), (1e-12, 2e-12)):
         # one σ moving from s0 to s1 (through 0 when the signs differ): det changes sign with it
         before.append(U @ np.diag([1.0, 0.8, 0.6, 0.5, 0.4, s0]) @ W.T)
         after.append(U @ np.diag([1.0, 0.8, 0.6, 0.5, 0.4, s1]) @ W.T)

@@ -660,3 +660,22 @@ def test_frame_slip_unmapped_dq_D_increases_V():
     # error_rate's dδη/dt = −½ dV/dt has the same signs.
     assert qm.error_rate(deta, dq_W, good, w_D)[0] > 0.0
     assert qm.error_rate(deta, dq_W, slip, w_D)[0] < 0.0
+
+
+def test_shepperd_on_components_is_the_float_function_bit_for_bit_on_every_pivot():
+    """The batch stepper's Shepperd (:func:`qm.from_rotation_matrix_components`, arrays over
+    runs) must give each run exactly the float function's quaternion — every branch: near the
+    identity (trace pivot), half-turns about each axis (the diagonal pivots), the ties — and so
+    Drake's rotation to rounding."""
+    rng = np.random.default_rng(11)
+    Rs = [drake_aa_R(a, ax) for a in BRANCH_ANGLES for ax in AXES.values()]
+    Rs += [drake_R(random_unit_quaternion(rng)) for _ in range(200)]
+    components = [np.array([R[i, j] for R in Rs]) for i in range(3) for j in range(3)]
+    batch = np.stack(qm.from_rotation_matrix_components(components), axis=1)
+    pivots = set()
+    for R, q in zip(Rs, batch, strict=True):
+        floats = qm.from_rotation_matrix_floats(R.tolist())
+        assert q.tolist() == list(floats)  # bit for bit
+        assert sign_distance(q, RotationMatrix(R).ToQuaternion().wxyz()) <= TIGHT
+        pivots.add(int(np.argmax([np.trace(R), R[0, 0], R[1, 1], R[2, 2]])))
+    assert pivots == {0, 1, 2, 3}  # every branch was taken
