@@ -334,3 +334,15 @@ def test_screened_starts_that_read_the_same_are_one_row_with_a_count(user_arm):
     table = same.table()
     assert "3 start solutions (distinct q0) screened, 1 distinct outcome(s):" in table
     assert sum(1 for line in table.splitlines() if line.strip().startswith("0      3")) == 1
+
+
+def test_qfb_pose_on_a_registered_arm_without_an_ee_frame_saves_its_start(tmp_path, capsys):
+    """A registered arm names its own hand frame, so no --ee-frame: the saved file (without an
+    ee_frame) loads back as a configuration with the arm's q0 (was a KeyError: 'ee_frame')."""
+    from qfb_drake.apps.cli import main
+    from qfb_drake.robot.arms import ARMS
+
+    assert main(["pose", "--duration", "0.05", "--out", str(tmp_path / "p")]) == 0
+    saved = cfg.load_yaml(tmp_path / "p" / "start_pose.yaml")
+    assert saved.arm == "t3_776" and saved.ee_frame is None
+    np.testing.assert_allclose(list(saved.q0.values()), ARMS["t3_776"].q0, rtol=0, atol=1e-12)

@@ -37,8 +37,8 @@ def start_pose_yaml(found: StartPose, fit: Fit | None = None) -> str:
     arm = Path(str(data["arm"])).expanduser()
     if "://" not in str(data["arm"]) and arm.is_file():  # a file path: valid from any folder
         data["arm"] = str(arm.resolve())
-    data = {k: data[k] for k in ("arm", "ee_frame", "q0")} | {
-        k: v for k, v in data.items() if k not in ("arm", "ee_frame", "q0")}
+    first = [k for k in ("arm", "ee_frame", "q0") if k in data]  # ee_frame: absent when the arm's own
+    data = {k: data[k] for k in first} | {k: v for k, v in data.items() if k not in first}
     c = found.check
     header = [
         f"# qfb pose: q0 ({found.source}) for {found.config.arm}; start {found.start}",
