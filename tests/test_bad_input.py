@@ -36,6 +36,11 @@ from qfb_drake.task.paths import Circle
         ({"Kp_typo": 1.0}, "unknown config field(s) Kp_typo"),
         ({"circle": {"radius": 0.2, "colour": "red"}}, "unknown config field(s) circle.colour"),
         ({"start_at_rest": "yes"}, "config field 'start_at_rest': Expected a <class 'bool'>"),
+        # sizes that would overflow or run for days, refused up front (a hostile-input audit)
+        ({"duration": 1.0, "log_period": 1e-320}, "s over a duration of 1 s is inf log samples, inf PB per logged column"),
+        ({"duration": 0.05, "simulator": {"target_realtime_rate": 1e-9}},
+         "'simulator.target_realtime_rate': 1e-09 paces a 0.05 s run to 5e+07 s of wall time; the limit is 86400 s"),
+        ({"simulator": {"accuracy": 1e-300}}, "'simulator.accuracy' (1e-300) is below 1e-12"),
     ],
 )
 def test_bad_configuration_is_rejected_naming_the_field(fields, message):
@@ -132,3 +137,15 @@ def test_non_unit_quaternion_is_rejected():
 
     with pytest.raises(ValueError, match="unit quaternion"):
         DesiredTrajectory(lambda t: (np.zeros(3),) * 3, [1.0, 0.1, 0.0, 0.0])
+
+
+def test_a_max_step_size_below_the_first_step_runs():
+    """simulator.max_step_size under the 1e-4 s first step the run requests used to stop the run
+    at t = 0 ("initial step size is larger than the maximum step size"): the first step is capped."""
+    from pydrake.systems.analysis import SimulatorConfig
+
+    config = SimulationConfig(control_period=0.0, duration=0.002, log_period=0.001,
+                              simulator=SimulatorConfig(max_step_size=1e-5))
+    result = simulate(config)
+    assert result.completed, result.message
+    assert result.t[-1] == pytest.approx(0.002)

@@ -34,6 +34,11 @@ from qfb_drake.robot.arms import resolve_arm
 MAX_STEPS = 10_000_000
 #: Most log samples of one run: 1e6 samples of 61 columns (t3_776) are 0.49 GB of float64.
 MAX_LOG_SAMPLES = 1_000_000
+#: Most wall time a run's target_realtime_rate may ask for (duration / rate): one day.
+MAX_PACED_WALL_S = 86_400.0
+#: Least simulator.accuracy: below it an error-controlled integrator asks for more digits than
+#: double precision holds and its steps shrink without bound.
+MIN_ACCURACY = 1e-12
 GAINS = ("Kp", "K0", "Kv", "Kw")
 
 
@@ -155,6 +160,10 @@ def _check_simulator(s) -> None:
         if not (math.isfinite(value) and (value >= 0.0 if allow_zero else value > 0.0)):
             raise ValueError(f"config field 'simulator.{name}' must be a finite number "
                              f"{'>= 0' if allow_zero else '> 0'}; got {value!r}")
+    if s.accuracy < MIN_ACCURACY:
+        raise ValueError(f"config field 'simulator.accuracy' ({s.accuracy:g}) is below {MIN_ACCURACY:g}: "
+                         "more digits than double precision holds, so the integrator's steps would "
+                         "shrink without bound (qfb_drake.run.config_checks.MIN_ACCURACY)")
     if s.start_time != 0.0:
         raise ValueError(f"config field 'simulator.start_time' must be 0 (runs start at t = 0); "
                          f"got {s.start_time}")
@@ -211,12 +220,18 @@ def check_budget(config) -> None:
     if steps > MAX_STEPS:
         raise ValueError(f"config field 'duration': {T:g} s {what}; the limit is {MAX_STEPS:.0e} "
                          "(qfb_drake.run.config_checks.MAX_STEPS)")
-    samples = math.floor(T / config.log_period) + 1
-    if samples > MAX_LOG_SAMPLES:
+    samples = T / config.log_period + 1.0  # a float: T / log_period may overflow
+    if not samples <= MAX_LOG_SAMPLES:
         raise ValueError(
             f"config field 'log_period': {config.log_period:g} s over a duration of {T:g} s is "
             f"{samples:.3g} log samples, {_size(8.0 * samples)} per logged column; the limit is "
             f"{MAX_LOG_SAMPLES:.0e} samples (qfb_drake.run.config_checks.MAX_LOG_SAMPLES)")
+    rate = config.simulator.target_realtime_rate
+    if rate > 0.0 and not T / rate <= MAX_PACED_WALL_S:
+        raise ValueError(
+            f"config field 'simulator.target_realtime_rate': {rate:g} paces a {T:g} s run to "
+            f"{T / rate:.3g} s of wall time; the limit is {MAX_PACED_WALL_S:g} s "
+            "(qfb_drake.run.config_checks.MAX_PACED_WALL_S)")
 
 
 def _largest(K) -> float:

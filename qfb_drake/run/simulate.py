@@ -174,13 +174,14 @@ def make_simulator(diagram, config: SimulationConfig) -> Simulator:
 
     ApplySimulatorConfig replaces the integrator, whose first step size target is then unset
     (RK3 would start from max_step_size/10): the Simulator's own default start (1e-4 s) is kept,
-    so that the default SimulatorConfig integrates exactly as Simulator's defaults do."""
+    so that the default SimulatorConfig integrates exactly as Simulator's defaults do (capped at
+    ``max_step_size``, which Drake requires)."""
     simulator = Simulator(diagram)
     initial_step = simulator.get_integrator().get_initial_step_size_target()
     ApplySimulatorConfig(config.simulator, simulator)
     integrator = simulator.get_mutable_integrator()
     if not integrator.get_fixed_step_mode():  # an error-controlled integrator
-        integrator.request_initial_step_size_target(initial_step)
+        integrator.request_initial_step_size_target(min(initial_step, config.simulator.max_step_size))
     return simulator
 
 
