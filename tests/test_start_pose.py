@@ -346,3 +346,14 @@ def test_qfb_pose_on_a_registered_arm_without_an_ee_frame_saves_its_start(tmp_pa
     saved = cfg.load_yaml(tmp_path / "p" / "start_pose.yaml")
     assert saved.arm == "t3_776" and saved.ee_frame is None
     np.testing.assert_allclose(list(saved.q0.values()), ARMS["t3_776"].q0, rtol=0, atol=1e-12)
+
+
+def test_a_search_for_more_seeds_than_the_limit_is_refused_before_it_starts():
+    """Each seed is an inverse-kinematics solve and a stored start: 10^15 of them grew memory
+    without bound (a hostile-input audit); refused naming the limit."""
+    from qfb_drake.task.start_pose import MAX_SEEDS, validate_search
+
+    validate_search(30.0, MAX_SEEDS)
+    for seeds in (MAX_SEEDS + 1, 10 ** 15, 0):
+        with pytest.raises(ValueError, match=rf"seeds must be an integer in 1..{MAX_SEEDS}; got {seeds}"):
+            validate_search(30.0, seeds)

@@ -57,6 +57,9 @@ def test_runs_are_cases_times_draws_and_a_pure_function_of_seed_and_index():
     ({"random": {"Kp": {"uniform": [-2.0, -1.0]}}}, "case 0 .*Kp"),  # not positive definite
     ({"grid": {"law": ["rate", "sideways"]}}, "law"),
     ({"draws": 0}, "'draws'"),
+    # sizes refused before anything is planned (a hostile-input audit: 1e15 draws ran, 1e19 overflowed SQLite)
+    ({"draws": 10 ** 15}, r"4 case\(s\) × 1000000000000000 draws = 4,000,000,000,000,000 runs; the limit is 10,000,000"),
+    ({"draws": 10 ** 19}, r"runs; the limit is 10,000,000"),
     ({"executor": "gpu"}, "'executor'"),
     ({"grid": {"offset_angle_deg": [10.0]}}, "both in the cases/grid and drawn"),
     ({"colour": 1}, "unknown key"),

@@ -87,6 +87,8 @@ def _fail(message: str):
 #: The most values a spec may hold once its YAML aliases are expanded, the deepest nesting, and
 #: the most cases (cases × grid, each kept as a mapping).
 MAX_VALUES, MAX_DEPTH, MAX_CASES = 1_000_000, 64, 100_000
+#: The most runs (cases × draws): 1e7 runs are ~2 days at 50 runs/s and a store of a few GB.
+MAX_RUNS = 10_000_000
 
 
 def _check_size(data) -> None:
@@ -352,6 +354,9 @@ def from_dict(data: dict) -> SweepSpec:
     spec = SweepSpec(name=name, seed=seed, draws=draws, base=base, cases=expanded, varied=varied,
                      random=tuple(distributions), initial_error=initial_error,
                      tolerance_deg=float(tolerance), executor=executor, chunk=chunk, source=data)
+    if spec.n_runs > MAX_RUNS:
+        _fail(f"{spec.n_cases} case(s) × {draws} draws = {spec.n_runs:,} runs; the limit is "
+              f"{MAX_RUNS:,} (qfb_drake.sweep.spec.MAX_RUNS)")
     _check_configs(spec)
     return spec
 

@@ -82,6 +82,7 @@ DEFAULT_TOOL_AXIS = (0.0, 0.0, 1.0)  # in E: the approach vector a (z)
 DEFAULT_TOOL_DIRECTION = (0.0, 0.0, -1.0)  # in W: pointing down
 DEFAULT_COND_BOUND = 30.0
 DEFAULT_SEEDS = 32
+MAX_SEEDS = 10_000  # each seed is an inverse-kinematics solve and a stored start
 DEFAULT_RNG_SEED = 1988
 DEFAULT_REACH_FRACTION = 0.5
 DEFAULT_FRACTIONS = (0.0, 0.5, 1.0)
@@ -518,8 +519,8 @@ def check_start_pose(config, q0=None, plant=None, frame_E=None, *,
 def validate_search(cond_bound: float, seeds: int) -> None:
     if not (math.isfinite(cond_bound) and cond_bound > 1.0):
         raise ValueError(f"cond(J) bound must be a finite number > 1; got {cond_bound}")
-    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
-        raise ValueError(f"seeds must be a positive integer; got {seeds!r}")
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= MAX_SEEDS:
+        raise ValueError(f"seeds must be an integer in 1..{MAX_SEEDS}; got {seeds!r}")
 
 
 def find_start_pose(config, plant=None, frame_E=None, *,
