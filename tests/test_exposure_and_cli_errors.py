@@ -63,3 +63,17 @@ def test_the_sweep_command_errors_are_one_line_too(capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--status" in err and "'done'" in err
     assert isinstance(cli.build_parser("sweep"), argparse.ArgumentParser)
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--port", "22"], "meshcat port must be 1024..65535 (or 0 for any free port); got 22"),
+    (["--port", "99999"], "meshcat port must be 1024..65535 (or 0 for any free port); got 99999"),
+    (["--host", "no such host"], "meshcat could not listen on no such host (ports from 7000)"),
+])
+def test_a_meshcat_address_it_cannot_listen_on_is_one_line_naming_it(flags, message, tmp_path, capsys):
+    """Drake aborts on a privileged port with a C++ assertion, silently takes another for one
+    past 65535 and raises a bare RuntimeError for a bad host (a hostile-input audit)."""
+    code = cli.main(["run", "--meshcat", *flags, "--duration", "0.01", "--no-replay", "--quiet",
+                     "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and "Traceback" not in err and "Failure at" not in err, err

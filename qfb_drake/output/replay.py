@@ -31,12 +31,19 @@ def start_meshcat(host: str = "localhost", port: int | None = None) -> Meshcat:
     """A Meshcat server listening on ``host`` (localhost unless asked otherwise).
 
     ``port``: None takes the first free port from 7000 (Drake's default, a stable address for
-    a browser tab); 0 an ephemeral one.
+    a browser tab); 0 an ephemeral one; else 1024–65535 (Drake refuses the privileged ones).
+    ValueError, naming the host and port, when it cannot listen there.
     """
+    if port is not None and port != 0 and not 1024 <= port <= 65535:
+        raise ValueError(f"meshcat port must be 1024..65535 (or 0 for any free port); got {port}")
     params = MeshcatParams()
     params.host = host
     params.port = port
-    return Meshcat(params)
+    try:
+        return Meshcat(params)
+    except RuntimeError as e:  # Drake: "Meshcat failed to open a websocket port."
+        where = f"{host}:{port}" if port is not None else f"{host} (ports from 7000)"
+        raise ValueError(f"meshcat could not listen on {where}: {e}") from None
 
 
 def is_loopback(host: str) -> bool:
