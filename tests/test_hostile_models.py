@@ -369,3 +369,25 @@ def test_without_a_package_xml_an_unknown_package_is_looked_for_only_inside_the_
     stl_meshes(model_dir / "arm_meshes", names)
     _, arm = load(write(model_dir / "arm.urdf", arm_urdf(visual=mesh_visual("package://arm_meshes"))))
     assert any(f"package 'arm_meshes' mapped to {model_dir / 'arm_meshes'}" in n for n in arm.summary.notes)
+
+
+def test_a_model_file_or_a_mesh_too_large_to_read_is_refused_before_it_is_read(tmp_path, monkeypatch):
+    """A 1.5 GB (sparse) URDF reached 3.2 GB of memory and a 1.5 GB STL 4.7 GB before failing (a
+    hostile-input audit). Sizes are checked on the file before anything reads it: the model is
+    refused; the mesh, a visual, is left out with a note. (The limits are lowered here so that
+    the files can stay small.)"""
+    from qfb_drake.robot import loading, meshes
+    from test_vendor_models import mesh_visual, stl_meshes
+
+    names = ["base_link"] + [f"link{i}" for i in range(1, 7)]
+    stl_meshes(tmp_path / "meshes", names)
+    path = write(tmp_path / "arm.urdf", arm_urdf(visual=mesh_visual("meshes")))
+    size = path.stat().st_size
+    monkeypatch.setattr(loading, "MAX_MODEL_BYTES", size - 1)
+    with pytest.raises(ValueError, match=rf"file {re.escape(str(path))} is 0 MiB, more than the 0 MiB a model file may be"):
+        load(path)
+    monkeypatch.setattr(loading, "MAX_MODEL_BYTES", size)
+    monkeypatch.setattr(meshes, "MAX_MESH_BYTES", (tmp_path / "meshes" / "link3.stl").stat().st_size - 1)
+    _, arm = load(path)
+    assert arm.summary.notes[0].startswith("7 visual mesh(es) not shown: meshes/base_link.stl (mesh file "
+                                           "base_link.stl is 0 MiB, more than the 0 MiB a visual may be")

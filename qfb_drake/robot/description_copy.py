@@ -120,6 +120,8 @@ def _visual_meshes(root: ET.Element, parents: dict, files: ModelFiles, kind: str
             continue
         try:
             path = files.resolve(uri, "visual mesh")
+            files.roots.check(path, f"visual mesh {uri}")  # confined, then its size, before reading it
+            meshes.check_size(path)
             check_mesh(path, files.roots, f"visual mesh {uri}")
             drawable = meshes.for_meshcat(path)
         except OutsideRoots:

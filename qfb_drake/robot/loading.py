@@ -51,6 +51,11 @@ from qfb_drake.robot.packages import ModelFiles
 from qfb_drake.robot.surgery import actuators, cut
 
 
+#: The largest model file (URDF, SDF, xacro, MJCF) loading reads: 64 MiB, far above any
+#: published arm's description (they are kilobytes to a few megabytes).
+MAX_MODEL_BYTES = 64 * 2 ** 20
+
+
 @dataclass
 class LoadOptions:
     """How to place and cut a model (the ``SimulationConfig`` fields of the same names)."""
@@ -178,6 +183,10 @@ def model_path(url: str, package_map, explicit: dict) -> Path:
         packages.populate(package_map, path.parent, explicit)
     if not path.is_file():
         raise ValueError(f"could not load arm model {url!r}: file {path} does not exist")
+    if path.stat().st_size > MAX_MODEL_BYTES:
+        raise ValueError(f"could not load arm model {url!r}: file {path} is "
+                         f"{path.stat().st_size / 2 ** 20:.0f} MiB, more than the {MAX_MODEL_BYTES // 2 ** 20} "
+                         "MiB a model file may be (qfb_drake.robot.loading.MAX_MODEL_BYTES)")
     if path.name.lower().endswith(".dmd.yaml"):
         raise ValueError(f"could not load arm model {url!r}: model directives (.dmd.yaml) are not "
                          "supported, as the files they pull in cannot be checked before Drake "

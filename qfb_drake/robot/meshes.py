@@ -28,6 +28,11 @@ class MeshConversionError(ValueError):
     """A visual mesh that could not be made drawable (the message says why)."""
 
 
+#: The largest mesh file a visual may use (read whole to convert, embedded whole in a replay):
+#: 256 MiB, several times the largest visual meshes vendors ship.
+MAX_MESH_BYTES = 256 * 2 ** 20
+
+
 def cache_dir() -> Path:
     """``$XDG_CACHE_HOME/qfb_drake/meshes`` (default ``~/.cache``), or a temp folder if that is
     not writable."""
@@ -49,11 +54,22 @@ def for_meshcat(path: Path) -> Path:
     Raises :class:`MeshConversionError` if the file is missing or ``trimesh`` cannot read it.
     """
     path = Path(path)
-    if not path.is_file():
-        raise MeshConversionError(f"mesh file {path} does not exist")
+    check_size(path)
     if path.suffix.lower() in DRAWABLE:
         return path
     return convert_to_obj(path)
+
+
+def check_size(path: Path) -> None:
+    """:class:`MeshConversionError` if the mesh file ``path`` is missing or larger than
+    :data:`MAX_MESH_BYTES` (checked before anything reads it)."""
+    if not path.is_file():
+        raise MeshConversionError(f"mesh file {path} does not exist")
+    size = path.stat().st_size
+    if size > MAX_MESH_BYTES:
+        raise MeshConversionError(f"mesh file {path.name} is {size / 2 ** 20:.0f} MiB, more than the "
+                                  f"{MAX_MESH_BYTES // 2 ** 20} MiB a visual may be "
+                                  "(qfb_drake.robot.meshes.MAX_MESH_BYTES)")
 
 
 def convert_to_obj(path: Path) -> Path:
