@@ -54,11 +54,19 @@ def _without_wall_time(records):
     return [{k: v for k, v in r.items() if k != "wall_s"} for r in records]
 
 
-def test_resume_runs_only_what_is_missing_and_matches_a_fresh_run(first_pass, tmp_path):
+def test_resume_runs_only_what_is_missing_and_matches_a_fresh_run(first_pass, tmp_path, monkeypatch):
+    from qfb_drake.sweep import execute
+
     first = read_records(first_pass)
     assert len(first) == 12  # 2 laws × 2 forms × 3 policies, one draw each
+    ran = []  # the runs the resume computes: each missing one once, no done one again
+    real_run_task = execute.run_task
+    monkeypatch.setattr(execute, "run_task", lambda source, task, executor: (
+        ran.extend(task), real_run_task(source, task, executor))[1])
     state = run_sweep(SPEC, first_pass, progress=False)
     assert state["done"] == 24 and state["planned"] == 24
+    assert sorted(ran) == sorted(set(range(24)) - {r["idx"] for r in first})
+    monkeypatch.setattr(execute, "run_task", real_run_task)
     resumed = read_records(first_pass)
     assert _without_wall_time(resumed[:12]) == _without_wall_time(first)  # nothing redone
     run_sweep(SPEC, tmp_path / "fresh.sqlite", progress=False)
