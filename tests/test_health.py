@@ -411,3 +411,50 @@ def test_the_closed_form_gap_is_taken_against_the_sampled_solution_under_a_hold(
     assert result.health.orientation_gap < 1e-12
     continuous = closed_form.error_angle(result.t, math.radians(170.0), 5.0, "euler")
     assert np.max(np.abs(result["phi"] - continuous)) > 1e-2  # what the old reference flagged
+
+
+def test_the_fold_catches_a_rate_jump_and_a_det_flip_across_chunk_boundaries():
+    """Synthetic ticks of two 7-joint runs (so the rate-jump rule must read the row-space speed,
+    not ‖J θ̇‖), folded at once and in chunks of 1, 2 and 3 ticks (the batch folds in chunks):
+    run 0's row-space speed at tick 3 is 200 > 10 ‖V‖/σ_min(tick 2) = 100 — one rate jump at
+    t[3]; run 1's det J flips between ticks 2 and 3 with both σ ratios above 1e-3 — one flip at
+    t[3]; run 0's worst σ ratio is at tick 4. The counts, first times and worst ratio and its
+    time must be those of the ticks, whatever the chunking."""
+    from qfb_drake.run.health_signals import TickSignals
+
+    k, n = 6, 7
+    t = np.arange(k) * 1e-3
+    tel = np.zeros((k, 2, len(TELEMETRY)))
+    col = {name: i for i, name in enumerate(TELEMETRY)}
+    tel[..., col["sigma_max"]] = 1.0
+    tel[..., col["sigma_min"]] = 0.1
+    tel[4, 0, col["sigma_min"]] = 0.05  # run 0's worst ratio, 0.05 at t[4]
+    tel[..., col["twist_norm"]] = 1.0
+    tel[..., col["row_space_speed"]] = 5.0
+    tel[3, 0, col["row_space_speed"]] = 200.0  # the jump: ‖J θ̇‖ stays 1
+    tel[..., col["det_sign"]] = 1.0
+    tel[3:, 1, col["det_sign"]] = -1.0  # run 1 steps over a singular pose between t[2] and t[3]
+    q = np.zeros((k, 2, n))
+    v = np.full((k, 2, n), 0.1)
+    inf = np.full(n, np.inf)
+    limits = JointLimits(tuple(f"j{i}" for i in range(n)), tuple(range(n)), -inf, inf, -inf, inf, inf)
+    inputs = HealthInputs(limits=limits, small_ratio=1e-3)
+    rules = HealthRules()
+
+    def folded(sizes):
+        peaks, start = HealthPeaks.start(2, n), 0
+        for size in sizes:
+            rows = slice(start, start + size)
+            peaks = fold_health(peaks, TickSignals(t[rows], np.zeros((size, 2, 3)), np.zeros((size, 2)),
+                                                   q[rows], v[rows], tel[rows]), inputs)
+            start += size
+        return [health_record(peaks, j, inputs, True, "", rules, t[-1]) for j in (0, 1)]
+
+    for sizes in ([6], [1, 2, 3], [3, 3], [1] * 6, [2, 1, 3]):
+        jump, flip = folded(sizes)
+        assert (jump.rate_jumps, jump.first_rate_jump_time, jump.det_sign_changes) == (1, t[3], 0), sizes
+        assert (flip.rate_jumps, flip.det_sign_changes, flip.first_det_sign_change_time) == (0, 1, t[3]), sizes
+        assert (jump.worst_sigma_ratio, jump.worst_sigma_time) == (0.05, t[4]), sizes
+        assert (flip.worst_sigma_ratio, flip.worst_sigma_time) == (0.1, t[0]), sizes
+        assert "joint-rate jump beyond 10 ‖V‖/σ_min 1×, first at t = 0.003 s" in kinds(jump)
+        assert "singularity stepped over between ticks 1×" in kinds(flip)
