@@ -458,3 +458,20 @@ def test_the_fold_catches_a_rate_jump_and_a_det_flip_across_chunk_boundaries():
         assert (flip.worst_sigma_ratio, flip.worst_sigma_time) == (0.1, t[0]), sizes
         assert "joint-rate jump beyond 10 ‖V‖/σ_min 1×, first at t = 0.003 s" in kinds(jump)
         assert "singularity stepped over between ticks 1×" in kinds(flip)
+
+
+@pytest.mark.parametrize("final_deg, converged", [(7.0, False), (4.0, True)])
+def test_the_convergence_rule_at_its_threshold(final_deg, converged):
+    """Rule 3 on a free-hand rate run (continuous control) whose duration eq. 22 puts φ(T) at
+    7° or at 4° against the 5° tolerance: 7° is a warning, 4° is not (runs that end far from
+    the threshold cannot tell a rule off by a factor)."""
+    from qfb_drake.core import closed_form
+    from qfb_drake.core.choices import FeedbackForm
+
+    duration = closed_form.travel_time(math.radians(60.0), math.radians(final_deg), 1.0, FeedbackForm.QUATERNION)
+    config = SimulationConfig(arm="free_hand", offset_angle_deg=60.0, K0=1.0, control_period=0.0,
+                              duration=duration, log_period=duration / 50)
+    h = simulate(config).health
+    assert math.degrees(h.final_angle) == pytest.approx(final_deg, abs=1e-3)
+    assert h.converged is converged
+    assert ("not converged" in kinds(h)) is not converged
