@@ -164,3 +164,19 @@ def test_error_angle_and_lyapunov_function():
         deta, dq = np.cos(phi / 2), np.sin(phi / 2) * np.array([0.0, 0.6, 0.8])
         assert f.error_angle(deta, dq) == pytest.approx(phi, abs=1e-15)
         assert f.lyapunov_function(deta) == pytest.approx(2 * (1 - np.cos(phi / 2)), abs=1e-15)
+
+
+def test_the_log_forms_rate_series_is_the_direct_formula_where_it_takes_over():
+    """Below ‖δq‖ = 1e-4 the log form's rate factor g = (φ − 2 δη ‖δq‖)/‖δq‖³ is the series
+    4/3 + 2/5 ‖δq‖²: against the direct formula (written here from math's atan2) on both sides
+    of the switch, to its cancellation error ~4 ε/‖δq‖² plus the series' next term 3/14 ‖δq‖⁴."""
+    import math
+
+    from qfb_drake.core.formulas import _log_scale_rate
+
+    for s in (1.5e-4, 1.0001e-4, 0.9999e-4, 0.5e-4, 2e-5):
+        deta = math.sqrt(1.0 - s * s)
+        dq = (s * 0.6, -s * 0.8, 0.0)
+        direct = (2.0 * math.atan2(s, deta) - 2.0 * deta * s) / s ** 3
+        tol = 4 * np.finfo(float).eps / s ** 2 + 3 / 14 * s ** 4
+        assert _log_scale_rate(deta, dq) == pytest.approx(direct, rel=tol, abs=0), s
