@@ -234,3 +234,14 @@ def test_bounds_refuse_limits_that_do_not_hold_rest():
         L.JointBounds(*(np.array([x]) for x in (-1, 1, 0.5, 1, -1, 1, 0)), 1.0, H)
     with pytest.raises(ValueError, match="control period"):
         L.JointBounds(*(np.array([x]) for x in (-1, 1, -1, 1, -1, 1, 0)), 1.0, 0.0)
+
+
+def test_the_rate_laws_feedforward_is_scaled_with_its_command():
+    """Under computed torque the rate law's θ̈_ff goes with its command θ̇_C: when the limits
+    scale θ̇_C by α, θ̈_ff is α θ̈_ff (the rate of α omitted), untouched at α = 1."""
+    from qfb_drake.core.laws import limited_feedforward
+    from qfb_drake.core.limits import LimitedCommand
+
+    ff = np.array([0.3, -1.2, 0.7, 0.0, 2.0, -0.4])
+    assert limited_feedforward(ff, LimitedCommand(ff, 1.0, 1.0, -1, 0.0)) is ff
+    np.testing.assert_array_equal(limited_feedforward(ff, LimitedCommand(ff, 0.25, 1.0, 2, 1.0)), 0.25 * ff)
