@@ -41,6 +41,8 @@ from qfb_drake.task.paths import Circle
         ({"duration": 0.05, "simulator": {"target_realtime_rate": 1e-9}},
          "'simulator.target_realtime_rate': 1e-09 paces a 0.05 s run to 5e+07 s of wall time; the limit is 86400 s"),
         ({"simulator": {"accuracy": 1e-300}}, "'simulator.accuracy' (1e-300) is below 1e-12"),
+        ({"health": {"max_position_error": -1.0}}, "'health.max_position_error' must be"),
+        ({"health": {"velocity_limit_fraction": 0.0}}, "'health.velocity_limit_fraction' must be"),
     ],
 )
 def test_bad_configuration_is_rejected_naming_the_field(fields, message):

@@ -98,13 +98,14 @@ def default_simulator() -> SimulatorConfig:
 class HealthRules:
     """Thresholds of the run-health rules (qfb_drake.run.health); a breach is a warning."""
 
-    max_position_error: float = setting(0.01, "m, peak ‖e_p‖ after the start")
-    max_orientation_gap: float = setting(0.01, "rad, |φ − φ_closed form| (where a closed form exists)")
+    max_position_error: float = setting(0.01, "m, peak ‖e_p‖ after the start", at_least=0.0)
+    max_orientation_gap: float = setting(0.01, "rad, |φ − φ_closed form| (where a closed form exists)",
+                                         at_least=0.0)
     final_angle_tolerance_deg: float = setting(5.0, "largest φ at the last control tick of a "
-                                               "converged run (180: convergence not asked)")
-    velocity_limit_fraction: float = setting(1.0, "peak |θ̇_i| ≤ this × the URDF velocity limit")
-    min_sigma_ratio: float = setting(1e-3, "worst σ_min/σ_max of J before a warning")
-    joint_limit_margin: float = setting(0.0, "rad, allowed past a position limit")
+                                               "converged run (180: convergence not asked)", at_least=0.0)
+    velocity_limit_fraction: float = setting(1.0, "peak |θ̇_i| ≤ this × the URDF velocity limit", above=0.0)
+    min_sigma_ratio: float = setting(1e-3, "worst σ_min/σ_max of J before a warning", at_least=0.0)
+    joint_limit_margin: float = setting(0.0, "rad, allowed past a position limit", at_least=0.0)
 
 
 @dataclass
