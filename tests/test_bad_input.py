@@ -42,6 +42,7 @@ from qfb_drake.task.paths import Circle
          "'simulator.target_realtime_rate': 1e-09 paces a 0.05 s run to 5e+07 s of wall time; the limit is 86400 s"),
         ({"simulator": {"accuracy": 1e-300}}, "'simulator.accuracy' (1e-300) is below 1e-12"),
         ({"health": {"max_position_error": -1.0}}, "'health.max_position_error' must be"),
+        ({"noise_seed": -1}, "config field 'noise_seed' must be a finite number >= 0; got -1"),
         ({"health": {"velocity_limit_fraction": 0.0}}, "'health.velocity_limit_fraction' must be"),
     ],
 )
@@ -151,3 +152,11 @@ def test_a_max_step_size_below_the_first_step_runs():
     result = simulate(config)
     assert result.completed, result.message
     assert result.t[-1] == pytest.approx(0.002)
+
+
+def test_a_number_python_will_not_read_names_where_it_came_from():
+    """A 5000-digit integer in YAML: Python's int conversion refuses it; the error names the source."""
+    from qfb_drake.run.yaml_input import read_yaml_text
+
+    with pytest.raises(ValueError, match=r"^flag --set noise_seed: Exceeds the limit \(4300 digits\)"):
+        read_yaml_text("1" + "0" * 5000, "flag --set noise_seed")

@@ -189,7 +189,7 @@ class SimulationConfig:
     flip_desired_quaternion: bool = setting(False, "start q_WD in the other hemisphere (same rotation)")
     orientation_noise_deg: float = setting(0.0, "rms measurement noise on the hand orientation",
                                            at_least=0.0)
-    noise_seed: int = setting(0, "seed of the orientation noise")
+    noise_seed: int = setting(0, "seed of the orientation noise", at_least=0)
     joint_level: str = _choice(JointLevel.KINEMATIC, "ideal servos or MultibodyPlant dynamics")
     kinematics: str = _choice(KinematicsBackend.PLANT, "hand kinematics: the plant's, or the "
                               "same from the joint axes at q = 0 (qfb_drake.robot.zero_reference)")

@@ -99,6 +99,8 @@ def read_yaml_text(text: str, source: str):
         return yaml_load(data=text)
     except yaml.YAMLError as e:
         raise ValueError(f"{source} is not valid YAML: {e}") from None
+    except ValueError as e:  # a scalar Python refuses to convert, e.g. an integer of 5000 digits
+        raise ValueError(f"{source}: {e}") from None
 
 
 def read_yaml_file(path, source: str):
