@@ -357,3 +357,8 @@ def test_a_search_for_more_seeds_than_the_limit_is_refused_before_it_starts():
     for seeds in (MAX_SEEDS + 1, 10 ** 15, 0):
         with pytest.raises(ValueError, match=rf"seeds must be an integer in 1..{MAX_SEEDS}; got {seeds}"):
             validate_search(30.0, seeds)
+    from qfb_drake.task.fit import fit_task
+
+    for margin in (float("nan"), -0.1):  # a NaN searched for 13 s before failing
+        with pytest.raises(ValueError, match=f"joint margin must be a finite number >= 0; got {margin}"):
+            fit_task(SimulationConfig(), joint_margin=margin)

@@ -172,6 +172,8 @@ def fit_task(config, plant=None, frame_E=None, *, fixed=(), verify=None,
     ``verify(config, found) -> (ok, text)``: a check of a feasible candidate (its run), None
     for none."""
     validate_search(options.get("cond_bound", DEFAULT_COND_BOUND), options.get("seeds", DEFAULT_SEEDS))
+    if not (math.isfinite(joint_margin) and joint_margin >= 0.0):
+        raise ValueError(f"joint margin must be a finite number >= 0; got {joint_margin}")
     if plant is None:
         plant, frame_E, _ = plant_for(config)
     kin = ArmKinematics(plant, frame_E, config.locked_joints)
