@@ -78,6 +78,20 @@ def test_a_damaged_or_foreign_store_is_refused_by_run_as_by_status_and_left_unto
         assert _sha(path) == before
 
 
+def test_more_workers_than_the_cores_can_take_is_refused_before_any_starts(tmp_path, capsys):
+    """--workers 100000 would start 100 000 processes (a hostile-input audit: --workers had no
+    bound): refused, naming the limit, with no store written."""
+    from qfb_drake.sweep.execute import max_workers
+
+    spec_file = tmp_path / "spec.yaml"
+    spec_file.write_text(yaml.safe_dump(_spec()))
+    store = tmp_path / "s.sqlite"
+    assert _cli("run", spec_file, "--store", store, "--workers", str(max_workers() + 1), "--quiet") == 2
+    err = capsys.readouterr().err
+    assert f"--workers {max_workers() + 1} is more than {max_workers()}" in err and "internal error" not in err
+    assert not store.exists()
+
+
 # ----------------------------------------------------------------------------- one writer
 
 

@@ -217,6 +217,9 @@ def run_sweep(spec: SweepSpec, store_path, workers: int = 0, scheduler: str | No
 
     if workers < 0:
         raise ValueError(f"--workers must be >= 0; got {workers}")
+    if workers > max_workers():
+        raise ValueError(f"--workers {workers} is more than {max_workers()} (4 per core of the "
+                         f"{_cores()} this process may use): each is a process with its own arm and diagrams")
     executors, reasons = plan_executors(spec)
     if progress:
         sys.stderr.write("\n".join(describe_plan(spec, executors, reasons)) + "\n")
@@ -233,6 +236,15 @@ def run_sweep(spec: SweepSpec, store_path, workers: int = 0, scheduler: str | No
     state = status(store_path)
     state["diagram_cases"] = {spec.case_label(case): why for case, why in reasons.items()}
     return state
+
+
+def _cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def max_workers() -> int:
+    """The most local worker processes a sweep starts: 4 per usable core."""
+    return 4 * _cores()
 
 
 def _run_here(spec, tasks, store, report) -> None:
