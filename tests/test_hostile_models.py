@@ -391,3 +391,18 @@ def test_a_model_file_or_a_mesh_too_large_to_read_is_refused_before_it_is_read(t
     _, arm = load(path)
     assert arm.summary.notes[0].startswith("7 visual mesh(es) not shown: meshes/base_link.stl (mesh file "
                                            "base_link.stl is 0 MiB, more than the 0 MiB a visual may be")
+
+
+def test_a_model_with_thousands_of_links_is_refused_before_its_checks_walk_it(tmp_path):
+    """A 10 000-link chain did not load in 110 s (the per-joint walks are quadratic: a
+    hostile-input audit): refused at once, naming the counts and the limit."""
+    from qfb_drake.robot.structure import MAX_LINKS
+
+    n = MAX_LINKS + 1
+    parts = ['<robot name="long">'] + [f'<link name="l{i}"/>' for i in range(n)]
+    parts += [f'<joint name="j{i}" type="revolute"><parent link="l{i - 1}"/><child link="l{i}"/>'
+              f'<axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>'
+              for i in range(1, n)]
+    path = write(tmp_path / "long.urdf", "".join(parts + ["</robot>"]))
+    with pytest.raises(ValueError, match=rf"{n} links and {n - 1} joints; the limit is {MAX_LINKS}"):
+        load(path, ee_frame=None)

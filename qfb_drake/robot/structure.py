@@ -26,6 +26,9 @@ import numpy as np
 
 _LIMITED = ("revolute", "prismatic")
 _WORLD = "world"
+#: The most links (or joints) a model may have: arms with hands and tools have tens to a few
+#: hundred; the checks walk the tree once per controlled joint.
+MAX_LINKS = 1000
 #: Relative tolerance of the triangle inequality of principal moments (URDF text rounding).
 _TRIANGLE_TOLERANCE = 1e-9
 
@@ -70,6 +73,10 @@ class Structure:
 def read(root: ET.Element, kind: str, source: str) -> Structure:
     """The checked structure of a parsed URDF (``kind="urdf"``) or SDF document."""
     structure = _read_urdf(root, source) if kind == "urdf" else _read_sdf(root, source)
+    size = max(len(structure.links), len(structure.joints))
+    if size > MAX_LINKS:
+        raise ValueError(f"arm model {source}: {len(structure.links)} links and {len(structure.joints)} "
+                         f"joints; the limit is {MAX_LINKS} (qfb_drake.robot.structure.MAX_LINKS)")
     _check_graph(structure)
     return structure
 
