@@ -406,3 +406,29 @@ def test_a_model_with_thousands_of_links_is_refused_before_its_checks_walk_it(tm
     path = write(tmp_path / "long.urdf", "".join(parts + ["</robot>"]))
     with pytest.raises(ValueError, match=rf"{n} links and {n - 1} joints; the limit is {MAX_LINKS}"):
         load(path, ee_frame=None)
+
+
+def test_a_cached_conversion_anyone_could_have_written_is_not_trusted(tmp_path, monkeypatch):
+    """The STL → OBJ cache is keyed by the source's hash; a file of that name that is writable by
+    others (or a symlink) may have been planted — say with an ``mtllib`` reaching outside the
+    model's folder, which the replay would embed (a hostile-input audit): it is converted again."""
+    from qfb_drake.robot import meshes
+    from test_vendor_models import stl_meshes
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    stl_meshes(tmp_path / "m", ["part"])
+    stl = (tmp_path / "m" / "part.stl").read_bytes()
+    good = meshes.convert_to_obj(tmp_path / "m" / "part.stl")
+    honest = good.read_text()
+    assert "mtllib" not in honest
+    good.write_text("mtllib /etc/outside.mtl\n" + honest)
+    good.chmod(0o666)  # world-writable: anyone could have put it there
+    again = meshes.convert_to_obj(tmp_path / "m" / "part.stl")
+    assert again == good and again.read_text() == honest
+    good.unlink()
+    good.symlink_to(tmp_path / "m" / "part.stl")  # a symlink in its place: not followed
+    assert meshes.convert_to_obj(tmp_path / "m" / "part.stl").read_text() == honest
+    assert not good.is_symlink() and (tmp_path / "m" / "part.stl").read_bytes() == stl  # the STL intact
+    # a shared cache folder someone else may write into is not used at all
+    (tmp_path / "cache" / "qfb_drake" / "meshes").chmod(0o777)
+    assert meshes.cache_dir() != tmp_path / "cache" / "qfb_drake" / "meshes"

@@ -34,18 +34,25 @@ MAX_MESH_BYTES = 256 * 2 ** 20
 
 
 def cache_dir() -> Path:
-    """``$XDG_CACHE_HOME/qfb_drake/meshes`` (default ``~/.cache``), or a temp folder if that is
-    not writable."""
+    """``$XDG_CACHE_HOME/qfb_drake/meshes`` (default ``~/.cache``), or this user's own temp
+    folder if that is not writable; a folder is used only if it is this user's and nobody
+    else may write into it (:func:`_private`), so nobody else can plant a "conversion"."""
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     for folder in (Path(base) / "qfb_drake" / "meshes",
-                   Path(tempfile.gettempdir()) / "qfb_drake_meshes"):
+                   Path(tempfile.gettempdir()) / f"qfb_drake_meshes-{os.getuid()}"):
         try:
-            folder.mkdir(parents=True, exist_ok=True)
+            folder.mkdir(mode=0o700, parents=True, exist_ok=True)
         except OSError:
             continue
-        if os.access(folder, os.W_OK):
+        if os.access(folder, os.W_OK) and _private(folder):
             return folder
-    raise MeshConversionError("no writable cache folder for converted meshes")
+    raise MeshConversionError("no private writable cache folder for converted meshes")
+
+
+def _private(path: Path) -> bool:
+    """Owned by this user and not writable by group or others (a symlink is not followed)."""
+    st = path.lstat()
+    return st.st_uid == os.getuid() and not st.st_mode & 0o022
 
 
 def for_meshcat(path: Path) -> Path:
@@ -79,8 +86,8 @@ def convert_to_obj(path: Path) -> Path:
     data = Path(path).read_bytes()
     key = hashlib.sha256(_CONVERTER_VERSION + path.suffix.lower().encode() + data).hexdigest()[:24]
     target = cache_dir() / f"{key}.obj"
-    if target.is_file():
-        return target
+    if target.is_file() and not target.is_symlink() and _private(target):
+        return target  # else converted again and replaced: a file someone else could have written
     try:
         mesh = trimesh.load(str(path), force="mesh")
     except Exception as error:  # trimesh raises many types for unreadable input
