@@ -68,13 +68,13 @@ def records_of(spec, members, result: BatchResult, wall: float) -> dict:
     """The records of ``members`` from their batch's ``result`` (``wall_s`` = ``wall``)."""
     records = {}
     for j, (i, _) in enumerate(members):
+        if j in result.refused:  # bad input: the diagram path's failed record, its error
+            records[i] = failed_record(spec, i, result.refused[j])
+            continue
         m = result.samples[j]
         logs = {name: result.columns[name][:m, j] for name in METRIC_COLUMNS}
         q_WE = np.stack([logs[f"q_WE_{c}"] for c in "wxyz"], axis=1)
         completed = bool(result.completed[j])
-        if j in result.refused:  # bad input: the diagram path's failed record, its error
-            records[i] = failed_record(spec, i, result.refused[j])
-            continue
         record = base_record(spec, i)
         if m == 0:  # stopped at t = 0: nothing logged to measure
             record.update(status="done", completed=False, message=result.messages[j], wall_s=wall,
