@@ -121,3 +121,46 @@ def test_a_run_dask_gives_up_on_is_recorded_failed_and_redone_on_resume(tmp_path
     state = run_sweep(spec, store, workers=0, progress=False)
     assert (state["done"], state["failed"], state["pending"]) == (4, 0, 0)
     assert [r["idx"] for r in read_records(store, status=None)] == [0, 1, 2, 3]
+
+
+def test_the_local_cluster_listens_on_loopback_and_serves_no_pages(tmp_path):
+    """``qfb sweep --workers N`` starts its own cluster with the dashboard off: every socket the
+    process tree listens on is on 127.0.0.1, and the scheduler's HTTP server (it still binds
+    :8787) serves none of Dask's pages, its /info, /json and /health routes removed."""
+    import urllib.error
+    import urllib.request
+
+    import psutil
+
+    seen, listening = {}, set()
+
+    def probe():
+        for _ in range(80):
+            try:
+                me = psutil.Process()
+                tree = (me, *me.children(recursive=True))
+            except psutil.Error:
+                tree = ()
+            for p in tree:
+                try:
+                    listening.update((c.laddr.ip, c.laddr.port) for c in p.net_connections("tcp")
+                                     if c.status == psutil.CONN_LISTEN)
+                except psutil.Error:
+                    pass
+            for ip, port in [a for a in list(listening) if a[1] == 8787]:  # Dask's HTTP port (not its comms)
+                for path in ("/info/main/workers.html", "/json/identity.json", "/health"):
+                    try:
+                        with urllib.request.urlopen(f"http://{ip}:{port}{path}", timeout=0.5) as r:
+                            seen[(port, path)] = r.status
+                    except urllib.error.HTTPError as e:
+                        seen[(port, path)] = e.code
+                    except (OSError, ValueError):
+                        pass
+            time.sleep(0.25)
+
+    thread = threading.Thread(target=probe, daemon=True)
+    thread.start()
+    state = run_sweep(from_dict(_spec(draws=20, duration=2.0)), tmp_path / "s.sqlite", workers=1, progress=False)
+    assert state["done"] == 40
+    assert listening and all(ip == "127.0.0.1" for ip, _ in listening), listening
+    assert ("127.0.0.1", 8787) not in listening or (seen and 200 not in seen.values()), seen

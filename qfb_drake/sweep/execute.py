@@ -256,6 +256,7 @@ def _run_here(spec, tasks, store, report) -> None:
 
 
 def _run_dask(spec, tasks, store, report, workers, scheduler, client) -> None:
+    import dask
     from dask.distributed import Client, LocalCluster
 
     cluster = own_client = None
@@ -264,8 +265,12 @@ def _run_dask(spec, tasks, store, report, workers, scheduler, client) -> None:
             if scheduler is not None:
                 own_client = Client(scheduler, timeout="30s")
             else:
-                cluster = LocalCluster(n_workers=max(workers, 1), processes=True, threads_per_worker=1,
-                                       dashboard_address=None)
+                # no dashboard and no HTTP pages (the scheduler's HTTP server still binds
+                # 127.0.0.1:8787 but serves nothing); the cluster listens on 127.0.0.1 only
+                with dask.config.set({"distributed.scheduler.http.routes": [],
+                                      "distributed.worker.http.routes": []}):
+                    cluster = LocalCluster(n_workers=max(workers, 1), processes=True, threads_per_worker=1,
+                                           dashboard_address=None)
                 own_client = Client(cluster)
             client = own_client
         _stream(client, spec, tasks, store, report)
