@@ -432,3 +432,16 @@ def test_a_cached_conversion_anyone_could_have_written_is_not_trusted(tmp_path, 
     # a shared cache folder someone else may write into is not used at all
     (tmp_path / "cache" / "qfb_drake" / "meshes").chmod(0o777)
     assert meshes.cache_dir() != tmp_path / "cache" / "qfb_drake" / "meshes"
+
+
+def test_xml_nested_too_deeply_is_refused_naming_the_limit(tmp_path):
+    """100 000 nested elements gave "maximum recursion depth exceeded" (a hostile-input audit)."""
+    from qfb_drake.robot.description_copy import MAX_XML_DEPTH
+
+    path = write(tmp_path / "deep.urdf", '<robot name="d"><link name="base_link"/>' + "<a>" * 100_000
+                 + "</a>" * 100_000 + "</robot>")
+    with pytest.raises(ValueError, match=f"elements nested more than {MAX_XML_DEPTH} deep"):
+        load(path, ee_frame=None)
+    # a real description nests a few levels: every shipped-style test model still loads
+    plant, _ = load(write(tmp_path / "arm.urdf", arm_urdf()))
+    assert plant.HasFrameNamed("tool0")

@@ -45,11 +45,24 @@ def free_joint_error(url: str, name: str, kind: str, parent: str, child: str) ->
         "with base_position / base_rpy_deg")
 
 
+#: The deepest element nesting a model file may have (a URDF nests a few levels, an MJCF one level
+#: per body of a chain; the
+#: processing below walks the tree recursively).
+MAX_XML_DEPTH = 256
+
+
 def parse_xml(text: str, source: str, expected: str) -> ET.Element:
     try:
         root = ET.fromstring(text)
     except ET.ParseError as error:
         raise ValueError(f"could not load arm model {source}: not valid XML: {error}") from None
+    stack = [(root, 1)]  # the depth, walked without recursion
+    while stack:
+        element, depth = stack.pop()
+        if depth > MAX_XML_DEPTH:
+            raise ValueError(f"could not load arm model {source}: elements nested more than "
+                             f"{MAX_XML_DEPTH} deep (qfb_drake.robot.description_copy.MAX_XML_DEPTH)")
+        stack.extend((child, depth + 1) for child in element)
     if root.tag != expected:
         raise ValueError(f"could not load arm model {source}: the root element is <{root.tag}>, not <{expected}>")
     return root
