@@ -46,8 +46,7 @@ def free_joint_error(url: str, name: str, kind: str, parent: str, child: str) ->
 
 
 #: The deepest element nesting a model file may have (a URDF nests a few levels, an MJCF one level
-#: per body of a chain; the
-#: processing below walks the tree recursively).
+#: per body of a chain; the processing below walks the tree recursively).
 MAX_XML_DEPTH = 256
 
 
