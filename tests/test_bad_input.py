@@ -43,6 +43,7 @@ from qfb_drake.task.paths import Circle
         ({"simulator": {"accuracy": 1e-300}}, "'simulator.accuracy' (1e-300) is below 1e-12"),
         ({"health": {"max_position_error": -1.0}}, "'health.max_position_error' must be"),
         ({"noise_seed": -1}, "config field 'noise_seed' must be a finite number >= 0; got -1"),
+        ({"circle": {"speed": 1e300}}, "config field 'circle.speed': 1e+300 m/s on a 0.2 m circle turns 5e+297 rad"),
         ({"health": {"velocity_limit_fraction": 0.0}}, "'health.velocity_limit_fraction' must be"),
     ],
 )

@@ -286,6 +286,17 @@ def _check_discrete_gains(config) -> None:
                          "allow_unstable_gains (--allow-unstable-gains) to run it anyway")
 
 
+def _check_circle_rate(config) -> None:
+    """The desired path must be sampled: with a control period h, the circle may turn at most
+    half a turn per tick (|speed|/radius · h < π, Nyquist); past it the held law sees another
+    path than the one asked for (and at 1e300 m/s its acceleration overflows)."""
+    c, h = config.circle, config.control_period
+    if h > 0.0 and not abs(c.speed) / c.radius * h < math.pi:
+        raise ValueError(f"config field 'circle.speed': {c.speed:g} m/s on a {c.radius:g} m circle turns "
+                         f"{abs(c.speed) / c.radius * h:.3g} rad per control tick of {h:g} s; the "
+                         "desired path must turn less than π per tick to be sampled")
+
+
 def validate_fields(config, names) -> None:
     """:func:`validate` of the fields ``names`` alone (their own rules; the gains, ``q0``'s
     angles among them): for a configuration that equals a validated one in every other field
@@ -310,5 +321,6 @@ def validate(config) -> None:
     _check_simulator(config.simulator)
     _check_names(config)
     _check_limits(config)
+    _check_circle_rate(config)
     check_budget(config)
     _check_discrete_gains(config)
