@@ -150,3 +150,20 @@ def test_a_model_found_through_the_environment_is_hashed_not_missing(tmp_path, m
     url = "package://envarm_description/urdf/arm.urdf"
     assert model_hashes(url, {}) == {url: file_sha256(urdf)}
     assert model_hashes("package://no_such_package/arm.urdf", {}) == {"package://no_such_package/arm.urdf": MISSING}
+
+
+def test_checking_a_large_spec_reports_progress(monkeypatch):
+    """A grid near the case limit takes minutes to check (~4 ms a configuration): ``from_dict``
+    reports how far it got (every PROGRESS_SECONDS; here 0), ending at the total — the cases
+    times one plus each random field's extremes — and a short check reports nothing."""
+    from qfb_drake.sweep import spec as spec_module
+
+    calls = []
+    grid = {"K0": [0.5, 1.0, 2.0], "sign_policy": ["shortest", "hybrid"]}
+    data = {"name": "p", "base": {"arm": "free_hand", "duration": 1.0}, "grid": grid,
+            "random": {"Kp": {"uniform": [0.5, 2.0]}}}
+    spec_module.from_dict(data, progress=lambda done, total: calls.append((done, total)))
+    assert calls == []  # well under PROGRESS_SECONDS
+    monkeypatch.setattr(spec_module, "PROGRESS_SECONDS", 0.0)
+    spec_module.from_dict(data, progress=lambda done, total: calls.append((done, total)))
+    assert calls == [(k, 18) for k in range(1, 19)]  # 6 cases × (1 + 2 extremes of Kp)

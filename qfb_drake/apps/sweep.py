@@ -69,15 +69,19 @@ def run(args) -> int:
         return 130
 
 
+def _checking(done: int, total: int) -> None:
+    end = "\r" if sys.stderr.isatty() and done < total else "\n"
+    sys.stderr.write(f"sweep: checked {done}/{total} configurations of the spec{end}")
+    sys.stderr.flush()
+
+
 def _run(args) -> int:
     from qfb_drake.sweep.execute import run_sweep
-    from qfb_drake.sweep.spec import load, with_changes
+    from qfb_drake.sweep.spec import load
 
-    spec = load(args.spec)
-    if args.draws is not None:
-        if args.draws < 1:
-            raise ValueError(f"--draws must be >= 1; got {args.draws}")
-        spec = with_changes(spec, draws=args.draws)
+    if args.draws is not None and args.draws < 1:
+        raise ValueError(f"--draws must be >= 1; got {args.draws}")
+    spec = load(args.spec, progress=None if args.quiet else _checking, draws=args.draws)
     workers = args.workers if args.workers is not None else usable_cpus()
     state = run_sweep(spec, args.store, workers=workers, scheduler=args.scheduler,
                       progress=not args.quiet)

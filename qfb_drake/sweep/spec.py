@@ -46,6 +46,7 @@ import hashlib
 import itertools
 import json
 import math
+import time
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -307,8 +308,10 @@ def _expand(cases: list, grid: dict, base: dict) -> tuple[list, tuple]:
     return expanded, varied
 
 
-def from_dict(data: dict) -> SweepSpec:
-    """A checked SweepSpec from plain data (ValueError naming the key on bad input)."""
+def from_dict(data: dict, progress=None) -> SweepSpec:
+    """A checked SweepSpec from plain data (ValueError naming the key on bad input).
+    ``progress(done, total)``: called every :data:`PROGRESS_SECONDS` while the configurations
+    are checked (a large grid takes minutes: ~4 ms a configuration)."""
     if not isinstance(data, dict):
         _fail(f"must be a mapping; got {type(data).__name__}")
     _check_size(data)
@@ -357,7 +360,7 @@ def from_dict(data: dict) -> SweepSpec:
     if spec.n_runs > MAX_RUNS:
         _fail(f"{spec.n_cases} case(s) × {draws} draws = {spec.n_runs:,} runs; the limit is "
               f"{MAX_RUNS:,} (qfb_drake.sweep.spec.MAX_RUNS)")
-    _check_configs(spec)
+    _check_configs(spec, progress)
     return spec
 
 
@@ -373,8 +376,14 @@ def _base_value(base: dict, name: str):
     _fail(f"unknown config field '{name}'")
 
 
-def _check_configs(spec: SweepSpec) -> None:
+#: Seconds between two ``progress`` calls of :func:`from_dict`'s checks.
+PROGRESS_SECONDS = 2.0
+
+
+def _check_configs(spec: SweepSpec, progress=None) -> None:
     """Every case, with each random field at its extremes, must be a valid SimulationConfig."""
+    total = spec.n_cases * (1 + sum(len(d.extremes()) for d in spec.random))
+    done, last, reported = 0, time.monotonic(), False
     for case in range(spec.n_cases):
         data = spec.config_data(case)  # draw 0 of the case
         trials = [data]
@@ -388,12 +397,21 @@ def _check_configs(spec: SweepSpec) -> None:
                 cfg.from_dict(trial)
             except ValueError as e:
                 _fail(f"case {case} ({spec.case_label(case)}): {e}")
+            done += 1
+            now = time.monotonic()  # reported every PROGRESS_SECONDS, and at the end if it was
+            if progress is not None and (now - last >= PROGRESS_SECONDS or (reported and done == total)):
+                progress(done, total)
+                last, reported = now, True
 
 
-def load(path) -> SweepSpec:
+def load(path, progress=None, draws: int | None = None) -> SweepSpec:
     """A checked SweepSpec from a YAML file, read with the size, alias and duplicate-key limits
-    of run configurations (:mod:`qfb_drake.run.yaml_input`)."""
-    return from_dict(read_yaml_file(path, f"sweep spec {Path(path)}"))
+    of run configurations (:mod:`qfb_drake.run.yaml_input`); ``draws`` replaces the file's
+    (checked once, with it); ``progress`` as for :func:`from_dict`."""
+    data = read_yaml_file(path, f"sweep spec {Path(path)}")
+    if draws is not None and isinstance(data, dict):
+        data["draws"] = draws
+    return from_dict(data, progress)
 
 
 def with_changes(spec: SweepSpec, **changes) -> SweepSpec:
