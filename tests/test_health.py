@@ -418,8 +418,9 @@ def test_the_fold_catches_a_rate_jump_and_a_det_flip_across_chunk_boundaries():
     not ‖J θ̇‖), folded at once and in chunks of 1, 2 and 3 ticks (the batch folds in chunks):
     run 0's row-space speed at tick 3 is 200 > 10 ‖V‖/σ_min(tick 2) = 100 — one rate jump at
     t[3]; run 1's det J flips between ticks 2 and 3 with both σ ratios above 1e-3 — one flip at
-    t[3]; run 0's worst σ ratio is at tick 4. The counts, first times and worst ratio and its
-    time must be those of the ticks, whatever the chunking."""
+    t[3]; run 0's worst σ ratio is at tick 4; run 0's joint 2 is past its limit at ticks 1–3, most
+    at tick 2. The counts, first times, worst ratio and largest excess and their times must be
+    those of the ticks, whatever the chunking."""
     from qfb_drake.run.health_signals import TickSignals
 
     k, n = 6, 7
@@ -435,9 +436,10 @@ def test_the_fold_catches_a_rate_jump_and_a_det_flip_across_chunk_boundaries():
     tel[..., col["det_sign"]] = 1.0
     tel[3:, 1, col["det_sign"]] = -1.0  # run 1 steps over a singular pose between t[2] and t[3]
     q = np.zeros((k, 2, n))
+    q[1:5, 0, 2] = [1.1, 1.3, 1.2, 0.5]  # run 0's joint 2 past its 1 rad limit, most at t[2]
     v = np.full((k, 2, n), 0.1)
-    inf = np.full(n, np.inf)
-    limits = JointLimits(tuple(f"j{i}" for i in range(n)), tuple(range(n)), -inf, inf, -inf, inf, inf)
+    inf, one = np.full(n, np.inf), np.ones(n)
+    limits = JointLimits(tuple(f"j{i}" for i in range(n)), tuple(range(n)), -one, one, -inf, inf, inf)
     inputs = HealthInputs(limits=limits, small_ratio=1e-3)
     rules = HealthRules()
 
@@ -456,6 +458,8 @@ def test_the_fold_catches_a_rate_jump_and_a_det_flip_across_chunk_boundaries():
         assert (flip.rate_jumps, flip.det_sign_changes, flip.first_det_sign_change_time) == (0, 1, t[3]), sizes
         assert (jump.worst_sigma_ratio, jump.worst_sigma_time) == (0.05, t[4]), sizes
         assert (flip.worst_sigma_ratio, flip.worst_sigma_time) == (0.1, t[0]), sizes
+        assert jump.limit_excess[2] == pytest.approx(0.3) and jump.limit_excess_times[2] == t[2], sizes
+        assert jump.first_breach_times[2] == t[1] and max(flip.limit_excess) == 0.0, sizes
         assert "joint-rate jump beyond 10 ‖V‖/σ_min 1×, first at t = 0.003 s" in kinds(jump)
         assert "singularity stepped over between ticks 1×" in kinds(flip)
 
