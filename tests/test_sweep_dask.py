@@ -134,19 +134,27 @@ def test_the_local_cluster_listens_on_loopback_and_serves_no_pages(tmp_path):
 
     seen, listening = {}, set()
 
+    def sockets() -> set:
+        """What this process and its children listen on."""
+        try:
+            me = psutil.Process()
+            tree = (me, *me.children(recursive=True))
+        except psutil.Error:
+            return set()
+        found = set()
+        for p in tree:
+            try:
+                found.update((c.laddr.ip, c.laddr.port) for c in p.net_connections("tcp")
+                             if c.status == psutil.CONN_LISTEN)
+            except psutil.Error:
+                pass
+        return found
+
+    before = sockets()  # e.g. the meshcat servers earlier tests of this process left open
+
     def probe():
         for _ in range(80):
-            try:
-                me = psutil.Process()
-                tree = (me, *me.children(recursive=True))
-            except psutil.Error:
-                tree = ()
-            for p in tree:
-                try:
-                    listening.update((c.laddr.ip, c.laddr.port) for c in p.net_connections("tcp")
-                                     if c.status == psutil.CONN_LISTEN)
-                except psutil.Error:
-                    pass
+            listening.update(sockets() - before)
             for ip, port in [a for a in list(listening) if a[1] == 8787]:  # Dask's HTTP port (not its comms)
                 for path in ("/info/main/workers.html", "/json/identity.json", "/health"):
                     try:
