@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sqlite3
 import sys
 from pathlib import Path
@@ -76,7 +75,7 @@ def _checking(done: int, total: int) -> None:
 
 
 def _run(args) -> int:
-    from qfb_drake.sweep.execute import run_sweep
+    from qfb_drake.sweep.execute import run_sweep, usable_cpus
     from qfb_drake.sweep.spec import load
 
     if args.draws is not None and args.draws < 1:
@@ -87,14 +86,6 @@ def _run(args) -> int:
                       progress=not args.quiet)
     _print_status(state)
     return 0 if state["failed"] == 0 and state["pending"] == 0 else 1
-
-
-def usable_cpus() -> int:
-    """The CPUs this process may run on (its affinity mask where the OS has one; os.cpu_count()
-    counts the machine's, which may be many more than a container or a batch job is given)."""
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
 
 
 def _print_status(state: dict) -> None:

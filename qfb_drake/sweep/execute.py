@@ -219,7 +219,7 @@ def run_sweep(spec: SweepSpec, store_path, workers: int = 0, scheduler: str | No
         raise ValueError(f"--workers must be >= 0; got {workers}")
     if workers > max_workers():
         raise ValueError(f"--workers {workers} is more than {max_workers()} (4 per core of the "
-                         f"{_cores()} this process may use): each is a process with its own arm and diagrams")
+                         f"{usable_cpus()} this process may use): each is a process with its own arm and diagrams")
     executors, reasons = plan_executors(spec)
     if progress:
         sys.stderr.write("\n".join(describe_plan(spec, executors, reasons)) + "\n")
@@ -238,13 +238,17 @@ def run_sweep(spec: SweepSpec, store_path, workers: int = 0, scheduler: str | No
     return state
 
 
-def _cores() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity mask where the OS has one; os.cpu_count()
+    counts the machine's, which may be many more than a container or a batch job is given)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
 
 
 def max_workers() -> int:
     """The most local worker processes a sweep starts: 4 per usable core."""
-    return 4 * _cores()
+    return 4 * usable_cpus()
 
 
 def _run_here(spec, tasks, store, report) -> None:
