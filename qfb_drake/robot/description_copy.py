@@ -132,9 +132,7 @@ def _visual_meshes(root: ET.Element, parents: dict, files: ModelFiles, kind: str
             continue
         try:
             path = files.resolve(uri, "visual mesh")
-            files.roots.check(path, f"visual mesh {uri}")  # confined, then its size, before reading it
-            meshes.check_size(path)
-            check_mesh(path, files.roots, f"visual mesh {uri}")
+            check_mesh(path, files.roots, f"visual mesh {uri}")  # confined, its size, its references
             drawable = meshes.for_meshcat(path)
         except OutsideRoots:
             raise

@@ -23,6 +23,8 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 from urllib.parse import unquote, urlparse
 
+from qfb_drake.robot.meshes import check_size
+
 _ALLOW = "to allow a folder, give it as a package (--package NAME=FOLDER, config field 'packages')"
 
 
@@ -61,8 +63,12 @@ class Roots:
 
 
 def check_mesh(path: Path, roots: Roots, what: str) -> None:
-    """The mesh file and every file it pulls in (:func:`mesh_dependencies`) inside ``roots``."""
+    """The mesh file and every file it pulls in (:func:`mesh_dependencies`) inside ``roots``;
+    its size within :data:`qfb_drake.robot.meshes.MAX_MESH_BYTES`, checked before its
+    references are read (:class:`~qfb_drake.robot.meshes.MeshConversionError` past it)."""
     roots.check(path, what)
+    if Path(path).is_file():
+        check_size(Path(path))
     for dependency in mesh_dependencies(path):
         roots.check(dependency, f"{what}: file {dependency.name} it references")
 

@@ -183,10 +183,11 @@ def model_path(url: str, package_map, explicit: dict) -> Path:
         packages.populate(package_map, path.parent, explicit)
     if not path.is_file():
         raise ValueError(f"could not load arm model {url!r}: file {path} does not exist")
-    if path.stat().st_size > MAX_MODEL_BYTES:
-        raise ValueError(f"could not load arm model {url!r}: file {path} is "
-                         f"{path.stat().st_size / 2 ** 20:.0f} MiB, more than the {MAX_MODEL_BYTES // 2 ** 20} "
-                         "MiB a model file may be (qfb_drake.robot.loading.MAX_MODEL_BYTES)")
+    size = path.stat().st_size
+    if size > MAX_MODEL_BYTES:
+        raise ValueError(f"could not load arm model {url!r}: file {path} is {size / 2 ** 20:.0f} MiB, "
+                         f"more than the {MAX_MODEL_BYTES // 2 ** 20} MiB a model file may be "
+                         "(qfb_drake.robot.loading.MAX_MODEL_BYTES)")
     if path.name.lower().endswith(".dmd.yaml"):
         raise ValueError(f"could not load arm model {url!r}: model directives (.dmd.yaml) are not "
                          "supported, as the files they pull in cannot be checked before Drake "
