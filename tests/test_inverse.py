@@ -3,14 +3,12 @@ the singularity checks (at a tick and between ticks), and the null-space terms."
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 
 from qfb_drake.core.errors import NonFiniteSignalError, SingularJacobianError
 from qfb_drake.run.health import JacobianTick, singularity_between_ticks
-from qfb_drake.core.inverse import TELEMETRY, InverseSettings, JointRanges, ResolvedInverse, crossed_singularity, damping, joint_centring_gradient, solve_resolved
+from qfb_drake.core.inverse import NONFINITE_JACOBIAN, TELEMETRY, InverseSettings, JointRanges, ResolvedInverse, crossed_singularity, damping, joint_centring_gradient, solve_resolved
 
 EXACT = InverseSettings()
 
@@ -182,7 +180,7 @@ def _compare_with_one_run_inverses(J, settings, rng, exact_ratios=()):
     row space's projector and the failures. Tolerances: the SVD route is the same LAPACK SVD
     (σ's to 1e-14, products of its factors to ~κ ε); the cheap route loses ≲ κ² ε (κ =
     σ_max/σ_min ≤ 100 there). Returns the batch inverse."""
-    from qfb_drake.core.inverse import BatchInverse
+    from qfb_drake.core.batch_inverse import BatchInverse
 
     batch = BatchInverse(J, settings, exact_ratios)
     n = J.shape[2]
@@ -236,7 +234,7 @@ def test_batch_inverse_equals_one_run_inverses_on_both_routes(n, damped):
     FACTOR_GUARD, the damping threshold ε, the exact inverse's tolerance or a health threshold
     in ``exact_ratios``; a zero, non-finite or overflowing J): every run's numbers and failure
     must be those of a ResolvedInverse of that J alone (:func:`_compare_with_one_run_inverses`)."""
-    from qfb_drake.core.inverse import FACTOR_GUARD
+    from qfb_drake.core.batch_inverse import FACTOR_GUARD
 
     rng = np.random.default_rng(10 * n + damped)
     settings = InverseSettings(damped=damped, singular_tolerance=2e-3, damping_threshold=0.05, damping_max=0.05)
@@ -262,38 +260,21 @@ def test_batch_inverse_equals_one_run_inverses_on_both_routes(n, damped):
     assert alone._svd is None
 
 
-def test_sign_of_det_j_is_carried_over_only_where_it_cannot_have_changed():
-    """BatchInverse(previous=…) carries sign det J over where ‖J − J₀‖_F < σ_min(J₀)/2 (Weyl: no
-    singular matrix between them) and computes it elsewhere: every run's sign must be
-    ``np.linalg.det``'s, for steps small and large, through a singular pose (a σ passing
-    through 0 between the two ticks, the wrist flip), from a near-singular J₀ and from a NaN one."""
-    from qfb_drake.core.inverse import BatchInverse
+def test_sign_of_det_j_is_lapacks_on_every_route():
+    """BatchInverse reads sign det J off its LU of J: it must be LAPACK's (``slogdet``'s) for
+    every run, through a singular pose (a σ passing through 0: det changes sign with it), at
+    σ_min/σ_max from 1 down to 1e-12, for an exactly singular J (0) and a NaN one (flagged, 0)."""
+    from qfb_drake.core.batch_inverse import BatchInverse
 
     rng = np.random.default_rng(7)
     U, _ = np.linalg.qr(rng.normal(size=(6, 6)))
     W, _ = np.linalg.qr(rng.normal(size=(6, 6)))
-    before, after = [], []
-    # (0.3, −0.02): a crossing with ‖ΔJ‖_F only 1.07 σ_min(J₀), just past what Weyl allows to carry
-    for s0, s1 in ((0.3, 0.29), (0.3, -0.29), (0.3, -0.02), (0.05, -0.02), (1e-9, -1e-9), (1e-12, 2e-12)):
-        # one σ moving from s0 to s1 (through 0 when the signs differ): det changes sign with it
-        before.append(U @ np.diag([1.0, 0.8, 0.6, 0.5, 0.4, s0]) @ W.T)
-        after.append(U @ np.diag([1.0, 0.8, 0.6, 0.5, 0.4, s1]) @ W.T)
-    for _ in range(40):  # random steps of every size around random J's
-        J0 = with_singular_values(rng, np.geomspace(1.0, 10 ** rng.uniform(-4, 0), 6))
-        before.append(J0)
-        after.append(J0 + 10 ** rng.uniform(-6, 0.5) * rng.normal(size=(6, 6)))
-    before.append(np.full((6, 6), np.nan))
-    after.append(U @ W.T)
-    before, after = np.array(before), np.array(after)
-    settings = InverseSettings(damped=True)  # no run stops: every sign is computed or carried
-    first = BatchInverse(before, settings)
-    second = BatchInverse(after, settings, previous=first)
-    np.testing.assert_array_equal(second.det_sign, np.sign(np.linalg.det(after)))
-    assert second.det_sign[1] == -second.det_sign[0]  # the crossing is seen
-    # and a sign really is carried over where the step is small (not computed every time)
-    drift = np.linalg.norm(after - before, axis=(1, 2))
-    small = drift < 0.5 * first.sigma_min
-    assert small.sum() >= 5
-    assert BatchInverse(after, settings, previous=SimpleNamespace(
-        J=before, sigma_min=first.sigma_min, sigma_ratio=first.sigma_ratio,
-        det_sign=np.where(small, 7.0, first.det_sign))).det_sign[small].tolist() == [7.0] * int(small.sum())
+    J = [U @ np.diag([1.0, 0.8, 0.6, 0.5, 0.4, s]) @ W.T for s in (0.3, -0.3, 1e-9, -1e-9, 1e-12, -1e-12)]
+    J += [with_singular_values(rng, np.geomspace(1.0, 10 ** rng.uniform(-8, 0), 6)) for _ in range(40)]
+    J += [np.diag([1.0, 1.0, 0.0, 1.0, 1.0, 1.0]), np.full((6, 6), np.nan)]
+    J = np.array(J)
+    batch = BatchInverse(J, InverseSettings(damped=True))  # no run stops
+    want = np.linalg.slogdet(np.nan_to_num(J))[0]  # the NaN J: replaced by 0, det 0
+    np.testing.assert_array_equal(batch.det_sign, want)
+    assert batch.det_sign[1] == -batch.det_sign[0] and batch.det_sign[3] == -batch.det_sign[2]
+    assert batch.det_sign[-2] == 0.0 and batch.failures == {len(J) - 1: NONFINITE_JACOBIAN}

@@ -42,7 +42,7 @@ def _steered(inverse: ResolvedInverse, command, q, bounds: JointBounds, goal):
     """``command`` + the null-space steering of :func:`limits.steering_push` toward
     ``goal(depth)``, and its norm; the command itself and 0 for n = 6 (no null space) or with
     no joint in a steering zone. One run (n,) or runs (N, n) (``inverse`` a
-    :class:`~qfb_drake.core.inverse.BatchInverse`)."""
+    :class:`~qfb_drake.core.batch_inverse.BatchInverse`)."""
     n = np.shape(command)[-1]
     none = 0.0 if np.ndim(command) == 1 else np.zeros(np.shape(command)[0])
     if n <= 6:

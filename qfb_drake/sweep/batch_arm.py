@@ -10,7 +10,7 @@ over runs:
   zero-reference description (:class:`qfb_drake.robot.batch_kinematics.BatchKinematics`), the
   measured quaternion by Shepperd's method on components
   (:func:`qfb_drake.core.quaternion.from_rotation_matrix_components`);
-* J⁺ of the stack of J's (:class:`qfb_drake.core.inverse.BatchInverse`: exact or damped; the
+* J⁺ of the stack of J's (:class:`qfb_drake.core.batch_inverse.BatchInverse`: exact or damped; the
   eigenvalues of J Jᵀ and an LU of J for a well-conditioned undamped run, the SVD for the
   others), the law by :func:`qfb_drake.core.laws.rate_command` /
   :func:`~qfb_drake.core.laws.acceleration_command` themselves, null-space terms included;
@@ -39,7 +39,8 @@ from pydrake.multibody.plant import MultibodyPlant
 from qfb_drake.core import laws
 from qfb_drake.core import limits as joint_limits
 from qfb_drake.core.choices import Law
-from qfb_drake.core.inverse import BatchInverse, crossed_singularity, crossing_message
+from qfb_drake.core.batch_inverse import BatchInverse
+from qfb_drake.core.inverse import crossed_singularity, crossing_message
 from qfb_drake.core.quaternion import from_rotation_matrix_components
 from qfb_drake.robot.arms import resolve_arm
 from qfb_drake.robot.batch_kinematics import BatchKinematics
@@ -131,7 +132,6 @@ class ArmRuns:
             except ValueError as e:
                 self.refused[j] = f"{type(e).__name__}: {e}"
         self._sample = self.telemetry = self.det_sign = self.limit_telemetry = None
-        self._inverse = None  # the last tick's, for its sign det J (BatchInverse's ``previous``)
 
     def desired(self, t: float):
         """``(p_d, ṗ_d, p̈_d)`` of every run at ``t`` (3-tuples of components)."""
@@ -147,7 +147,7 @@ class ArmRuns:
         """The joint command (N, n), the acceleration law's scalar K0 (None for eq. 20), the failures (run → message) and
         the tick's inverse, as the fused law computes them."""
         s = self._sample
-        self._inverse = inverse = BatchInverse(s.J, self.settings, self.exact_ratios, previous=self._inverse)
+        inverse = BatchInverse(s.J, self.settings, self.exact_ratios)
         failures = inverse.failures
         if self.check_crossing:
             for j in np.flatnonzero(crossed_singularity(det_before, inverse.det_sign) & alive):
