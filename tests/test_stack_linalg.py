@@ -89,7 +89,8 @@ def test_lu_solves_and_signs_det_as_lapack():
 
 
 def test_cholesky_and_triangular_solves_as_numpy():
-    """L with M = L Lᵀ as ``np.linalg.cholesky``, and L⁻¹ B, L⁻ᵀ B as ``np.linalg.solve``
+    """L with M = L Lᵀ as ``np.linalg.cholesky``, J⁺ b from it as ``np.linalg.pinv``, and
+    L⁻¹ B, L⁻ᵀ B as ``np.linalg.solve``
     (forward and back substitution are backward stable: within 20 κ(L) ε ‖X‖, κ(L) = √κ(M)); a matrix that is
     not positive definite gets NaN."""
     rng = np.random.default_rng(5)
@@ -105,3 +106,8 @@ def test_cholesky_and_triangular_solves_as_numpy():
                       (sl.upper_solve(L, B), np.linalg.solve(L.transpose(0, 2, 1), B))):
         np.testing.assert_array_less(np.abs(got - want).max(axis=(1, 2)), 20 * k_L * EPS * np.abs(want).max(axis=(1, 2)))
     assert np.isnan(sl.cholesky_factor(-np.eye(6)[None])).any()
+    # J⁺ b = Jᵀ (L Lᵀ)⁻¹ b: the Moore–Penrose solution (pinv's SVD), within 50 κ(M) ε ‖x‖
+    b = rng.normal(size=(100, 6))
+    x = sl.gram_solve(J, L, b)
+    want = (np.linalg.pinv(J) @ b[:, :, None])[:, :, 0]
+    np.testing.assert_array_less(np.abs(x - want).max(axis=1), 50 * kappa * EPS * np.abs(want).max(axis=1))

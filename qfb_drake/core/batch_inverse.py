@@ -13,7 +13,8 @@ import numpy as np
 
 from qfb_drake.core.inverse import (NONFINITE_JACOBIAN, InverseSettings, damping, inverse_weights,
                                     nonfinite_command_message, row_norms, singular_message, stack_matvec)
-from qfb_drake.core.stack_linalg import cholesky_factor, gram_extremes, lower_solve, lu_factor, lu_solve, upper_solve
+from qfb_drake.core.stack_linalg import (cholesky_factor, gram_extremes, gram_solve, lower_solve, lu_factor, lu_solve,
+                                        upper_solve)
 
 #: σ_min/σ_max below which :class:`BatchInverse` takes the SVD route (its docstring).
 FACTOR_GUARD = 1e-2
@@ -109,6 +110,15 @@ class BatchInverse:
             self._cholesky = cholesky_factor(M)
         return self._cholesky
 
+    def _apply(self, b: np.ndarray) -> np.ndarray:
+        """``J⁺ b`` (N, n) of the cheap route for vectors b (N, 6), J⁺ not formed: ``J x = b`` by
+        the LU of J (n = 6), ``Jᵀ M⁻¹ b`` by the Cholesky factor of M (n > 6). The SVD's runs
+        get numbers to be overwritten."""
+        b = np.ascontiguousarray(b, dtype=float)
+        if self._lu is not None:
+            return lu_solve(self._lu[0], self._lu[1], b)
+        return gram_solve(self.J, self._gram_factor(), b)
+
     @property
     def J_plus(self) -> np.ndarray:
         """(N, n, 6): each run's J⁺ (``J⁻¹``, ``Jᵀ M⁻¹`` or the SVD's ``Σ wᵢ vᵢ uᵢᵀ``), formed
@@ -144,14 +154,12 @@ class BatchInverse:
         """``ResolvedInverse.telemetry`` of every run for its joint rates ``rates`` (N, n):
         six (N,) arrays in the order of :data:`~qfb_drake.core.inverse.TELEMETRY`. ``‖Wᵀ θ̇‖``
         is ``‖θ̇‖`` on the cheap route for n = 6 (W is orthogonal), ``‖J⁺ J θ̇‖`` with the
-        undamped J⁺ for n > 6, and ``‖Vᵀ θ̇‖`` (a zero σ's direction left out) from the SVD's
-        factors."""
+        undamped J⁺ for n > 6 (the SVD's runs: overwritten), and ``‖Vᵀ θ̇‖`` (a zero σ's
+        direction left out) from the SVD's factors."""
         rates = np.asarray(rates, dtype=float)
-        twist = row_norms(stack_matvec(self.J, rates))
-        if self.J.shape[2] == 6:
-            row = row_norms(rates)
-        else:
-            row = row_norms(stack_matvec(self.J_plus, stack_matvec(self.J, rates)))
+        moved = stack_matvec(self.J, rates)
+        twist = row_norms(moved)
+        row = row_norms(rates) if self.J.shape[2] == 6 else row_norms(self._apply(moved))
         if self._svd is not None:
             runs, svd = self._svd_runs, self._svd
             along = stack_matvec(svd.Vt, rates[runs])
@@ -160,10 +168,11 @@ class BatchInverse:
 
     def solve(self, V: np.ndarray) -> np.ndarray:
         """``J⁺ V`` (N, n) for twists ``V`` (6, N); a run with a non-finite result is flagged
-        in :attr:`failures`. For n = 6 on the cheap route, from the LU of J (``J x = V``)."""
+        in :attr:`failures`. On the cheap route from the factors (:meth:`_apply`), unless J⁺
+        has been formed."""
         V = np.asarray(V, dtype=float)
-        if self._lu is not None and self._J_plus is None:
-            x = lu_solve(self._lu[0], self._lu[1], np.ascontiguousarray(V.T))
+        if self._J_plus is None:
+            x = self._apply(V.T)
             if self._svd is not None:
                 x[self._svd_runs] = stack_matvec(self._svd.J_plus, V.T[self._svd_runs])
         else:
@@ -179,7 +188,8 @@ class BatchInverse:
         """``N z = z − J⁺J z`` for joint vectors ``z`` (N, n) with the undamped J⁺
         (``ResolvedInverse.project``): ``Jᵀ M⁻¹ J z`` on the cheap route, ``V_r V_rᵀ z`` from the
         SVD's factors."""
-        out = z - stack_matvec(self.J_plus, stack_matvec(self.J, z))
+        moved = stack_matvec(self.J, z)
+        out = z - (self._apply(moved) if self._J_plus is None else stack_matvec(self.J_plus, moved))
         if self._svd is not None:
             runs, Vr = self._svd_runs, self._svd.Vt
             zr = z[runs]

@@ -13,8 +13,9 @@ factorisations with loops compiled by numba, for the cheap route of
 * :func:`lu_factor` / :func:`lu_solve`: Gaussian elimination with partial pivoting (LAPACK's
   ``dgetf2`` pivoting: the largest magnitude in the column, the first of equals), its
   ``sign det J`` read off the pivots and the row swaps;
-* :func:`cholesky_factor`, :func:`lower_solve`, :func:`upper_solve`: ``M = L Lᵀ`` and the two
-  triangular solves, for J⁺ = Jᵀ M⁻¹ and the row space L⁻¹ J of a 6 × n J (n > 6).
+* :func:`cholesky_factor`, :func:`gram_solve`, :func:`lower_solve`, :func:`upper_solve`:
+  ``M = L Lᵀ``, J⁺ b = Jᵀ M⁻¹ b of a 6 × n J (n > 6) from it, and the two triangular solves
+  for J⁺ itself and the row space L⁻¹ J.
 
 All are backward stable as LAPACK's are; tests/test_stack_linalg.py checks them against numpy.
 Each matrix is done in a fixed order of its own operations (the Jacobi sweeps run the runs side
@@ -260,3 +261,29 @@ def upper_solve(L, B):
                     s -= L[r, j, i] * X[r, j, c]
                 X[r, i, c] = s / L[r, i, i]
     return X
+
+
+@_compiled
+def gram_solve(J, L, b):
+    """``Jᵀ (L Lᵀ)⁻¹ b`` for every run — J⁺ b for J (N, k, n) with ``J Jᵀ = L Lᵀ`` — from the
+    Cholesky factor L (N, k, k) and b (N, k): (N, n), by two triangular solves and Jᵀ."""
+    N, k, n = J.shape
+    x = np.empty((N, n))
+    y = np.empty(k)
+    for r in range(N):
+        for i in range(k):  # L y = b
+            total = b[r, i]
+            for j in range(i):
+                total -= L[r, i, j] * y[j]
+            y[i] = total / L[r, i, i]
+        for i in range(k - 1, -1, -1):  # Lᵀ y ← y
+            total = y[i]
+            for j in range(i + 1, k):
+                total -= L[r, j, i] * y[j]
+            y[i] = total / L[r, i, i]
+        for c in range(n):
+            total = 0.0
+            for i in range(k):
+                total += J[r, i, c] * y[i]
+            x[r, c] = total
+    return x

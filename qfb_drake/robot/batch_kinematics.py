@@ -1,15 +1,13 @@
-r"""The hand pose, J, V = J v and J̇v of N states of one arm from one vectorised evaluation.
+r"""The hand pose, J, V = J v and J̇v of N states of one arm from one batched evaluation.
 
 The zero-reference-position description (:mod:`qfb_drake.robot.zero_reference`; Gupta 1986,
 the seed's second paper) is a product of exponentials: with every joint's axis ``u_i`` and a
 point ``r_i`` on it at q = 0, link k's pose is ``T_1(q_1) ⋯ T_k(q_k)``, T_i the rotation by
-q_i about the line (u_i, r_i). That walk is the same for every state, so it is written once on
-*components*, each component a numpy array over the N states (as :mod:`qfb_drake.core.formulas`
-does): a 3 × 3 rotation is 9 arrays, a vector 3. Every entry of ``Rot(u, θ)`` is
-``α + β cos θ + γ sin θ`` with constants α = u_i u_j, β = δ_ij − u_i u_j, γ = −ε_ijk u_k
-fixed by the axis, and terms with a zero constant are never formed: a joint about a coordinate
-axis costs a quarter of a general one. The walk is written out once per arm as straight-line
-Python (no per-tick bookkeeping of which terms vanish). Then, as in :func:`qfb_drake.robot.zero_reference.evaluate`:
+q_i about the line (u_i, r_i). That walk is the same for every state, so it is done for the
+N states at once, in one loop over the runs compiled by numba (cached beside this file): every
+entry of ``Rot(u, θ)`` is ``α + β cos θ + γ sin θ`` with constants α = u_i u_j,
+β = δ_ij − u_i u_j, γ = −ε_ijk u_k fixed by the axis (cos and sin of all N × n angles by numpy
+first). Then, as in :func:`qfb_drake.robot.zero_reference.evaluate`:
 
 * current axes ``u'_i = R_1⋯R_{i−1} u_i``, points ``r'_{i+1} = r'_i + R_1⋯R_i (r_{i+1} − r_i)``;
 * ``R_WE = R_1⋯R_n [n, a × n, a]``, ``p_WE = r'_n + R_1⋯R_n (p − r_n)``;
@@ -27,57 +25,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from qfb_drake.core.inverse import stack_matvec
-from qfb_drake.robot.zero_reference import ZeroReferenceDescription, chain_bias, cross, from_plant
+from qfb_drake.robot.zero_reference import ZeroReferenceDescription, chain_bias, from_plant
 
-class _Program:
-    """Straight-line Python for one arm's product of exponentials, written once (a compiled
-    function per arm): each value is a float constant or the name of a temporary, and a
-    product with the constant 0 or 1, or a sum with 0, emits nothing."""
-
-    def __init__(self):
-        self.lines: list[str] = []
-
-    def _emit(self, expression: str) -> str:
-        name = f"t{len(self.lines)}"
-        self.lines.append(f"    {name} = {expression}")
-        return name
-
-    def mul(self, a, b):
-        if isinstance(a, float) and isinstance(b, float):
-            return a * b
-        if isinstance(b, float):
-            a, b = b, a
-        if isinstance(a, float):
-            if a == 0.0:
-                return 0.0
-            return b if a == 1.0 else self._emit(f"{a!r} * {b}")
-        return self._emit(f"{a} * {b}")
-
-    def add(self, *terms):
-        constant = sum(t for t in terms if isinstance(t, float))
-        names = [t for t in terms if not isinstance(t, float)]
-        if not names:
-            return constant
-        if constant == 0.0 and len(names) == 1:
-            return names[0]
-        return self._emit(" + ".join(names + ([repr(constant)] if constant != 0.0 else [])))
-
-    def matmul(self, A, B):
-        """3 × 3 product of 9-tuples of values."""
-        return tuple(self.add(*(self.mul(A[3 * i + j], B[3 * j + k]) for j in range(3)))
-                     for i in range(3) for k in range(3))
-
-    def matvec(self, A, v):
-        return tuple(self.add(*(self.mul(A[3 * i + j], v[j]) for j in range(3))) for i in range(3))
-
-    def assign(self, target: str, value) -> None:
-        self.lines.append(f"    {target} = {value!r}" if isinstance(value, float) else f"    {target} = {value}")
-
-
-def _rodrigues_constants(u) -> tuple:
-    """``(α, β, γ)`` of each entry of Rot(u, θ) = α + β cos θ + γ sin θ (row-major)."""
+def _rodrigues_constants(u) -> np.ndarray:
+    """``(α, β, γ)`` of each entry of Rot(u, θ) = α + β cos θ + γ sin θ (row-major): (9, 3)."""
     x = [float(c) for c in u]
     eps = np.zeros((3, 3, 3))
     eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1.0
@@ -87,32 +41,50 @@ def _rodrigues_constants(u) -> tuple:
         for j in range(3):
             alpha = x[i] * x[j]
             out.append((alpha, (1.0 if i == j else 0.0) - alpha, -float(eps[i, j] @ x)))
-    return tuple(out)
+    return np.array(out)
 
 
-def _chain_function(description: ZeroReferenceDescription):
-    """``chain(c, s, U, P) -> (R_WE, p_WE)``: the walk of the module docstring for one arm,
-    written out (``c``, ``s``: cos and sin of q, (n, N); fills the axes U and points P)."""
-    program = _Program()
-    const = lambda v: tuple(float(x) for x in v)  # noqa: E731
-    R, point = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0), const(description.points[0])
-    steps = np.diff(np.vstack((description.points, description.hand_point)), axis=0)
-    for i, u in enumerate(description.axes):
-        for a, x in enumerate(program.matvec(R, const(u))):
-            program.assign(f"U[{a}, {i}]", x)
+@njit(cache=True, nogil=True, error_model="numpy")
+def _walk(c, s, rodrigues, axes, first_point, steps, R_WE0, U, P, R_WE, p_WE, J):  # pragma: no cover (compiled)
+    """The walk of the module docstring for every run r (c, s: cos and sin of q, (n, N);
+    ``rodrigues`` (n, 9, 3) each joint's :func:`_rodrigues_constants`; ``steps`` (n, 3) the
+    steps r_{i+1} − r_i, the last to the hand point): fills the axes U and points P (3, n, N),
+    R_WE (9, N) row-major, p_WE (3, N) and J (N, 6, n). Joint by joint, the runs innermost (the
+    loops over runs vectorise), R_1⋯R_i in R (9, N) and r'_{i+1} in p_WE as it goes."""
+    n, N = c.shape
+    R = np.zeros((9, N))
+    for r in range(N):
+        R[0, r] = R[4, r] = R[8, r] = 1.0
         for a in range(3):
-            program.assign(f"P[{a}, {i}]", point[a])
-        rotation = tuple(program.add(alpha, program.mul(beta, f"c[{i}]"), program.mul(gamma, f"s[{i}]"))
-                         for alpha, beta, gamma in _rodrigues_constants(u))
-        R = program.matmul(R, rotation)
-        point = tuple(program.add(p, d) for p, d in zip(point, program.matvec(R, const(steps[i]))))
-    R_WE = program.matmul(R, const(description.R_WE0.ravel()))
-    show = lambda v: repr(v) if isinstance(v, float) else v  # noqa: E731
-    source = "\n".join(["def chain(c, s, U, P):", *program.lines,
-                         f"    return ({', '.join(map(show, R_WE))}), ({', '.join(map(show, point))})"])
-    namespace: dict = {}
-    exec(compile(source, f"<chain of {description.name or 'arm'}>", "exec"), namespace)  # our own text
-    return namespace["chain"], len(program.lines)
+            p_WE[a, r] = first_point[a]
+    rot = np.empty(9)
+    for i in range(n):
+        ux, uy, uz = axes[i, 0], axes[i, 1], axes[i, 2]
+        sx, sy, sz = steps[i, 0], steps[i, 1], steps[i, 2]
+        k = rodrigues[i]
+        for r in range(N):
+            for a in range(3):
+                U[a, i, r] = R[3 * a, r] * ux + R[3 * a + 1, r] * uy + R[3 * a + 2, r] * uz
+                P[a, i, r] = p_WE[a, r]
+            for e in range(9):
+                rot[e] = k[e, 0] + k[e, 1] * c[i, r] + k[e, 2] * s[i, r]
+            for a in range(3):
+                x, y, z = R[3 * a, r], R[3 * a + 1, r], R[3 * a + 2, r]
+                for b in range(3):
+                    R[3 * a + b, r] = x * rot[b] + y * rot[3 + b] + z * rot[6 + b]
+                p_WE[a, r] += R[3 * a, r] * sx + R[3 * a + 1, r] * sy + R[3 * a + 2, r] * sz
+    for r in range(N):
+        for a in range(3):
+            for b in range(3):
+                R_WE[3 * a + b, r] = R[3 * a, r] * R_WE0[0, b] + R[3 * a + 1, r] * R_WE0[1, b] + R[3 * a + 2, r] * R_WE0[2, b]
+    for i in range(n):  # J column i: [u'_i; u'_i × (p − r'_i)]
+        for r in range(N):
+            ux, uy, uz = U[0, i, r], U[1, i, r], U[2, i, r]
+            dx, dy, dz = p_WE[0, r] - P[0, i, r], p_WE[1, r] - P[1, i, r], p_WE[2, r] - P[2, i, r]
+            J[r, 0, i], J[r, 1, i], J[r, 2, i] = ux, uy, uz
+            J[r, 3, i] = uy * dz - uz * dy
+            J[r, 4, i] = uz * dx - ux * dz
+            J[r, 5, i] = ux * dy - uy * dx
 
 
 @dataclass
@@ -133,20 +105,21 @@ class BatchKinematics:
     def __init__(self, description: ZeroReferenceDescription):
         self.description = description
         self.num_joints = description.num_joints
-        self._chain, self.operations = _chain_function(description)
+        # the walk's constants, as writable C arrays (one compiled signature for every arm)
+        self._rodrigues = np.array([_rodrigues_constants(u) for u in description.axes])
+        self._axes = np.array(description.axes, dtype=float)
+        self._first_point = np.array(description.points[0], dtype=float)
+        self._steps = np.diff(np.vstack((description.points, description.hand_point)), axis=0)
+        self._R_WE0 = np.array(description.R_WE0, dtype=float)
 
     def evaluate(self, q: np.ndarray, v: np.ndarray | None = None) -> BatchSample:
         """The samples at joint positions ``q`` (N, n) (and velocities ``v`` (N, n))."""
         N, n = q.shape
-        U, P = np.empty((3, n, N)), np.empty((3, n, N))
-        R, point = self._chain(np.cos(q.T), np.sin(q.T), U, P)
-        full = lambda x: np.broadcast_to(x, (N,)) if isinstance(x, float) else x  # noqa: E731
-        R_WE = tuple(full(x) for x in R)
-        p = np.array([full(x) for x in point])  # (3, N)
-        arm = p[:, None, :] - P  # p − r'_i, (3, n, N)
-        J = np.empty((N, 6, n))
-        J[:, :3, :] = U.transpose(2, 0, 1)
-        J[:, 3:, :] = cross(U, arm).transpose(2, 0, 1)
+        q = np.ascontiguousarray(np.asarray(q, dtype=float).T)  # (n, N)
+        U, P, R, p, J = np.empty((3, n, N)), np.empty((3, n, N)), np.empty((9, N)), np.empty((3, N)), np.empty((N, 6, n))
+        _walk(np.cos(q), np.sin(q), self._rodrigues, self._axes, self._first_point, self._steps, self._R_WE0,
+              U, P, R, p, J)
+        R_WE = tuple(R)
         sample = BatchSample(R_WE, tuple(p), J)
         if v is not None:
             vt = np.ascontiguousarray(v.T)  # (n, N)
