@@ -662,16 +662,17 @@ def test_frame_slip_unmapped_dq_D_increases_V():
     assert qm.error_rate(deta, dq_W, slip, w_D)[0] < 0.0
 
 
-def test_shepperd_on_components_is_the_float_function_bit_for_bit_on_every_pivot():
-    """The batch stepper's Shepperd (:func:`qm.from_rotation_matrix_components`, arrays over
+def test_batch_shepperd_is_the_float_function_bit_for_bit_on_every_pivot():
+    """The batch stepper's Shepperd (:func:`quaternions_of`: :func:`qm.shepperd` compiled over
     runs) must give each run exactly the float function's quaternion — every branch: near the
     identity (trace pivot), half-turns about each axis (the diagonal pivots), the ties — and so
     Drake's rotation to rounding."""
+    from qfb_drake.robot.batch_kinematics import quaternions_of
+
     rng = np.random.default_rng(11)
     Rs = [drake_aa_R(a, ax) for a in BRANCH_ANGLES for ax in AXES.values()]
     Rs += [drake_R(random_unit_quaternion(rng)) for _ in range(200)]
-    components = [np.array([R[i, j] for R in Rs]) for i in range(3) for j in range(3)]
-    batch = np.stack(qm.from_rotation_matrix_components(components), axis=1)
+    batch = quaternions_of(np.array([R.ravel() for R in Rs]).T).T
     pivots = set()
     for R, q in zip(Rs, batch, strict=True):
         floats = qm.from_rotation_matrix_floats(R.tolist())

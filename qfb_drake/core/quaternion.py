@@ -297,14 +297,26 @@ def error_rate_floats(deta: float, dq_W, w_WE_W, w_WD_W) -> tuple[float, tuple[f
 
 def from_rotation_matrix_floats(rows) -> tuple[float, float, float, float]:
     """:func:`from_rotation_matrix` on floats: ``rows`` are R's three rows (extra columns, such
-    as the translation of ``RigidTransform.GetAsMatrix34().tolist()``, are ignored).
-
-    The same pivots and operations, so exact values (w = 0 at an exact half-turn) stay exact.
-    """
+    as the translation of ``RigidTransform.GetAsMatrix34().tolist()``, are ignored)."""
     (r00, r01, r02, *_), (r10, r11, r12, *_), (r20, r21, r22, *_) = rows
+    return shepperd(r00, r01, r02, r10, r11, r12, r20, r21, r22)
+
+
+def shepperd(r00, r01, r02, r10, r11, r12, r20, r21, r22) -> tuple[float, float, float, float]:
+    """Shepperd's method on the nine entries of R (row-major): the first largest pivot of
+    (trace, r00, r11, r22), as ``np.argmax``, then its case; w ≥ 0, unit norm. The same pivots
+    and operations at every call, so exact values (w = 0 at an exact half-turn) stay exact. Plain
+    float arithmetic: the batch stepper runs this function itself compiled over its runs
+    (:func:`qfb_drake.sweep.batch_arm.quaternions_of`), so each run's quaternion is the one a
+    single run computes, bit for bit."""
     trace = r00 + r11 + r22
-    pivots = (trace, r00, r11, r22)
-    k = pivots.index(max(pivots))  # the first largest, as np.argmax
+    k, best = 0, trace
+    if r00 > best:
+        k, best = 1, r00
+    if r11 > best:
+        k, best = 2, r11
+    if r22 > best:
+        k = 3
     if k == 0:
         s = 2.0 * math.sqrt(1.0 + trace)
         w, x, y, z = 0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
@@ -320,26 +332,4 @@ def from_rotation_matrix_floats(rows) -> tuple[float, float, float, float]:
     if w < 0.0:
         w, x, y, z = -w, -x, -y, -z
     n = math.sqrt(w * w + x * x + y * y + z * z)
-    return w / n, x / n, y / n, z / n
-
-
-def from_rotation_matrix_components(R) -> tuple:
-    """:func:`from_rotation_matrix_floats` on components: ``R`` the 9 entries of R (row-major),
-    each an array over runs (the batch stepper, :mod:`qfb_drake.sweep.stepper`). The four
-    pivots are formed for every run and each run keeps its first largest one's, with the same
-    operations as on floats, so each run's quaternion is the float function's, bit for bit."""
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
-    trace = r00 + r11 + r22
-    k = np.argmax(np.stack((trace, r00, r11, r22)), axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = 2.0 * np.sqrt(np.choose(k, (1.0 + trace, 1.0 + r00 - r11 - r22, 1.0 - r00 + r11 - r22,
-                                        1.0 - r00 - r11 + r22)))
-        quarter = 0.25 * s
-        w = np.choose(k, (quarter, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s))
-        x = np.choose(k, ((r21 - r12) / s, quarter, (r01 + r10) / s, (r02 + r20) / s))
-        y = np.choose(k, ((r02 - r20) / s, (r01 + r10) / s, quarter, (r12 + r21) / s))
-        z = np.choose(k, ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, quarter))
-    sign = np.where(w < 0.0, -1.0, 1.0)
-    w, x, y, z = sign * w, sign * x, sign * y, sign * z
-    n = np.sqrt(w * w + x * x + y * y + z * z)
     return w / n, x / n, y / n, z / n

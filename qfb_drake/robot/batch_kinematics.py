@@ -28,6 +28,7 @@ import numpy as np
 from numba import njit
 
 from qfb_drake.core.inverse import stack_matvec
+from qfb_drake.core.quaternion import shepperd
 from qfb_drake.robot.zero_reference import ZeroReferenceDescription, chain_bias, from_plant
 
 def _rodrigues_constants(u) -> np.ndarray:
@@ -87,12 +88,29 @@ def _walk(c, s, rodrigues, axes, first_point, steps, R_WE0, U, P, R_WE, p_WE, J)
             J[r, 5, i] = ux * dy - uy * dx
 
 
+_shepperd = njit(cache=True, nogil=True, error_model="numpy")(shepperd)  # the float function, compiled
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def quaternions_of(R):  # pragma: no cover (compiled)
+    """q_WE (4, N) of the rotations R (9, N) row-major: :func:`qfb_drake.core.quaternion.shepperd`
+    itself on each run (w ≥ 0), so each is one run's quaternion bit for bit."""
+    N = R.shape[1]
+    q = np.empty((4, N))
+    for r in range(N):
+        q[0, r], q[1, r], q[2, r], q[3, r] = _shepperd(R[0, r], R[1, r], R[2, r], R[3, r], R[4, r], R[5, r],
+                                                       R[6, r], R[7, r], R[8, r])
+    return q
+
+
 @dataclass
 class BatchSample:
-    """N kinematics samples: ``R_WE`` (9 components), ``p_WE_W`` (3), ``J`` (N, 6, n),
-    ``V_WE_W`` and ``AsBias_WE_W`` ((6, N), with velocities); each component an (N,) array."""
+    """N kinematics samples: ``R_WE`` (9 components), its quaternion ``q_WE`` (4, Shepperd's,
+    w ≥ 0), ``p_WE_W`` (3), ``J`` (N, 6, n), ``V_WE_W`` and ``AsBias_WE_W`` ((6, N), with
+    velocities); each component an (N,) array."""
 
     R_WE: tuple
+    q_WE: tuple
     p_WE_W: tuple
     J: np.ndarray
     V_WE_W: np.ndarray | None = None
@@ -119,8 +137,7 @@ class BatchKinematics:
         U, P, R, p, J = np.empty((3, n, N)), np.empty((3, n, N)), np.empty((9, N)), np.empty((3, N)), np.empty((N, 6, n))
         _walk(np.cos(q), np.sin(q), self._rodrigues, self._axes, self._first_point, self._steps, self._R_WE0,
               U, P, R, p, J)
-        R_WE = tuple(R)
-        sample = BatchSample(R_WE, tuple(p), J)
+        sample = BatchSample(tuple(R), tuple(quaternions_of(R)), tuple(p), J)
         if v is not None:
             vt = np.ascontiguousarray(v.T)  # (n, N)
             sample.V_WE_W = stack_matvec(J, v).T

@@ -8,8 +8,8 @@ over runs:
   placed at each run's hand pose (:func:`qfb_drake.task.placement.place_task`);
 * the hand pose, J and J̇v of all runs from one vectorised evaluation of the arm's
   zero-reference description (:class:`qfb_drake.robot.batch_kinematics.BatchKinematics`), the
-  measured quaternion by Shepperd's method on components
-  (:func:`qfb_drake.core.quaternion.from_rotation_matrix_components`);
+  measured quaternion by Shepperd's method (:func:`qfb_drake.core.quaternion.shepperd`, compiled
+  over the runs);
 * J⁺ of the stack of J's (:class:`qfb_drake.core.batch_inverse.BatchInverse`: exact or damped; the
   eigenvalues of J Jᵀ and an LU of J for a well-conditioned undamped run, the SVD for the
   others), the law by :func:`qfb_drake.core.laws.rate_command` /
@@ -41,7 +41,6 @@ from qfb_drake.core import limits as joint_limits
 from qfb_drake.core.choices import Law
 from qfb_drake.core.batch_inverse import BatchInverse
 from qfb_drake.core.inverse import crossed_singularity, crossing_message
-from qfb_drake.core.quaternion import from_rotation_matrix_components
 from qfb_drake.robot.arms import resolve_arm
 from qfb_drake.robot.batch_kinematics import BatchKinematics
 from qfb_drake.robot.loading import LoadOptions
@@ -141,7 +140,7 @@ class ArmRuns:
         """``(q_WE, p_WE, failures)`` of every run: one kinematics evaluation (kept for
         :meth:`law`), Shepperd's quaternion (w ≥ 0), none failing here."""
         self._sample = s = self.kinematics.evaluate(self.q, self.v if self.acceleration else None)
-        return from_rotation_matrix_components(s.R_WE), s.p_WE_W, {}
+        return s.q_WE, s.p_WE_W, {}
 
     def law(self, t, V_d, A_d, e0, e_p, deta, det_before, alive):
         """The joint command (N, n), the acceleration law's scalar K0 (None for eq. 20), the failures (run → message) and
