@@ -111,3 +111,19 @@ def test_cholesky_and_triangular_solves_as_numpy():
     x = sl.gram_solve(J, L, b)
     want = (np.linalg.pinv(J) @ b[:, :, None])[:, :, 0]
     np.testing.assert_array_less(np.abs(x - want).max(axis=1), 50 * kappa * EPS * np.abs(want).max(axis=1))
+
+
+def test_stack_matvec_and_row_norms_as_numpy_and_independent_of_the_stack():
+    """A[r] x[r] and ‖x[r]‖ within k ε of numpy's (matmul, norm), on C-ordered and transposed
+    (strided) inputs; each run's numbers the same bit for bit when it is alone."""
+    rng = np.random.default_rng(6)
+    A, x = rng.normal(size=(50, 6, 7)), rng.normal(size=(50, 7))
+    for a in (A, A.transpose(0, 2, 1)[:, :, :6].copy().transpose(0, 2, 1), np.swapaxes(A.transpose(0, 2, 1), 1, 2)):
+        got = sl.stack_matvec(a, x[:, :a.shape[2]])
+        want = (a @ x[:, :a.shape[2], None])[:, :, 0]
+        bound = 8 * EPS * (np.abs(a) @ np.abs(x[:, :a.shape[2], None]))[:, :, 0]
+        assert (np.abs(got - want) <= bound).all()
+        assert sl.stack_matvec(a[7:8], x[7:8, :a.shape[2]]).tolist() == got[7:8].tolist()
+    norms = sl.row_norms(x)
+    np.testing.assert_allclose(norms, np.linalg.norm(x, axis=1), rtol=8 * EPS, atol=0)
+    assert sl.row_norms(x[3:4]).tolist() == norms[3:4].tolist()

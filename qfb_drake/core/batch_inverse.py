@@ -12,9 +12,9 @@ from types import SimpleNamespace
 import numpy as np
 
 from qfb_drake.core.inverse import (NONFINITE_JACOBIAN, InverseSettings, damping, inverse_weights,
-                                    nonfinite_command_message, row_norms, singular_message, stack_matvec)
+                                    nonfinite_command_message, singular_message)
 from qfb_drake.core.stack_linalg import (cholesky_factor, gram_extremes, gram_solve, lower_solve, lu_factor, lu_solve,
-                                        upper_solve)
+                                        row_norms, stack_matvec, upper_solve)
 
 #: σ_min/σ_max below which :class:`BatchInverse` takes the SVD route (its docstring).
 FACTOR_GUARD = 1e-2

@@ -192,24 +192,6 @@ class ResolvedInverse:
         return z - self.row_space.T.dot(self.row_space.dot(z))
 
 
-def stack_matvec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """``A[r] @ x[r]`` for every run r: A (N, m, k), x (N, k) → (N, m), summed over k in order
-    0, 1, … element by element, so each run's numbers do not depend on the other runs of the
-    stack nor on N (a reduction of einsum or matmul may group the terms differently)."""
-    out = A[:, :, 0] * x[:, 0:1]
-    for j in range(1, A.shape[2]):
-        out = out + A[:, :, j] * x[:, j:j + 1]
-    return out
-
-
-def row_norms(x: np.ndarray) -> np.ndarray:
-    """‖x[r]‖ of every row of x (N, k), summed in order (as :func:`stack_matvec`)."""
-    total = x[:, 0] * x[:, 0]
-    for j in range(1, x.shape[1]):
-        total = total + x[:, j] * x[:, j]
-    return np.sqrt(total)
-
-
 def solve_resolved(J: np.ndarray, V, settings: InverseSettings) -> np.ndarray:
     """``J⁺ V`` for one right-hand side (:class:`ResolvedInverse`)."""
     return ResolvedInverse(np.asarray(J, dtype=float), settings).solve(np.asarray(V, dtype=float))

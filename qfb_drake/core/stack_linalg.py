@@ -15,7 +15,8 @@ factorisations with loops compiled by numba, for the cheap route of
   ``sign det J`` read off the pivots and the row swaps;
 * :func:`cholesky_factor`, :func:`gram_solve`, :func:`lower_solve`, :func:`upper_solve`:
   ``M = L Lᵀ``, J⁺ b = Jᵀ M⁻¹ b of a 6 × n J (n > 6) from it, and the two triangular solves
-  for J⁺ itself and the row space L⁻¹ J.
+  for J⁺ itself and the row space L⁻¹ J;
+* :func:`stack_matvec`, :func:`row_norms`: ``A[r] x[r]`` and ‖x[r]‖ of every run.
 
 All are backward stable as LAPACK's are; tests/test_stack_linalg.py checks them against numpy.
 Each matrix is done in a fixed order of its own operations (the Jacobi sweeps run the runs side
@@ -287,3 +288,32 @@ def gram_solve(J, L, b):
                 total += J[r, i, c] * y[i]
             x[r, c] = total
     return x
+
+
+@_compiled
+def stack_matvec(A, x):
+    """``A[r] @ x[r]`` for every run r: A (N, m, k), x (N, k) → (N, m), summed over k in order
+    0, 1, …, so each run's numbers do not depend on the other runs of the stack nor on N (a
+    reduction of einsum or matmul may group the terms differently)."""
+    N, m, k = A.shape
+    out = np.empty((N, m))
+    for r in range(N):
+        for i in range(m):
+            total = A[r, i, 0] * x[r, 0]
+            for j in range(1, k):
+                total += A[r, i, j] * x[r, j]
+            out[r, i] = total
+    return out
+
+
+@_compiled
+def row_norms(x):
+    """‖x[r]‖ of every row of x (N, k), summed in order (as :func:`stack_matvec`)."""
+    N, k = x.shape
+    out = np.empty(N)
+    for r in range(N):
+        total = x[r, 0] * x[r, 0]
+        for j in range(1, k):
+            total += x[r, j] * x[r, j]
+        out[r] = math.sqrt(total)
+    return out

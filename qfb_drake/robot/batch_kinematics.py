@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from qfb_drake.core.inverse import stack_matvec
 from qfb_drake.core.quaternion import shepperd
+from qfb_drake.core.stack_linalg import stack_matvec
 from qfb_drake.robot.zero_reference import ZeroReferenceDescription, chain_bias, from_plant
 
 def _rodrigues_constants(u) -> np.ndarray:
