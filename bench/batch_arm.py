@@ -12,7 +12,8 @@ eq. 34 at N = 1000 too), one core:
    Pinocchio's kinematics with the same formula functions (``bench/sweep.py``'s
    ``rate_loop``; Pinocchio installed privately: ``--pinocchio-site``);
 3. **memory per run**: tracemalloc's peak during a batch of 1000 runs (the logs of the metric
-   columns included), divided by N;
+   columns included), divided by N; and the growth of a fresh process's peak resident size
+   from 200 to 1000 runs, per run (it also sees the compiled kernels' arrays);
 4. **joints**: a 12-joint chain (``bench/control_loop.py``'s) at N = 100 and 1000;
 5. **per-run overhead outside the stepping**: :func:`qfb_drake.sweep.batch.run_batch` of a
    spec's runs (configurations made and checked, closed forms, records) minus the stepping;
@@ -109,6 +110,32 @@ def memory_per_run(arm: str, n: int, ticks: int) -> float:
     return peak / n
 
 
+_PEAK_RSS = """
+import resource, sys
+sys.path[:0] = [{root!r}, {bench!r}]
+from batch_arm import configs
+from qfb_drake.sweep.stepper import simulate_batch
+from qfb_drake.sweep.batch import METRIC_COLUMNS
+simulate_batch(configs({arm!r}, "rate", 2, 5), keep=METRIC_COLUMNS)  # loaded and compiled
+simulate_batch(configs({arm!r}, "rate", {n}, {ticks}), keep=METRIC_COLUMNS)
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def rss_per_run(arm: str, ticks: int, sizes=(200, 1000)) -> float:
+    """Bytes per run from the peak resident size of a fresh process stepping N runs, at two N
+    (the difference over the runs between them): it sees everything, also the arrays of the
+    compiled kernels, which tracemalloc does not."""
+    import subprocess
+
+    peaks = []
+    for n in sizes:
+        code = _PEAK_RSS.format(root=str(ROOT), bench=str(ROOT / "bench"), arm=arm, n=n, ticks=ticks)
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        peaks.append(1024 * int(done.stdout.split()[-1]))  # ru_maxrss is in kB on Linux
+    return (peaks[1] - peaks[0]) / (sizes[1] - sizes[0])
+
+
 def spec_data(arm: str, draws: int, seconds: float) -> dict:
     return {"name": f"bench_batch_{arm}", "seed": 0, "draws": draws, "chunk": 200,
             "base": {"arm": arm, "duration": seconds, "K0": 1.0, "log_period": 0.01},
@@ -191,6 +218,9 @@ def main(argv=None) -> int:
                                     "diagram_us_per_tick": diagram_a, "diagram_over_batch": diagram_a / us})
         print(f"{arm} acceleration N={n}: {us:.2f} us/run-tick; diagram {diagram_a:.1f}", flush=True)
         out[f"memory_bytes_per_run_{arm}"] = memory_per_run(arm, 1000, 100)
+        out[f"rss_bytes_per_run_{arm}"] = rss_per_run(arm, 100)
+        print(f"{arm} memory per run: {out[f'memory_bytes_per_run_{arm}'] / 1e3:.1f} kB (tracemalloc), "
+              f"{out[f'rss_bytes_per_run_{arm}'] / 1e3:.1f} kB (peak RSS)", flush=True)
     from control_loop import CHAIN12_Q0, chain12_urdf
 
     with tempfile.TemporaryDirectory() as folder:

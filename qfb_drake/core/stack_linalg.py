@@ -196,21 +196,27 @@ def lu_factor(J):
 
 @_compiled
 def lu_solve(LU, order, b):
-    """x with J x = b for every run, from :func:`lu_factor`'s (LU, order); b (N, k)."""
+    """x with J x = b for every run, from :func:`lu_factor`'s (LU, order); b (N, k). The runs
+    innermost, so the runs' chains of dependent operations overlap."""
     N, k, _ = LU.shape
-    x = np.empty((N, k))
-    for r in range(N):
-        for i in range(k):
+    x = np.empty((k, N))
+    inverse = np.empty((k, N))  # 1/pivot: independent divisions, off the chains below
+    for i in range(k):
+        for r in range(N):
+            inverse[i, r] = 1.0 / LU[r, i, i]
+    for i in range(k):
+        for r in range(N):
             s = b[r, order[r, i]]
             for j in range(i):
-                s -= LU[r, i, j] * x[r, j]
-            x[r, i] = s
-        for i in range(k - 1, -1, -1):
-            s = x[r, i]
+                s -= LU[r, i, j] * x[j, r]
+            x[i, r] = s
+    for i in range(k - 1, -1, -1):
+        for r in range(N):
+            s = x[i, r]
             for j in range(i + 1, k):
-                s -= LU[r, i, j] * x[r, j]
-            x[r, i] = s / LU[r, i, i]
-    return x
+                s -= LU[r, i, j] * x[j, r]
+            x[i, r] = s * inverse[i, r]
+    return x.T.copy()
 
 
 @_compiled
@@ -267,25 +273,32 @@ def upper_solve(L, B):
 @_compiled
 def gram_solve(J, L, b):
     """``Jᵀ (L Lᵀ)⁻¹ b`` for every run — J⁺ b for J (N, k, n) with ``J Jᵀ = L Lᵀ`` — from the
-    Cholesky factor L (N, k, k) and b (N, k): (N, n), by two triangular solves and Jᵀ."""
+    Cholesky factor L (N, k, k) and b (N, k): (N, n), by two triangular solves and Jᵀ; the runs
+    innermost, so the runs' chains of dependent operations overlap."""
     N, k, n = J.shape
-    x = np.empty((N, n))
-    y = np.empty(k)
-    for r in range(N):
-        for i in range(k):  # L y = b
+    y = np.empty((k, N))
+    inverse = np.empty((k, N))  # 1/L_ii: independent divisions, off the chains below
+    for i in range(k):
+        for r in range(N):
+            inverse[i, r] = 1.0 / L[r, i, i]
+    for i in range(k):  # L y = b
+        for r in range(N):
             total = b[r, i]
             for j in range(i):
-                total -= L[r, i, j] * y[j]
-            y[i] = total / L[r, i, i]
-        for i in range(k - 1, -1, -1):  # Lᵀ y ← y
-            total = y[i]
+                total -= L[r, i, j] * y[j, r]
+            y[i, r] = total * inverse[i, r]
+    for i in range(k - 1, -1, -1):  # Lᵀ y ← y
+        for r in range(N):
+            total = y[i, r]
             for j in range(i + 1, k):
-                total -= L[r, j, i] * y[j]
-            y[i] = total / L[r, i, i]
+                total -= L[r, j, i] * y[j, r]
+            y[i, r] = total * inverse[i, r]
+    x = np.empty((N, n))
+    for r in range(N):
         for c in range(n):
             total = 0.0
             for i in range(k):
-                total += J[r, i, c] * y[i]
+                total += J[r, i, c] * y[i, r]
             x[r, c] = total
     return x
 

@@ -257,6 +257,8 @@ def _fold_joints(peaks: HealthPeaks, s: TickSignals, alive, inputs: HealthInputs
         new[when] = _first_time(getattr(peaks, when), flags, s.t)
     new["previous"] = tuple(_last(f, ok, p) for f, p in zip(ticks, peaks.previous))
     index = np.asarray(limits.index, dtype=int)
+    if np.array_equal(index, np.arange(s.q.shape[-1])):  # every entry, in order: no copies
+        index = slice(None)
     q, v, joint_ok = s.q[..., index], s.v[..., index], ok[..., None]
     speed = np.where(joint_ok, np.abs(v), 0.0).max(axis=0)
     new["speed_peak"] = np.maximum(peaks.speed_peak, speed)
