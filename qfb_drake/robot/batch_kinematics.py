@@ -6,8 +6,7 @@ point ``r_i`` on it at q = 0, link k's pose is ``T_1(q_1) ⋯ T_k(q_k)``, T_i th
 q_i about the line (u_i, r_i). That walk is the same for every state, so it is done for the
 N states at once, in one loop over the runs compiled by numba (cached beside this file): every
 entry of ``Rot(u, θ)`` is ``α + β cos θ + γ sin θ`` with constants α = u_i u_j,
-β = δ_ij − u_i u_j, γ = −ε_ijk u_k fixed by the axis (cos and sin of all N × n angles by numpy
-first). Then, as in :func:`qfb_drake.robot.zero_reference.evaluate`:
+β = δ_ij − u_i u_j, γ = −ε_ijk u_k fixed by the axis. Then, as in :func:`qfb_drake.robot.zero_reference.evaluate`:
 
 * current axes ``u'_i = R_1⋯R_{i−1} u_i``, points ``r'_{i+1} = r'_i + R_1⋯R_i (r_{i+1} − r_i)``;
 * ``R_WE = R_1⋯R_n [n, a × n, a]``, ``p_WE = r'_n + R_1⋯R_n (p − r_n)``;
@@ -22,6 +21,7 @@ every shipped arm and of vendor-style arms to 1e-12.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,19 +46,18 @@ def _rodrigues_constants(u) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _walk(c, s, rodrigues, axes, first_point, steps, R_WE0, U, P, R_WE, p_WE, J):  # pragma: no cover (compiled)
-    """The walk of the module docstring for every run r (c, s: cos and sin of q, (n, N);
+def _walk(q, rodrigues, axes, first_point, steps, R_WE0, U, P, R_WE, p_WE, J):  # pragma: no cover (compiled)
+    """The walk of the module docstring for every run r (q (n, N) the joint angles;
     ``rodrigues`` (n, 9, 3) each joint's :func:`_rodrigues_constants`; ``steps`` (n, 3) the
     steps r_{i+1} − r_i, the last to the hand point): fills the axes U and points P (3, n, N),
     R_WE (9, N) row-major, p_WE (3, N) and J (N, 6, n). Joint by joint, the runs innermost (the
     loops over runs vectorise), R_1⋯R_i in R (9, N) and r'_{i+1} in p_WE as it goes."""
-    n, N = c.shape
+    n, N = q.shape
     R = np.zeros((9, N))
     for r in range(N):
         R[0, r] = R[4, r] = R[8, r] = 1.0
         for a in range(3):
             p_WE[a, r] = first_point[a]
-    rot = np.empty(9)
     for i in range(n):
         ux, uy, uz = axes[i, 0], axes[i, 1], axes[i, 2]
         sx, sy, sz = steps[i, 0], steps[i, 1], steps[i, 2]
@@ -67,12 +66,22 @@ def _walk(c, s, rodrigues, axes, first_point, steps, R_WE0, U, P, R_WE, p_WE, J)
             for a in range(3):
                 U[a, i, r] = R[3 * a, r] * ux + R[3 * a + 1, r] * uy + R[3 * a + 2, r] * uz
                 P[a, i, r] = p_WE[a, r]
-            for e in range(9):
-                rot[e] = k[e, 0] + k[e, 1] * c[i, r] + k[e, 2] * s[i, r]
+            ci, si = math.cos(q[i, r]), math.sin(q[i, r])  # one sincos call
+            # Rot(u_i, q_i), row-major, in scalars (so the loop over runs vectorises)
+            m0 = k[0, 0] + k[0, 1] * ci + k[0, 2] * si
+            m1 = k[1, 0] + k[1, 1] * ci + k[1, 2] * si
+            m2 = k[2, 0] + k[2, 1] * ci + k[2, 2] * si
+            m3 = k[3, 0] + k[3, 1] * ci + k[3, 2] * si
+            m4 = k[4, 0] + k[4, 1] * ci + k[4, 2] * si
+            m5 = k[5, 0] + k[5, 1] * ci + k[5, 2] * si
+            m6 = k[6, 0] + k[6, 1] * ci + k[6, 2] * si
+            m7 = k[7, 0] + k[7, 1] * ci + k[7, 2] * si
+            m8 = k[8, 0] + k[8, 1] * ci + k[8, 2] * si
             for a in range(3):
                 x, y, z = R[3 * a, r], R[3 * a + 1, r], R[3 * a + 2, r]
-                for b in range(3):
-                    R[3 * a + b, r] = x * rot[b] + y * rot[3 + b] + z * rot[6 + b]
+                R[3 * a, r] = x * m0 + y * m3 + z * m6
+                R[3 * a + 1, r] = x * m1 + y * m4 + z * m7
+                R[3 * a + 2, r] = x * m2 + y * m5 + z * m8
                 p_WE[a, r] += R[3 * a, r] * sx + R[3 * a + 1, r] * sy + R[3 * a + 2, r] * sz
     for r in range(N):
         for a in range(3):
@@ -135,8 +144,7 @@ class BatchKinematics:
         N, n = q.shape
         q = np.ascontiguousarray(np.asarray(q, dtype=float).T)  # (n, N)
         U, P, R, p, J = np.empty((3, n, N)), np.empty((3, n, N)), np.empty((9, N)), np.empty((3, N)), np.empty((N, 6, n))
-        _walk(np.cos(q), np.sin(q), self._rodrigues, self._axes, self._first_point, self._steps, self._R_WE0,
-              U, P, R, p, J)
+        _walk(q, self._rodrigues, self._axes, self._first_point, self._steps, self._R_WE0, U, P, R, p, J)
         sample = BatchSample(tuple(R), tuple(quaternions_of(R)), tuple(p), J)
         if v is not None:
             vt = np.ascontiguousarray(v.T)  # (n, N)
