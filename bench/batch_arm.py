@@ -13,7 +13,8 @@ eq. 34 at N = 1000 too), one core:
    ``rate_loop``; Pinocchio installed privately: ``--pinocchio-site``);
 3. **memory per run**: tracemalloc's peak during a batch of 1000 runs (the logs of the metric
    columns included), divided by N; and the growth of a fresh process's peak resident size
-   from 200 to 1000 runs, per run (it also sees the compiled kernels' arrays);
+   (reset before the batch) from 200 to 1000 runs, per run (it also sees the compiled
+   kernels' arrays);
 4. **joints**: a 12-joint chain (``bench/control_loop.py``'s) at N = 100 and 1000;
 5. **per-run overhead outside the stepping**: :func:`qfb_drake.sweep.batch.run_batch` of a
    spec's runs (configurations made and checked, closed forms, records) minus the stepping;
@@ -111,28 +112,31 @@ def memory_per_run(arm: str, n: int, ticks: int) -> float:
 
 
 _PEAK_RSS = """
-import resource, sys
+import sys
 sys.path[:0] = [{root!r}, {bench!r}]
 from batch_arm import configs
 from qfb_drake.sweep.stepper import simulate_batch
 from qfb_drake.sweep.batch import METRIC_COLUMNS
+batch = configs({arm!r}, "rate", {n}, {ticks})
 simulate_batch(configs({arm!r}, "rate", 2, 5), keep=METRIC_COLUMNS)  # loaded and compiled
-simulate_batch(configs({arm!r}, "rate", {n}, {ticks}), keep=METRIC_COLUMNS)
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+with open("/proc/self/clear_refs", "w") as f:
+    f.write("5")  # the peak resident size starts again from the current one
+simulate_batch(batch, keep=METRIC_COLUMNS)
+print(next(line.split()[1] for line in open("/proc/self/status") if line.startswith("VmHWM:")))
 """
 
 
 def rss_per_run(arm: str, ticks: int, sizes=(200, 1000)) -> float:
-    """Bytes per run from the peak resident size of a fresh process stepping N runs, at two N
-    (the difference over the runs between them): it sees everything, also the arrays of the
-    compiled kernels, which tracemalloc does not."""
+    """Bytes per run from the peak resident size (Linux's VmHWM, reset before the batch) of a
+    fresh process stepping N runs, at two N (the difference over the runs between them): it sees
+    everything, also the arrays of the compiled kernels, which tracemalloc does not."""
     import subprocess
 
     peaks = []
     for n in sizes:
         code = _PEAK_RSS.format(root=str(ROOT), bench=str(ROOT / "bench"), arm=arm, n=n, ticks=ticks)
         done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-        peaks.append(1024 * int(done.stdout.split()[-1]))  # ru_maxrss is in kB on Linux
+        peaks.append(1024 * int(done.stdout.split()[-1]))  # kB
     return (peaks[1] - peaks[0]) / (sizes[1] - sizes[0])
 
 

@@ -7,9 +7,11 @@ Its cheap route factorises with the compiled kernels of :mod:`qfb_drake.core.sta
 
 from __future__ import annotations
 
+import math
 from types import SimpleNamespace
 
 import numpy as np
+from numba import njit
 
 from qfb_drake.core.inverse import (NONFINITE_JACOBIAN, InverseSettings, damping, inverse_weights,
                                     nonfinite_command_message, singular_message)
@@ -18,6 +20,26 @@ from qfb_drake.core.stack_linalg import (cholesky_factor, gram_extremes, gram_so
 
 #: σ_min/σ_max below which :class:`BatchInverse` takes the SVD route (its docstring).
 FACTOR_GUARD = 1e-2
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _routes(low, high, guard, floor, thresholds):  # pragma: no cover (compiled)
+    """σ_min, σ_max, σ_min/σ_max from the extreme eigenvalues of J Jᵀ, and which runs may take
+    the cheap route (:class:`BatchInverse`): σ_min/σ_max ≥ ``guard`` (False for NaN and 0/0),
+    σ_max ≥ 1e-140 (J Jᵀ not near underflow), σ_min ≥ ``floor`` (the damping threshold with its
+    band; −inf undamped), and the ratio not within 1e-6 (relative) of any of ``thresholds``."""
+    N = low.shape[0]
+    sigma_min, sigma_max, ratio = np.empty(N), np.empty(N), np.empty(N)
+    cheap = np.empty(N, dtype=np.bool_)
+    for r in range(N):
+        sigma_max[r] = math.sqrt(high[r])
+        sigma_min[r] = math.sqrt(max(low[r], 0.0)) if low[r] == low[r] else math.nan
+        ratio[r] = sigma_min[r] / sigma_max[r]
+        ok = ratio[r] >= guard and sigma_max[r] >= 1e-140 and sigma_min[r] >= floor
+        for t in thresholds:
+            ok = ok and abs(ratio[r] - t) > 1e-6 * t
+        cheap[r] = ok
+    return sigma_min, sigma_max, ratio, cheap
 
 
 class BatchInverse:
@@ -62,18 +84,11 @@ class BatchInverse:
             J = np.where(finite[:, None, None], J, 0.0)
             M = np.where(np.isfinite(M).all(axis=(1, 2))[:, None, None], M, 0.0)  # the SVD decides
         self.J = J
-        with np.errstate(invalid="ignore", divide="ignore"):
-            sigma_max, sigma_min = np.sqrt(high), np.sqrt(np.maximum(low, 0.0))
-            ratio = sigma_min / sigma_max
         guard = max(FACTOR_GUARD, (1.0 + 1e-6) * settings.singular_tolerance)
-        by_svd = ~(ratio >= guard) | ~(sigma_max >= 1e-140)  # NaN, 0/0, and a J Jᵀ near underflow
-        if settings.damped:
-            by_svd |= ~(sigma_min >= (1.0 + 1e-6) * settings.damping_threshold)
-        for threshold in exact_ratios:
-            by_svd |= ~(np.abs(ratio - threshold) > 1e-6 * threshold)
-        self._svd_runs = svd_runs = np.flatnonzero(by_svd)
-        self._cheap = ~by_svd
-        self.sigma_min, self.sigma_max, self.sigma_ratio = sigma_min, sigma_max, ratio
+        floor = (1.0 + 1e-6) * settings.damping_threshold if settings.damped else -np.inf
+        self.sigma_min, self.sigma_max, self.sigma_ratio, self._cheap = _routes(
+            low, high, guard, floor, np.asarray(exact_ratios, dtype=float))
+        self._svd_runs = svd_runs = np.flatnonzero(~self._cheap)
         self.damping = np.zeros(N)
         self._M, self._J_plus, self._svd, self._row_space, self._cholesky = M, None, None, None, None
         if len(svd_runs):
