@@ -241,64 +241,62 @@ def cholesky_factor(M):
 
 
 @_compiled
+def _reciprocal_diagonal(L):
+    """1/L_ii (k, N) of every run: independent divisions, formed before the substitutions so
+    they stay off the substitutions' chains of dependent operations."""
+    N, k, _ = L.shape
+    out = np.empty((k, N))
+    for i in range(k):
+        for r in range(N):
+            out[i, r] = 1.0 / L[r, i, i]
+    return out
+
+
+@_compiled
 def lower_solve(L, B):
-    """``L⁻¹ B`` for every run: L (N, k, k) lower triangular, B (N, k, p)."""
+    """``L⁻¹ B`` for every run: L (N, k, k) lower triangular, B (N, k, p). The runs innermost,
+    so the runs' chains of dependent operations overlap."""
     N, k, p = B.shape
+    inverse = _reciprocal_diagonal(L)
     X = np.empty((N, k, p))
-    for r in range(N):
-        for c in range(p):
-            for i in range(k):
+    for c in range(p):
+        for i in range(k):
+            for r in range(N):
                 s = B[r, i, c]
                 for j in range(i):
                     s -= L[r, i, j] * X[r, j, c]
-                X[r, i, c] = s / L[r, i, i]
+                X[r, i, c] = s * inverse[i, r]
     return X
 
 
 @_compiled
 def upper_solve(L, B):
-    """``L⁻ᵀ B`` for every run: L (N, k, k) lower triangular, B (N, k, p)."""
+    """``L⁻ᵀ B`` for every run: L (N, k, k) lower triangular, B (N, k, p); as :func:`lower_solve`."""
     N, k, p = B.shape
+    inverse = _reciprocal_diagonal(L)
     X = np.empty((N, k, p))
-    for r in range(N):
-        for c in range(p):
-            for i in range(k - 1, -1, -1):
+    for c in range(p):
+        for i in range(k - 1, -1, -1):
+            for r in range(N):
                 s = B[r, i, c]
                 for j in range(i + 1, k):
                     s -= L[r, j, i] * X[r, j, c]
-                X[r, i, c] = s / L[r, i, i]
+                X[r, i, c] = s * inverse[i, r]
     return X
 
 
 @_compiled
 def gram_solve(J, L, b):
     """``Jᵀ (L Lᵀ)⁻¹ b`` for every run — J⁺ b for J (N, k, n) with ``J Jᵀ = L Lᵀ`` — from the
-    Cholesky factor L (N, k, k) and b (N, k): (N, n), by two triangular solves and Jᵀ; the runs
-    innermost, so the runs' chains of dependent operations overlap."""
+    Cholesky factor L (N, k, k) and b (N, k): (N, n), by the two triangular solves and Jᵀ."""
     N, k, n = J.shape
-    y = np.empty((k, N))
-    inverse = np.empty((k, N))  # 1/L_ii: independent divisions, off the chains below
-    for i in range(k):
-        for r in range(N):
-            inverse[i, r] = 1.0 / L[r, i, i]
-    for i in range(k):  # L y = b
-        for r in range(N):
-            total = b[r, i]
-            for j in range(i):
-                total -= L[r, i, j] * y[j, r]
-            y[i, r] = total * inverse[i, r]
-    for i in range(k - 1, -1, -1):  # Lᵀ y ← y
-        for r in range(N):
-            total = y[i, r]
-            for j in range(i + 1, k):
-                total -= L[r, j, i] * y[j, r]
-            y[i, r] = total * inverse[i, r]
+    y = upper_solve(L, lower_solve(L, b.reshape((N, k, 1))))
     x = np.empty((N, n))
     for r in range(N):
         for c in range(n):
             total = 0.0
             for i in range(k):
-                total += J[r, i, c] * y[i, r]
+                total += J[r, i, c] * y[r, i, 0]
             x[r, c] = total
     return x
 
