@@ -93,6 +93,7 @@ def _extremes(A, low, high):
         if sweep < 3:  # quadratic convergence: a 6 × 6 needs 5 to 8 sweeps
             continue
         still = 0
+        reduced = np.zeros(runs.shape[0], dtype=np.bool_)
         for col in range(runs.shape[0]):
             off = 0.0
             for i in range(k):
@@ -104,6 +105,7 @@ def _extremes(A, low, high):
                     lo = min(lo, A[i, i, col])
                     hi = max(hi, A[i, i, col])
                 low[runs[col]], high[runs[col]] = lo, hi
+                reduced[col] = True
             else:
                 still += 1
         if still == 0:
@@ -113,7 +115,7 @@ def _extremes(A, low, high):
             open_runs = np.empty(still, dtype=np.int64)
             kept = 0
             for col in range(runs.shape[0]):
-                if math.isnan(low[runs[col]]):
+                if not reduced[col]:
                     for i in range(k):
                         for j in range(i + 1):
                             B[i, j, kept] = A[i, j, col]
@@ -200,10 +202,7 @@ def lu_solve(LU, order, b):
     innermost, so the runs' chains of dependent operations overlap."""
     N, k, _ = LU.shape
     x = np.empty((k, N))
-    inverse = np.empty((k, N))  # 1/pivot: independent divisions, off the chains below
-    for i in range(k):
-        for r in range(N):
-            inverse[i, r] = 1.0 / LU[r, i, i]
+    inverse = _reciprocal_diagonal(LU)  # 1/pivot
     for i in range(k):
         for r in range(N):
             s = b[r, order[r, i]]
@@ -242,8 +241,9 @@ def cholesky_factor(M):
 
 @_compiled
 def _reciprocal_diagonal(L):
-    """1/L_ii (k, N) of every run: independent divisions, formed before the substitutions so
-    they stay off the substitutions' chains of dependent operations."""
+    """1/L_ii (k, N) of every run (L triangular, or LU's packed factors: U's pivots):
+    independent divisions, formed before the substitutions so they stay off the substitutions'
+    chains of dependent operations."""
     N, k, _ = L.shape
     out = np.empty((k, N))
     for i in range(k):
