@@ -23,9 +23,10 @@ Both inverses come from the singular-value decomposition ``J = Σ σᵢ uᵢ v�
 
 The SVD is formed once per tick (never ``(J Jᵀ)⁻¹`` explicitly near a singularity, whose
 condition number is the square of J's) and applied to every right-hand side of the tick. The
-batch of runs (:class:`qfb_drake.core.batch_inverse.BatchInverse`) takes ``J Jᵀ`` only where it is safe: for a J with
-σ_min/σ_max ≥ 1e-2 and no damping, J⁺ = Jᵀ (J Jᵀ)⁻¹ and the σ's from the eigenvalues of
-J Jᵀ agree with the SVD's to ≲ 3e-12 relative (κ² ε at κ = 100); every other run gets the SVD.
+batch of runs (:class:`qfb_drake.core.batch_inverse.BatchInverse`) takes ``J Jᵀ`` only where
+it is safe: for a J with σ_min/σ_max ≥ 1e-2 and no damping, J⁺ = Jᵀ (J Jᵀ)⁻¹ and the σ's from
+the eigenvalues of J Jᵀ agree with the SVD's to ≲ 3e-12 relative (κ² ε at κ = 100); every
+other run gets the SVD.
 
 Redundancy (n > 6), with ``N = I − J⁺J`` the null-space projector:
 

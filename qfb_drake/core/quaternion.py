@@ -307,8 +307,8 @@ def shepperd(r00, r01, r02, r10, r11, r12, r20, r21, r22) -> tuple[float, float,
     (trace, r00, r11, r22), as ``np.argmax``, then its case; w ≥ 0, unit norm. The same pivots
     and operations at every call, so exact values (w = 0 at an exact half-turn) stay exact. Plain
     float arithmetic: the batch stepper runs this function itself compiled over its runs
-    (:func:`qfb_drake.sweep.batch_arm.quaternions_of`), so each run's quaternion is the one a
-    single run computes, bit for bit."""
+    (:func:`qfb_drake.robot.batch_kinematics.quaternions_of`), so each run's quaternion is the
+    one a single run computes, bit for bit."""
     trace = r00 + r11 + r22
     k, best = 0, trace
     if r00 > best:

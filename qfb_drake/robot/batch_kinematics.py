@@ -31,6 +31,7 @@ from qfb_drake.core.quaternion import shepperd
 from qfb_drake.core.stack_linalg import stack_matvec
 from qfb_drake.robot.zero_reference import ZeroReferenceDescription, chain_bias, from_plant
 
+
 def _rodrigues_constants(u) -> np.ndarray:
     """``(α, β, γ)`` of each entry of Rot(u, θ) = α + β cos θ + γ sin θ (row-major): (9, 3)."""
     x = [float(c) for c in u]
@@ -50,8 +51,8 @@ def _walk(q, rodrigues, axes, first_point, steps, R_WE0, U, P, R_WE, p_WE, J):  
     """The walk of the module docstring for every run r (q (n, N) the joint angles;
     ``rodrigues`` (n, 9, 3) each joint's :func:`_rodrigues_constants`; ``steps`` (n, 3) the
     steps r_{i+1} − r_i, the last to the hand point): fills the axes U and points P (3, n, N),
-    R_WE (9, N) row-major, p_WE (3, N) and J (N, 6, n). Joint by joint, the runs innermost (the
-    loops over runs vectorise), R_1⋯R_i in R (9, N) and r'_{i+1} in p_WE as it goes."""
+    R_WE (9, N) row-major, p_WE (3, N) and J (N, 6, n). Joint by joint with the runs innermost,
+    R_1⋯R_i in R (9, N) and r'_{i+1} in p_WE as it goes."""
     n, N = q.shape
     R = np.zeros((9, N))
     for r in range(N):
@@ -67,7 +68,7 @@ def _walk(q, rodrigues, axes, first_point, steps, R_WE0, U, P, R_WE, p_WE, J):  
                 U[a, i, r] = R[3 * a, r] * ux + R[3 * a + 1, r] * uy + R[3 * a + 2, r] * uz
                 P[a, i, r] = p_WE[a, r]
             ci, si = math.cos(q[i, r]), math.sin(q[i, r])  # one sincos call
-            # Rot(u_i, q_i), row-major, in scalars (so the loop over runs vectorises)
+            # Rot(u_i, q_i), row-major, in scalars
             m0 = k[0, 0] + k[0, 1] * ci + k[0, 2] * si
             m1 = k[1, 0] + k[1, 1] * ci + k[1, 2] * si
             m2 = k[2, 0] + k[2, 1] * ci + k[2, 2] * si
