@@ -9,24 +9,17 @@ import numpy as np
 import pytest
 
 from qfb_drake.core import stack_linalg as sl
+from test_inverse import with_singular_values
 
 EPS = np.finfo(float).eps
-
-
-def _with_singular_values(rng, values, n):
-    U, _ = np.linalg.qr(rng.normal(size=(6, 6)))
-    V, _ = np.linalg.qr(rng.normal(size=(n, n)))
-    S = np.zeros((6, n))
-    S[:, :6] = np.diag(values)
-    return U @ S @ V.T
 
 
 def _stack(rng, n, count=200):
     """J's with σ_min/σ_max from 1 to 1e-10, scales 1e-100 to 1e100, repeated σ's (all equal:
     J Jᵀ a multiple of I already diagonal; two equal at the bottom) and sparse J's."""
-    J = [_with_singular_values(rng, 10 ** rng.uniform(-100, 100) * np.geomspace(1.0, 10 ** rng.uniform(-10, 0), 6), n)
+    J = [with_singular_values(rng, 10 ** rng.uniform(-100, 100) * np.geomspace(1.0, 10 ** rng.uniform(-10, 0), 6), n)
          for _ in range(count)]
-    J += [_with_singular_values(rng, np.ones(6), n), _with_singular_values(rng, [1, 0.7, 0.5, 0.3, 0.1, 0.1], n),
+    J += [with_singular_values(rng, np.ones(6), n), with_singular_values(rng, [1, 0.7, 0.5, 0.3, 0.1, 0.1], n),
           np.eye(6, n), 3.0 * np.eye(6, n)[::-1], np.diag(np.arange(1.0, 7.0)) @ np.eye(6, n)]
     return np.array(J)
 
@@ -56,7 +49,7 @@ def test_gram_extremes_of_zero_non_finite_and_overflowing_stacks():
     """A zero J: 0 and 0; a NaN or inf entry, or a J whose J Jᵀ overflows: NaN eigenvalues
     (BatchInverse then sends the run to the SVD); the finite runs beside them unchanged."""
     rng = np.random.default_rng(3)
-    good = _with_singular_values(rng, np.geomspace(1.0, 0.1, 6), 6)
+    good = with_singular_values(rng, np.geomspace(1.0, 0.1, 6), 6)
     nan, inf = good.copy(), good.copy()
     nan[2, 3], inf[0, 0] = np.nan, np.inf
     J = np.array([good, np.zeros((6, 6)), nan, inf, 1e160 * good, good])
@@ -94,7 +87,7 @@ def test_cholesky_and_triangular_solves_as_numpy():
     (forward and back substitution are backward stable: within 20 κ(L) ε ‖X‖, κ(L) = √κ(M)); a matrix that is
     not positive definite gets NaN."""
     rng = np.random.default_rng(5)
-    J = np.array([_with_singular_values(rng, np.geomspace(1.0, 10 ** rng.uniform(-4, 0), 6), 7) for _ in range(100)])
+    J = np.array([with_singular_values(rng, np.geomspace(1.0, 10 ** rng.uniform(-4, 0), 6), 7) for _ in range(100)])
     M = J @ J.transpose(0, 2, 1)
     L = sl.cholesky_factor(M)  # Cholesky is backward stable: L within ~κ(M) ε
     want_L = np.linalg.cholesky(M)

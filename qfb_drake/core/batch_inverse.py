@@ -191,8 +191,7 @@ class BatchInverse:
             if self._svd is not None:
                 x[self._svd_runs] = stack_matvec(self._svd.J_plus, V.T[self._svd_runs])
         else:
-            with np.errstate(invalid="ignore", over="ignore"):
-                x = stack_matvec(self.J_plus, V.T)
+            x = stack_matvec(self.J_plus, V.T)
         with np.errstate(over="ignore", invalid="ignore"):
             bad = ~np.isfinite((x * x).sum(axis=1))  # ResolvedInverse.solve's test, x·x
         for j in np.flatnonzero(bad):

@@ -289,16 +289,9 @@ def upper_solve(L, B):
 def gram_solve(J, L, b):
     """``Jᵀ (L Lᵀ)⁻¹ b`` for every run — J⁺ b for J (N, k, n) with ``J Jᵀ = L Lᵀ`` — from the
     Cholesky factor L (N, k, k) and b (N, k): (N, n), by the two triangular solves and Jᵀ."""
-    N, k, n = J.shape
+    N, k, _ = J.shape
     y = upper_solve(L, lower_solve(L, b.reshape((N, k, 1))))
-    x = np.empty((N, n))
-    for r in range(N):
-        for c in range(n):
-            total = 0.0
-            for i in range(k):
-                total += J[r, i, c] * y[r, i, 0]
-            x[r, c] = total
-    return x
+    return stack_matvec(J.transpose(0, 2, 1), y[:, :, 0])
 
 
 @_compiled
